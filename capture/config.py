@@ -1,0 +1,117 @@
+"""Configuration: defaults in ``data/*.toml``, overridden by one clinic TOML file.
+
+The clinic file has one table per section (``[brace]``, ``[exoskeleton]``,
+``[limits]``, ``[controller]``, ``[verification]``); each default section
+lives in ``data/<section>.toml``. Values a person types are in degrees and
+say so in their key (``max_deg``); :func:`comfort_limits` converts to radians.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from capture.errors import ConfigError
+
+#: Folder of the default configuration and example sessions.
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+SECTIONS = ("brace", "exoskeleton", "limits", "controller", "verification")
+JOINTS = ("hip", "knee", "ankle")
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{path}: configuration file not found") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_config(clinic_file: str | Path | None = None) -> dict[str, dict[str, Any]]:
+    """Return the configuration in force, section by section.
+
+    Parameters
+    ----------
+    clinic_file
+        Optional clinic TOML file whose sections override the defaults.
+
+    Returns
+    -------
+    dict
+        ``{section: table}`` for every section in :data:`SECTIONS`.
+
+    Raises
+    ------
+    ConfigError
+        When a file is missing, is not TOML, or names an unknown section.
+    """
+    config: dict[str, dict[str, Any]] = {}
+    for section in SECTIONS:
+        path = DATA_DIR / f"{section}.toml"
+        config[section] = _read_toml(path) if path.exists() else {}
+    if clinic_file is not None:
+        path = Path(clinic_file)
+        over = _read_toml(path)
+        unknown = sorted(set(over) - set(SECTIONS))
+        if unknown:
+            raise ConfigError(
+                f"{path}: unknown section(s) {unknown}; expected some of {list(SECTIONS)}"
+            )
+        for section, table in over.items():
+            if not isinstance(table, dict):
+                raise ConfigError(f"{path}: [{section}] must be a table, got {table!r}")
+            config[section] = _merge(config[section], table)
+    return config
+
+
+def comfort_limits(
+    limits: dict[str, Any] | None = None,
+) -> dict[str, tuple[float, float] | None]:
+    """Comfort range of each joint in radians, ``None`` where the joint has none.
+
+    Parameters
+    ----------
+    limits
+        The ``limits`` section (default: the one in force without a clinic file).
+
+    Raises
+    ------
+    ConfigError
+        When a range is malformed (min not below max, missing key, not a number).
+    """
+    if limits is None:
+        limits = load_config()["limits"]
+    comfort = limits.get("comfort", {})
+    out: dict[str, tuple[float, float] | None] = {}
+    for joint in JOINTS:
+        table = comfort.get(joint)
+        if table is None:
+            out[joint] = None
+            continue
+        try:
+            lo, hi = float(table["min_deg"]), float(table["max_deg"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(
+                f"limits: [comfort.{joint}] needs numbers min_deg and max_deg, got {table!r}"
+            ) from exc
+        if not lo < hi:
+            raise ConfigError(
+                f"limits: [comfort.{joint}] min_deg ({lo}) must be below max_deg ({hi})"
+            )
+        out[joint] = (math.radians(lo), math.radians(hi))
+    return out

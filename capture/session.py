@@ -1,0 +1,268 @@
+"""The session format: what the capture stage writes and every later stage reads.
+
+A session is a directory holding
+
+- ``session.json``: metadata (schema version, pseudonymous patient ID, exercise,
+  body parameters, brace and calibration configuration, start time, link
+  statistics, gaps, ``synthetic`` for generated data);
+- ``samples.csv``: a time column ``t_s`` (seconds, brace clock) and angle
+  columns ``hip_rad``, ``knee_rad``, ``ankle_rad`` (any subset);
+- ``raw.bin``: every byte read from the serial port (captured sessions only).
+
+A bare CSV with the same columns is accepted wherever a session is. Angles
+may be given in degrees in columns named ``<joint>_deg``; they are converted.
+Units are never guessed: a ``_rad`` column whose values can only be degrees
+is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from capture.errors import SessionError
+
+SCHEMA_VERSION = 1
+JOINTS = ("hip", "knee", "ankle")
+TIME_COLUMN = "t_s"
+#: A human joint angle never exceeds this in magnitude (rad); larger values in a
+#: ``_rad`` column are degrees written under the wrong name.
+MAX_PLAUSIBLE_RAD = math.pi
+_PATIENT_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+
+
+@dataclass
+class Recording:
+    """Joint angles sampled over time, with the metadata of their session.
+
+    Attributes
+    ----------
+    source
+        The path the recording was read from.
+    t
+        Sample times in seconds, strictly increasing (gaps allowed).
+    angles
+        Joint name -> angles in radians, each the length of ``t``.
+    meta
+        The session's ``session.json`` (empty for a bare CSV).
+    units
+        Column -> unit, for people and for exports (``{"t": "s", "knee": "rad"}``).
+    """
+
+    source: str
+    t: np.ndarray
+    angles: dict[str, np.ndarray]
+    meta: dict[str, Any] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def joints(self) -> list[str]:
+        """Joint names present, in the order hip, knee, ankle."""
+        return [j for j in JOINTS if j in self.angles]
+
+    def to_frame(self) -> pd.DataFrame:
+        """The samples as a DataFrame with the contract's column names."""
+        data = {TIME_COLUMN: self.t}
+        data.update({f"{j}_rad": self.angles[j] for j in self.joints})
+        return pd.DataFrame(data)
+
+
+def validate_patient_id(patient_id: str) -> str:
+    """Check that a patient ID is a pseudonymous token fit for a file name.
+
+    Raises
+    ------
+    SessionError
+        When the ID has spaces or characters other than letters, digits, ``_`` and ``-``.
+    """
+    if not _PATIENT_ID.match(patient_id or ""):
+        raise SessionError(
+            f"patient ID {patient_id!r}: expected a pseudonymous ID of letters, digits, "
+            "'_' or '-' (1 to 64 characters, no spaces), never a name"
+        )
+    return patient_id
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    try:
+        frame = pd.read_csv(path)
+    except FileNotFoundError as exc:
+        raise SessionError(f"{path}: file not found") from exc
+    except pd.errors.EmptyDataError as exc:
+        raise SessionError(f"{path}: empty file, expected a header with column {TIME_COLUMN!r}") from exc
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise SessionError(f"{path}: not a readable CSV file ({exc})") from exc
+    if frame.empty:
+        raise SessionError(f"{path}: no samples, expected at least 2 rows after the header")
+    return frame
+
+
+def _column(path: Path, frame: pd.DataFrame, name: str) -> np.ndarray:
+    values = pd.to_numeric(frame[name], errors="coerce").to_numpy(dtype=float)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raw = frame[name].iloc[row]
+        raise SessionError(
+            f"{path}: column {name!r} row {row + 2}: expected a finite number, got {raw!r} "
+            f"({int(bad.sum())} such value(s); a truncated file ends this way too)"
+        )
+    return values
+
+
+def _check_time(path: Path, t: np.ndarray) -> None:
+    if t.size < 2:
+        raise SessionError(f"{path}: column {TIME_COLUMN!r}: expected at least 2 samples, got {t.size}")
+    steps = np.diff(t)
+    if (steps <= 0).any():
+        row = int(np.argmax(steps <= 0)) + 1
+        raise SessionError(
+            f"{path}: column {TIME_COLUMN!r} row {row + 2}: time must increase, "
+            f"got {t[row]!r} after {t[row - 1]!r}"
+        )
+
+
+def frame_to_recording(frame: pd.DataFrame, source: str | Path, meta: dict[str, Any] | None = None) -> Recording:
+    """Validate a samples table and turn it into a :class:`Recording`.
+
+    Raises
+    ------
+    SessionError
+        Missing time or angle columns, NaN/inf, time that does not increase,
+        a joint given twice, or a ``_rad`` column whose values look like degrees.
+    """
+    path = Path(source)
+    if TIME_COLUMN not in frame.columns:
+        raise SessionError(
+            f"{path}: missing column {TIME_COLUMN!r} (seconds); found {list(frame.columns)}"
+        )
+    t = _column(path, frame, TIME_COLUMN)
+    _check_time(path, t)
+    angles: dict[str, np.ndarray] = {}
+    for joint in JOINTS:
+        rad, deg = f"{joint}_rad", f"{joint}_deg"
+        if rad in frame.columns and deg in frame.columns:
+            raise SessionError(f"{path}: joint {joint!r} given twice, as {rad!r} and {deg!r}")
+        if rad in frame.columns:
+            values = _column(path, frame, rad)
+            peak = float(np.max(np.abs(values)))
+            if peak > MAX_PLAUSIBLE_RAD:
+                raise SessionError(
+                    f"{path}: column {rad!r}: values up to {peak:.4g} look like degrees "
+                    f"(expected radians, |angle| <= {MAX_PLAUSIBLE_RAD:.4g}); "
+                    f"rename the column {deg!r} if they are degrees"
+                )
+            angles[joint] = values
+        elif deg in frame.columns:
+            angles[joint] = np.radians(_column(path, frame, deg))
+    if not angles:
+        expected = [f"{j}_rad" for j in JOINTS]
+        raise SessionError(
+            f"{path}: no angle column; expected one or more of {expected} "
+            f"(or *_deg), found {list(frame.columns)}"
+        )
+    units = {"t": "s", **{j: "rad" for j in angles}}
+    return Recording(str(path), t, angles, dict(meta or {}), units)
+
+
+def read_meta(session_dir: str | Path) -> dict[str, Any]:
+    """Read a session's ``session.json``.
+
+    Raises
+    ------
+    SessionError
+        Missing, unreadable or not a JSON object.
+    """
+    path = Path(session_dir) / "session.json"
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise SessionError(f"{path}: file not found (is {session_dir} a session directory?)") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SessionError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise SessionError(f"{path}: expected a JSON object, got {type(meta).__name__}")
+    return meta
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read a session directory or a bare samples CSV.
+
+    Parameters
+    ----------
+    path
+        A session directory (``session.json`` + ``samples.csv``) or a CSV file.
+
+    Raises
+    ------
+    SessionError
+        With the file, the column and what was expected, for every defect.
+    """
+    path = Path(path)
+    if path.is_dir():
+        meta = read_meta(path)
+        csv = path / "samples.csv"
+        return frame_to_recording(_read_csv(csv), csv, meta)
+    if not path.exists():
+        raise SessionError(f"{path}: no such session directory or CSV file")
+    return frame_to_recording(_read_csv(path), path)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write a text file atomically: a temporary file in the same folder, then rename."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write a file atomically: a temporary file in the same folder, fsync, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_session(directory: str | Path, recording: Recording, meta: dict[str, Any]) -> Path:
+    """Write a complete session directory (metadata and samples), each file atomically.
+
+    Parameters
+    ----------
+    directory
+        The session directory; created if needed. Existing samples are never
+        overwritten: a directory that already holds ``samples.csv`` is refused.
+    recording
+        The samples (times in seconds, angles in radians).
+    meta
+        Metadata for ``session.json``; ``schema_version`` is added.
+
+    Raises
+    ------
+    SessionError
+        When the directory already holds a session.
+    """
+    directory = Path(directory)
+    if (directory / "samples.csv").exists():
+        raise SessionError(f"{directory}: already holds a session; recorded data is never overwritten")
+    if "patient_id" in meta and meta["patient_id"] is not None:
+        validate_patient_id(str(meta["patient_id"]))
+    frame = recording.to_frame()
+    atomic_write_text(directory / "samples.csv", frame.to_csv(index=False, float_format="%.9g"))
+    body = {"schema_version": SCHEMA_VERSION, **meta}
+    atomic_write_text(directory / "session.json", json.dumps(body, indent=2, sort_keys=False) + "\n")
+    return directory

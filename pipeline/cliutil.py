@@ -1,0 +1,51 @@
+"""Shared helpers of the command modules: error mapping and terminal detection."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from typing import Any, Callable, TypeVar
+
+import typer
+
+from pipeline.errors import EXIT_BAD_INPUT, EXIT_DEVICE
+
+F = TypeVar("F", bound=Callable[..., Any])
+STATE = {"debug": False}
+
+
+def fail(message: str, code: int) -> typer.Exit:
+    """Print one clear error line on stderr and return the Exit to raise."""
+    typer.echo(f"elltio: error: {message}", err=True)
+    return typer.Exit(code)
+
+
+def handle_errors(func: F) -> F:
+    """Turn the packages' errors into one line on stderr and the documented exit status.
+
+    ValueError family (bad input, usage): 2. OSError family (device, link): 3.
+    With ``elltio --debug`` the traceback is shown instead.
+    """
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return func(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except (ValueError, OSError) as exc:
+            if STATE["debug"]:
+                raise
+            code = EXIT_DEVICE if isinstance(exc, OSError) else EXIT_BAD_INPUT
+            raise fail(str(exc) or type(exc).__name__, code) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def is_terminal(stream: Any = None) -> bool:
+    """Whether a stream (stdout by default) is an interactive terminal."""
+    stream = sys.stdout if stream is None else stream
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False

@@ -1,0 +1,16 @@
+"""Exceptions of the pipeline and the exit codes of the ``elltio`` command."""
+
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_CHECK_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_DEVICE = 3
+
+
+class PipelineError(ValueError):
+    """Base class of pipeline errors (bad usage, inconsistent inputs)."""
+
+
+class CheckFailed(PipelineError):
+    """A verification or safety check failed: exit status 1."""
