@@ -22,7 +22,7 @@ at its start value until the onset). All angles in radians, times in seconds.
 Saturation: the paper's trajectories are held at the comfort limits. Fitting
 uses a hard clip; everything that needs derivatives uses
 :func:`smooth_saturation`, a C-infinity softplus saturation that never reaches
-the limit (so the smooth reference stays strictly inside the comfort range).
+the limit (so the smooth reference stays inside the comfort range).
 """
 
 from __future__ import annotations
@@ -172,9 +172,10 @@ def smooth_saturation(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Smooth (C-infinity) saturation and its first two derivatives with respect to q.
 
-    ``s(q) = q - w softplus((q - hi)/w) + w softplus((lo - q)/w)``. It is strictly
-    below ``hi`` and above ``lo`` (softplus(x) > x), deviates from the identity by
-    at most ``w ln 2`` (at a limit) and by less than ``0.05 w`` three widths inside.
+    ``s(q) = q - w softplus((q - hi)/w) + w softplus((lo - q)/w)``. It never
+    exceeds ``hi`` nor falls below ``lo`` (softplus(x) > x; equality only by
+    rounding, far outside), deviates from the hard clip by at most ``w ln 2``
+    (at a limit) and from the identity by less than ``0.05 w`` three widths inside.
 
     Returns
     -------
@@ -198,6 +199,9 @@ def smooth_saturation(
         s += width * _softplus(x)
         d1 -= sig
         d2 += sig * (1.0 - sig) / width
+    # Far outside, q - w softplus(x) rounds to a value one ulp past the limit:
+    # clip it (a no-op mathematically, so the derivatives stand).
+    s = hard_clip(s, lo, hi)
     return s, d1, d2
 
 
