@@ -1,0 +1,498 @@
+"""The brace radio protocol, version 1: XBee API frames (framing and the decoder).
+
+Everything here is pure: bytes in, frames out, no I/O. The contract is the
+project's brace protocol specification (API frame, API mode 1 and 2, receive
+frames ``0x90``/``0x80``/``0x81``).
+
+:class:`FrameDecoder` is an incremental, resynchronising decoder in the style
+of pyserial's ``serial.threaded`` framing: a reader thread feeds it whatever
+the port returned and gets back the frames (and the damage) found so far. It
+never raises on any input and never loses a good frame because of garbage
+before it:
+
+- API mode 2 (escaped): an unescaped ``0x7E`` never occurs inside a frame, so
+  every raw ``0x7E`` starts a new frame. The stream is cut at each ``0x7E``
+  and every piece is judged on its own; a frame interrupted by a ``0x7E`` is
+  counted as truncated and decoding restarts at that ``0x7E``.
+- API mode 1 (unescaped): ``0x7E`` may occur inside a frame, so after a bad
+  frame the decoder rescans from the byte after the bad frame's ``0x7E``: a
+  good frame hidden inside the bad one's declared length is found.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+from capture.errors import ProtocolError
+
+START = 0x7E
+ESCAPE = 0x7D
+XON = 0x11
+XOFF = 0x13
+#: The frame types that carry an RF payload from the brace.
+RX_TYPES = (0x90, 0x80, 0x81)
+#: Byte values sent escaped in API mode 2.
+ESCAPED_BYTES = frozenset((START, ESCAPE, XON, XOFF))
+_ESCAPED_SECOND = frozenset(b ^ 0x20 for b in ESCAPED_BYTES)
+BAD_REASONS = ("checksum", "escape", "truncated", "too_long", "junk", "short")
+
+_RX90 = struct.Struct(">QHB")
+_RX80 = struct.Struct(">QBB")
+_RX81 = struct.Struct(">HBB")
+
+
+@dataclass(frozen=True, slots=True)
+class RxFrame:
+    """A receive frame (``0x90``, ``0x80`` or ``0x81``) with a valid checksum.
+
+    ``rssi_dbm`` is the radio's RSSI byte, in -dBm (40 means -40 dBm); it is
+    ``None`` for ``0x90``. ``source64`` is ``None`` for ``0x81``, ``source16``
+    for ``0x80``.
+    """
+
+    frame_type: int
+    source64: int | None
+    source16: int | None
+    rssi_dbm: int | None
+    options: int
+    payload: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class OtherFrame:
+    """Any other frame with a valid checksum; ``data`` is the frame data after the type byte."""
+
+    frame_type: int
+    data: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class BadFrame:
+    """Bytes dropped by the decoder: ``reason`` is one of :data:`BAD_REASONS`, ``nbytes`` raw bytes."""
+
+    reason: str
+    nbytes: int
+
+
+@dataclass
+class DecoderStats:
+    """What a :class:`FrameDecoder` has seen so far."""
+
+    frames_ok: int = 0
+    rx_frames: int = 0
+    other_frames: dict[int, int] = field(default_factory=dict)
+    bad_checksum: int = 0
+    bad_escape: int = 0
+    truncated: int = 0
+    too_long: int = 0
+    short: int = 0
+    junk_bytes: int = 0
+    bytes_in: int = 0
+
+    @property
+    def bad_frames(self) -> int:
+        """Frames dropped for any reason (junk bytes excluded)."""
+        return self.bad_checksum + self.bad_escape + self.truncated + self.too_long + self.short
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain JSON-ready dictionary (frame types as ``"0x88"`` strings)."""
+        return {
+            "frames_ok": self.frames_ok,
+            "rx_frames": self.rx_frames,
+            "other_frames": {f"0x{k:02X}": v for k, v in sorted(self.other_frames.items())},
+            "bad_checksum": self.bad_checksum,
+            "bad_escape": self.bad_escape,
+            "truncated": self.truncated,
+            "too_long": self.too_long,
+            "short": self.short,
+            "junk_bytes": self.junk_bytes,
+            "bytes_in": self.bytes_in,
+        }
+
+
+# --------------------------------------------------------------------------- escaping
+
+
+def escape(data: bytes) -> bytes:
+    """Escape bytes for API mode 2 (``0x7E 0x7D 0x11 0x13`` -> ``0x7D``, byte XOR ``0x20``)."""
+    data = bytes(data)
+    # 0x7D first: the later replacements insert 0x7D and must not be escaped again.
+    return (
+        data.replace(b"\x7d", b"\x7d\x5d")
+        .replace(b"\x7e", b"\x7d\x5e")
+        .replace(b"\x11", b"\x7d\x31")
+        .replace(b"\x13", b"\x7d\x33")
+    )
+
+
+def unescape(data: bytes) -> bytes:
+    """Undo :func:`escape`.
+
+    Raises
+    ------
+    ProtocolError
+        When an escape byte ends the data or is followed by a byte that is
+        not an escaped one.
+    """
+    data = bytes(data)
+    out = bytearray()
+    pos = 0
+    while True:
+        k = data.find(b"\x7d", pos)
+        if k < 0:
+            out += data[pos:]
+            return bytes(out)
+        out += data[pos:k]
+        if k + 1 >= len(data):
+            raise ProtocolError(f"escape byte 0x7D at the end of the data (offset {k})")
+        nxt = data[k + 1]
+        if nxt not in _ESCAPED_SECOND:
+            raise ProtocolError(
+                f"escape byte 0x7D at offset {k} followed by 0x{nxt:02X}; "
+                "expected one of 0x5E, 0x5D, 0x31, 0x33"
+            )
+        out.append(nxt ^ 0x20)
+        pos = k + 2
+
+
+# --------------------------------------------------------------------------- encoding
+
+
+def checksum(frame_data: bytes) -> int:
+    """The API frame checksum: ``0xFF - (sum of frame-data bytes & 0xFF)``."""
+    return 0xFF - (sum(frame_data) & 0xFF)
+
+
+def _check_api_mode(api_mode: int) -> None:
+    if api_mode not in (1, 2):
+        raise ProtocolError(f"api_mode must be 1 or 2, got {api_mode!r}")
+
+
+def encode_frame(frame_data: bytes, api_mode: int = 2) -> bytes:
+    """Wrap frame data (starting with the frame type byte) into an API frame.
+
+    Parameters
+    ----------
+    frame_data
+        The unescaped frame data, 1 to 65535 bytes.
+    api_mode
+        1 (unescaped) or 2 (escaped after the start delimiter).
+    """
+    _check_api_mode(api_mode)
+    frame_data = bytes(frame_data)
+    if not 1 <= len(frame_data) <= 0xFFFF:
+        raise ProtocolError(f"frame data must be 1 to 65535 bytes, got {len(frame_data)}")
+    body = len(frame_data).to_bytes(2, "big") + frame_data + bytes((checksum(frame_data),))
+    return b"\x7e" + (escape(body) if api_mode == 2 else body)
+
+
+def _check_range(name: str, value: int, low: int, high: int) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise ProtocolError(f"{name} must be an integer in {low}..{high}, got {value!r}")
+    return value
+
+
+def encode_rx_frame(
+    payload: bytes,
+    frame_type: int = 0x90,
+    source64: int = 0x0013A20040A1B2C3,
+    source16: int = 0xFFFE,
+    options: int = 0x01,
+    rssi_dbm: int = 40,
+    api_mode: int = 2,
+) -> bytes:
+    """Build the receive frame a coordinator hands to the PC for an RF payload.
+
+    ``rssi_dbm`` is the signal strength in -dBm (40 or -40 both mean -40 dBm);
+    it is only sent in ``0x80``/``0x81`` frames.
+    """
+    _check_range("options", options, 0, 255)
+    rssi = _check_range("rssi_dbm", abs(rssi_dbm), 0, 255)
+    if frame_type == 0x90:
+        head = bytes((0x90,)) + _RX90.pack(
+            _check_range("source64", source64, 0, 2**64 - 1),
+            _check_range("source16", source16, 0, 0xFFFF),
+            options,
+        )
+    elif frame_type == 0x80:
+        head = bytes((0x80,)) + _RX80.pack(
+            _check_range("source64", source64, 0, 2**64 - 1), rssi, options
+        )
+    elif frame_type == 0x81:
+        head = bytes((0x81,)) + _RX81.pack(
+            _check_range("source16", source16, 0, 0xFFFF), rssi, options
+        )
+    else:
+        raise ProtocolError(f"frame_type must be one of 0x90, 0x80, 0x81, got {frame_type!r}")
+    return encode_frame(head + bytes(payload), api_mode)
+
+
+
+# --------------------------------------------------------------------------- decoding
+
+
+_new = object.__new__
+# Frozen dataclasses set each field through object.__setattr__ (2.5 us a frame
+# here); the decoder fills the slots directly, which is 2x faster and builds
+# exactly the same immutable objects.
+_RX_SET = tuple(
+    getattr(RxFrame, f).__set__
+    for f in ("frame_type", "source64", "source16", "rssi_dbm", "options", "payload")
+)
+_OTHER_SET = (OtherFrame.frame_type.__set__, OtherFrame.data.__set__)  # type: ignore[attr-defined]
+
+
+def _rx_frame(
+    ftype: int, src64: int | None, src16: int | None, rssi: int | None, opt: int, payload: bytes
+) -> RxFrame:
+    obj = _new(RxFrame)
+    s0, s1, s2, s3, s4, s5 = _RX_SET
+    s0(obj, ftype)
+    s1(obj, src64)
+    s2(obj, src16)
+    s3(obj, rssi)
+    s4(obj, opt)
+    s5(obj, payload)
+    return obj
+
+
+def _frame_event(fd: bytes) -> RxFrame | OtherFrame | BadFrame:
+    """Turn checksum-valid frame data into its event (``short`` if a header is cut)."""
+    ftype = fd[0]
+    if ftype == 0x90:
+        if len(fd) < 12:
+            return BadFrame("short", len(fd))
+        src64, src16, opt = _RX90.unpack_from(fd, 1)
+        return _rx_frame(0x90, src64, src16, None, opt, fd[12:])
+    if ftype == 0x80:
+        if len(fd) < 11:
+            return BadFrame("short", len(fd))
+        src64, rssi, opt = _RX80.unpack_from(fd, 1)
+        return _rx_frame(0x80, src64, None, rssi, opt, fd[11:])
+    if ftype == 0x81:
+        if len(fd) < 5:
+            return BadFrame("short", len(fd))
+        src16, rssi, opt = _RX81.unpack_from(fd, 1)
+        return _rx_frame(0x81, None, src16, rssi, opt, fd[5:])
+    obj = _new(OtherFrame)
+    _OTHER_SET[0](obj, ftype)
+    _OTHER_SET[1](obj, fd[1:])
+    return obj
+
+
+def _unescape_segment(buf: bytes, start: int, end: int) -> tuple[bytearray, list[int], int]:
+    """Unescape ``buf[start:end]`` (a piece with no raw 0x7E) as far as it is valid.
+
+    Returns the unescaped bytes, the output indices produced by an escape
+    pair, and a status: 0 all valid, 1 a bad escape follows the returned
+    bytes, 2 the piece ends with a lone 0x7D.
+    """
+    out = bytearray()
+    escs: list[int] = []
+    pos = start
+    find = buf.find
+    while True:
+        k = find(b"\x7d", pos, end)
+        if k < 0:
+            out += buf[pos:end]
+            return out, escs, 0
+        out += buf[pos:k]
+        if k + 1 >= end:
+            return out, escs, 2
+        nxt = buf[k + 1]
+        if nxt not in _ESCAPED_SECOND:
+            return out, escs, 1
+        escs.append(len(out))
+        out.append(nxt ^ 0x20)
+        pos = k + 2
+
+
+class FrameDecoder:
+    """Incremental, resynchronising API-frame decoder (pure: no I/O, never raises in ``feed``).
+
+    Parameters
+    ----------
+    api_mode
+        1 (unescaped) or 2 (escaped).
+    max_length
+        Largest frame-data length accepted; a longer length field is taken as
+        corruption (``too_long``).
+
+    Examples
+    --------
+    >>> dec = FrameDecoder(api_mode=2)
+    >>> events = dec.feed(chunk_from_the_port)   # doctest: +SKIP
+    """
+
+    def __init__(self, api_mode: int = 2, max_length: int = 256) -> None:
+        _check_api_mode(api_mode)
+        if not 1 <= int(max_length) <= 0xFFFF:
+            raise ProtocolError(f"max_length must be 1..65535, got {max_length!r}")
+        self.api_mode = api_mode
+        self.max_length = int(max_length)
+        self.stats = DecoderStats()
+        self._buf = b""
+        self._base = 0  # absolute stream offset of self._buf[0]
+        self._covered = 0  # mode 1: absolute end of the last bad frame's span
+
+    @property
+    def pending(self) -> int:
+        """Bytes held back waiting for the rest of a frame."""
+        return len(self._buf)
+
+    def feed(self, data: bytes) -> list[RxFrame | OtherFrame | BadFrame]:
+        """Decode the next bytes of the stream; return the events completed by them."""
+        self.stats.bytes_in += len(data)
+        buf = self._buf + bytes(data) if self._buf else bytes(data)
+        return self._run(buf, final=False)
+
+    def flush(self) -> list[RxFrame | OtherFrame | BadFrame]:
+        """End of stream: judge the held-back bytes now (an unfinished frame is truncated)."""
+        return self._run(self._buf, final=True)
+
+    def _run(self, buf: bytes, final: bool) -> list[RxFrame | OtherFrame | BadFrame]:
+        out: list[RxFrame | OtherFrame | BadFrame] = []
+        if self.api_mode == 2:
+            pos = self._decode2(buf, out, final)
+        else:
+            pos = self._decode1(buf, out, final)
+        self._base += pos
+        self._buf = buf[pos:]
+        self._count(out)
+        return out
+
+    def _count(self, events: list[RxFrame | OtherFrame | BadFrame]) -> None:
+        st = self.stats
+        for ev in events:
+            cls = type(ev)
+            if cls is RxFrame:
+                st.frames_ok += 1
+                st.rx_frames += 1
+            elif cls is OtherFrame:
+                st.frames_ok += 1
+                st.other_frames[ev.frame_type] = st.other_frames.get(ev.frame_type, 0) + 1
+            else:
+                reason = ev.reason
+                if reason == "junk":
+                    st.junk_bytes += ev.nbytes
+                elif reason == "checksum":
+                    st.bad_checksum += 1
+                elif reason == "escape":
+                    st.bad_escape += 1
+                elif reason == "truncated":
+                    st.truncated += 1
+                elif reason == "too_long":
+                    st.too_long += 1
+                else:
+                    st.short += 1
+
+    def _decode2(self, buf: bytes, out: list, final: bool) -> int:
+        """API mode 2: cut at every raw 0x7E, judge each piece; return bytes consumed."""
+        append = out.append
+        find = buf.find
+        n = len(buf)
+        maxlen = self.max_length
+        cap = 2 * maxlen + 8  # raw bytes that always hold a whole escaped frame
+        pos = 0
+        while True:
+            i = find(b"\x7e", pos)
+            if i < 0:
+                if n > pos:
+                    append(BadFrame("junk", n - pos))
+                return n
+            if i > pos:
+                append(BadFrame("junk", i - pos))
+            j = find(b"\x7e", i + 1)
+            end = n if j < 0 else j
+            lim = end if end - i <= cap else i + 1 + cap
+            seg = buf[i + 1 : lim]
+            nesc = seg.count(b"\x7d")
+            status = 0
+            if nesc:
+                # Valid escapes iff every 0x7D was consumed by one pair (see escape()).
+                unesc = (
+                    seg.replace(b"\x7d\x5e", b"\x7e")
+                    .replace(b"\x7d\x31", b"\x11")
+                    .replace(b"\x7d\x33", b"\x13")
+                    .replace(b"\x7d\x5d", b"\x7d")
+                )
+                if len(seg) - len(unesc) != nesc:
+                    part, _, status = _unescape_segment(buf, i + 1, lim)
+                    unesc = bytes(part)
+            else:
+                unesc = seg
+            size = len(unesc)
+            if size >= 2:
+                length = (unesc[0] << 8) | unesc[1]
+                if length > maxlen or length == 0:
+                    append(BadFrame("too_long" if length else "short", end - i))
+                    pos = end
+                    continue
+                need = length + 3
+                if size >= need:
+                    fd = unesc[2 : need - 1]
+                    if (sum(fd) + unesc[need - 1]) & 0xFF != 0xFF:
+                        append(BadFrame("checksum", end - i))
+                        pos = end
+                        continue
+                    append(_frame_event(fd))
+                    if size == need:
+                        pos = lim
+                    elif nesc:
+                        _, escs, _ = _unescape_segment(buf, i + 1, lim)
+                        pos = i + 1 + need + sum(1 for e in escs if e < need)
+                    else:
+                        pos = i + 1 + need
+                    continue
+            # the frame is not complete in this piece
+            if status == 1:
+                append(BadFrame("escape", end - i))
+                pos = end
+            elif j >= 0 or final:
+                append(BadFrame("truncated", end - i))
+                pos = end
+            else:
+                return i  # wait for more bytes
+
+    def _decode1(self, buf: bytes, out: list, final: bool) -> int:
+        """API mode 1: frames by length; rescan after a bad frame; return bytes consumed."""
+        append = out.append
+        find = buf.find
+        n = len(buf)
+        maxlen = self.max_length
+        covered = self._covered - self._base  # relative end of the last bad span
+        pos = 0
+        while True:
+            i = find(b"\x7e", pos)
+            stop = n if i < 0 else i
+            junk = stop - max(pos, covered)
+            if junk > 0:
+                append(BadFrame("junk", junk))
+            if i < 0:
+                self._covered = self._base + max(covered, n)
+                return n
+            if n - i >= 3:
+                length = (buf[i + 1] << 8) | buf[i + 2]
+                if length > maxlen or length == 0:
+                    append(BadFrame("too_long" if length else "short", 3))
+                    covered = max(covered, i + 3)
+                    pos = i + 1
+                    continue
+                fe = i + 4 + length
+                if fe <= n:
+                    fd = buf[i + 3 : fe - 1]
+                    if (sum(fd) + buf[fe - 1]) & 0xFF == 0xFF:
+                        append(_frame_event(fd))
+                        pos = fe
+                    else:
+                        append(BadFrame("checksum", fe - i))
+                        covered = max(covered, fe)
+                        pos = i + 1
+                    continue
+            if not final:
+                self._covered = self._base + covered
+                return i  # wait for more bytes
+            append(BadFrame("truncated", n - i))
+            covered = n
+            pos = i + 1
