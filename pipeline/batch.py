@@ -1,0 +1,240 @@
+"""Batch: fit and verify every session under a folder, tabulate, and follow each patient.
+
+``run_batch`` fits the sessions in parallel processes (the fitting stage's
+``fit_many``), verifies each fit in closed loop, writes one table row per session and
+joint (CSV or Parquet) and a summary page that follows each patient across sessions,
+ordered by the session's start time (``session.json``): range of motion, speed, holds
+and fit quality over the dates. A session that cannot be read or fitted is listed with
+its reason and does not stop the batch.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from capture.config import load_config
+from capture.session import atomic_write_bytes, atomic_write_text, read_meta
+from pipeline.errors import PipelineError
+from pipeline.figures import png_bytes
+from pipeline.report import CSS, esc, table
+
+Progress = Callable[[int, int], None]
+START_KEYS = ("start_utc", "start_time", "started_utc", "start")
+TREND_COLUMNS = (("rom_deg", "range of motion (deg)"), ("speed_deg_per_min", "speed (deg/min)"),
+                 ("hold_high_s", "hold at the top (s)"), ("rmse_deg", "fit RMSE (deg)"))
+
+
+@dataclass
+class BatchRunResult:
+    """Result of :func:`run_batch`.
+
+    Attributes
+    ----------
+    table
+        The table written (one row per session and joint).
+    summary
+        The patients' summary page.
+    rows
+        The table's rows.
+    failures
+        ``(session, reason)`` for each session that could not be read, fitted or verified.
+    failed_checks
+        Sessions whose closed-loop verification failed.
+    """
+
+    table: Path
+    summary: Path
+    rows: list[dict[str, Any]]
+    failures: list[tuple[str, str]] = field(default_factory=list)
+    failed_checks: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when every session was fitted and verified and passed."""
+        return not self.failures and not self.failed_checks
+
+
+def find_sessions(root: str | Path) -> list[Path]:
+    """Every session directory (a folder with ``session.json``) under ``root``, sorted.
+
+    Raises
+    ------
+    PipelineError
+        When ``root`` is not a folder or holds no session.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise PipelineError(f"{root}: not a folder of sessions")
+    found = sorted({p.parent for p in root.rglob("session.json")})
+    if not found:
+        raise PipelineError(f"{root}: no session under it (expected folders holding session.json)")
+    return found
+
+
+def session_start(meta: Mapping[str, Any]) -> str | None:
+    """The session's start time as session.json records it (ISO 8601), or ``None``."""
+    for key in START_KEYS:
+        if meta.get(key):
+            return str(meta[key])
+    return None
+
+
+def _g(mapping: Mapping[str, Any] | None, *keys: str) -> Any:
+    for key in keys:
+        if mapping and mapping.get(key) is not None:
+            return mapping[key]
+    return None
+
+
+def _deg(value: Any) -> float | None:
+    return None if value is None else math.degrees(float(value))
+
+
+def joint_rows(fit: Mapping[str, Any], meta: Mapping[str, Any], verification: Mapping[str, Any] | None,
+               source: str) -> list[dict[str, Any]]:
+    """Table rows (one per moving joint) of one session: CPM terms, fit quality, verification."""
+    rows = []
+    vj = (verification or {}).get("joints") or {}
+    for joint, jf in (fit.get("joints") or {}).items():
+        if jf.get("static"):
+            continue
+        cpm = jf.get("cpm") or {}
+        cycles = jf.get("cycles") or {}
+        omega = float(jf["omega"])
+        rows.append({
+            "patient_id": meta.get("patient_id") or fit.get("patient_id"),
+            "session_id": meta.get("session_id") or fit.get("session_id") or Path(source).name,
+            "start": session_start(meta), "exercise": meta.get("exercise") or fit.get("exercise"),
+            "joint": joint, "source": source,
+            "rom_deg": _g(cpm, "range_of_motion_deg", "rom_deg"),
+            "speed_deg_per_min": _g(cpm, "speed_deg_per_min", "speed_deg_min"),
+            "hold_high_s": _g(cpm, "pause_high_s", "hold_high_s", "pause_top_s"),
+            "hold_low_s": _g(cpm, "pause_low_s", "hold_low_s", "pause_bottom_s"),
+            "period_s": 2 * math.pi / omega if omega else None,
+            "B_deg": _deg(jf["B"]), "C_deg": _deg(jf["C"]),
+            "rmse_deg": _deg(jf.get("rmse")), "r2": jf.get("r2"), "n_cycles": cycles.get("n_cycles"),
+            "verified": None if verification is None else bool(verification.get("pass")),
+            "track_rms_deg": _g(vj.get(joint), "rms_deg"), "track_max_deg": _g(vj.get(joint), "max_deg"),
+        })
+    return rows
+
+
+def patient_figure(frame: pd.DataFrame, patient: str) -> Figure:
+    """Range of motion, speed, hold and fit quality of one patient over the session dates."""
+    fig = Figure(figsize=(9.0, 6.0), layout="constrained")
+    fig.suptitle(f"patient {patient}: sessions over time")
+    dates = pd.to_datetime(frame["start"], errors="coerce", utc=True)
+    x = dates.dt.tz_localize(None) if dates.notna().all() else pd.Series(np.arange(len(frame)), index=frame.index)
+    for i, (column, label) in enumerate(TREND_COLUMNS):
+        ax = fig.add_subplot(2, 2, i + 1)
+        for (joint, exercise), part in frame.groupby(["joint", "exercise"], dropna=False):
+            values = pd.to_numeric(part[column], errors="coerce")
+            ax.plot(x[part.index], values, "o-", label=f"{joint} {exercise}")
+        ax.set_ylabel(label)
+        ax.tick_params(axis="x", labelrotation=25, labelsize=7)
+        if i == 0:
+            ax.legend(fontsize=7)
+    return fig
+
+
+def write_summary(out: Path, frame: pd.DataFrame, failures: list[tuple[str, str]]) -> Path:
+    """The patients' page (figures embedded and written as PNG); returns its path."""
+    parts = [f"<h1>elltio batch: {frame['session_id'].nunique() if len(frame) else 0} sessions</h1>"]
+    shown = ["start", "session_id", "exercise", "joint", "rom_deg", "speed_deg_per_min", "hold_high_s",
+             "rmse_deg", "r2", "verified", "track_rms_deg"]
+    for patient, part in frame.groupby(frame["patient_id"].fillna("unknown")):
+        part = part.sort_values(["start", "joint"], na_position="last")
+        png = png_bytes(patient_figure(part, str(patient)))
+        atomic_write_bytes(out / "figures" / f"patient_{patient}.png", png)
+        parts.append(f"<h2>patient {esc(patient)}</h2>" + table(shown, part[shown].values.tolist()))
+        parts.append(f"<img alt='patient {esc(patient)}' src='data:image/png;base64,"
+                     f"{base64.b64encode(png).decode('ascii')}'>")
+    if failures:
+        parts.append("<h2>sessions not processed</h2>" + table(["session", "reason"], [list(f) for f in failures]))
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>elltio batch</title>"
+            f"<style>{CSS}</style></head><body>{''.join(parts)}</body></html>\n")
+    path = out / "summary.html"
+    atomic_write_text(path, page)
+    return path
+
+
+def write_table(path: Path, frame: pd.DataFrame) -> Path:
+    """The table as CSV or Parquet, by extension, written atomically."""
+    if path.suffix == ".parquet":
+        import io
+
+        buf = io.BytesIO()
+        frame.to_parquet(buf, index=False)
+        atomic_write_bytes(path, buf.getvalue())
+    elif path.suffix == ".csv":
+        atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
+    else:
+        raise PipelineError(f"{path}: table format by extension: expected .csv or .parquet, got {path.suffix!r}")
+    return path
+
+
+def _fit_all(paths: list[Path], workers: int | None, progress: Progress | None):
+    from fitting.batch import fit_many
+
+    result = fit_many([str(p) for p in paths], workers=workers, progress=progress)
+    fits = [s.to_dict() if hasattr(s, "to_dict") else dict(s) for s in result.sessions]
+    failures = [(str(getattr(f, "source", f[0] if isinstance(f, tuple) else f)),
+                 str(getattr(f, "reason", f[1] if isinstance(f, tuple) else "")))
+                for f in result.failures]
+    return fits, failures
+
+
+def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv", workers: int | None = None,
+              config_file: str | Path | None = None, verify: bool = True,
+              progress: Progress | None = None) -> BatchRunResult:
+    """Fit and verify every session under ``root``; write ``sessions.<csv|parquet>`` and ``summary.html``.
+
+    Parameters
+    ----------
+    root
+        A folder holding session directories (searched recursively).
+    out_dir
+        Output folder.
+    table_format
+        ``"csv"`` or ``"parquet"``.
+    workers
+        Fitting processes (default: the fitting stage's choice).
+    verify
+        Run the closed-loop verification of each fit.
+    progress
+        ``progress(done, total)`` after each session of each step.
+    """
+    from pipeline.run import verify_session
+
+    if table_format not in ("csv", "parquet"):
+        raise PipelineError(f"--format: expected 'csv' or 'parquet', got {table_format!r}")
+    cfg = load_config(config_file)
+    paths = find_sessions(root)
+    fits, failures = _fit_all(paths, workers, progress)
+    rows: list[dict[str, Any]] = []
+    failed_checks: list[str] = []
+    for i, fit in enumerate(fits):
+        source = str(fit.get("source", ""))
+        session_dir = Path(source) if Path(source).is_dir() else Path(source).parent
+        meta = read_meta(session_dir) if (session_dir / "session.json").exists() else {}
+        verification = None
+        if verify:
+            verification, _signals, passed, _why = verify_session({"sessions": [fit]}, cfg)
+            if not passed:
+                failed_checks.append(str(session_dir))
+        rows.extend(joint_rows(fit, meta, verification, str(session_dir)))
+        if progress:
+            progress(i + 1, len(fits))
+    out = Path(out_dir)
+    frame = pd.DataFrame(rows, columns=list(rows[0]) if rows else ["patient_id", "session_id", "start", "joint"])
+    table_path = write_table(out / f"sessions.{table_format}", frame)
+    summary = write_summary(out, frame, failures)
+    return BatchRunResult(table_path, summary, rows, failures, failed_checks)

@@ -1,0 +1,193 @@
+"""Commands ``elltio demo``, ``run``, ``batch``, ``config show`` and ``convert``.
+
+Thin over :mod:`pipeline.run`, :mod:`pipeline.batch` and :mod:`pipeline.interop`. Exit
+status: 0 done, 1 a check failed (verification or safety gate), 2 bad input or usage,
+3 device or link error.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import sys
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+from pipeline.cliutil import fail, handle_errors, is_terminal
+from pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED
+
+CONFIG_HELP = "Clinic configuration (TOML, sections brace, exoskeleton, limits, controller, verification)."
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr, drawn only when stderr is a terminal."""
+
+    def __init__(self, label: str, stream: Any = None) -> None:
+        self.label = label
+        self.stream = sys.stderr if stream is None else stream
+        self.active = is_terminal(self.stream)
+
+    def __call__(self, done: int, total: int) -> None:
+        """Show ``done`` of ``total``."""
+        if not self.active or total <= 0:
+            return
+        width = 30
+        filled = int(width * done / total)
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _stamp(kind: str) -> Path:
+    return Path("out") / f"{kind}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"cannot write {type(value).__name__} as TOML")
+
+
+def dump_toml(config: dict[str, Any], prefix: str = "") -> str:
+    """Write nested tables as TOML (scalars first, then sub-tables as ``[a.b]`` headers)."""
+    lines: list[str] = []
+    scalars = {k: v for k, v in config.items() if not isinstance(v, dict)}
+    tables = {k: v for k, v in config.items() if isinstance(v, dict)}
+    if prefix and (scalars or not tables):
+        lines.append(f"[{prefix}]")
+    lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+    if scalars:
+        lines.append("")
+    for key, table in tables.items():
+        lines.append(dump_toml(table, f"{prefix}.{key}" if prefix else key))
+    return "\n".join(lines)
+
+
+def _say_session(res: Any) -> None:
+    verdict = "PASS" if res.passed else "FAIL"
+    joints = (res.verification or {}).get("joints") or {}
+    rms = ", ".join(f"{j} RMS {v['rms_deg']:.3f} deg" for j, v in joints.items()
+                    if isinstance(v, dict) and isinstance(v.get("rms_deg"), (int, float)))
+    typer.echo(f"{res.out_dir.name}: {verdict}" + (f" ({rms})" if rms else ""))
+    for reason in res.reasons:
+        typer.echo(f"  - {reason}")
+
+
+@handle_errors
+def demo(
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: out/demo-<time>)."),
+    fast: bool = typer.Option(False, "--fast", help="Shorter sessions (the test suite's mode)."),
+    config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
+) -> None:
+    """Simulated brace -> capture over a pseudo-terminal -> fit -> export -> verify -> report."""
+    from pipeline.run import run_demo
+
+    say = typer.echo if is_terminal() else None
+    result = run_demo(out or _stamp("demo"), fast=fast, config_file=config, progress=say)
+    for res in result.sessions:
+        _say_session(res)
+    typer.echo(f"wall time {result.wall_s:.1f} s (capture {result.capture_s:.1f} s)")
+    typer.echo(f"report: {result.report}")
+    if not result.passed:
+        raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+@handle_errors
+def run(
+    port: Optional[str] = typer.Option(None, "--port", help="Serial port of the brace's coordinator."),
+    session: Optional[Path] = typer.Option(None, "--session", help="A recorded session directory (or CSV)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: out/run-<time>)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record (with --port)."),
+    patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (with --port)."),
+    exercise: Optional[str] = typer.Option(None, "--exercise", help="Exercise name (with --port)."),
+    config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
+) -> None:
+    """The whole flow on a real brace (--port) or on a recorded session (--session)."""
+    from pipeline.run import run_port, run_session
+
+    if (port is None) == (session is None):
+        raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
+    target = out or _stamp("run")
+    if session is not None:
+        res = run_session(session, target, config_file=config)
+    else:
+        res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise, config_file=config)
+    _say_session(res)
+    typer.echo(f"report: {res.report}")
+    if not res.passed:
+        raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+@handle_errors
+def batch(
+    root: Path = typer.Argument(..., help="Folder of session directories (searched recursively)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: out/batch-<time>)."),
+    table_format: str = typer.Option("csv", "--format", help="Table format: csv or parquet."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Fitting processes."),
+    config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
+) -> None:
+    """Fit and verify every session under ROOT; a table and a per-patient summary."""
+    from pipeline.batch import run_batch
+
+    result = run_batch(root, out or _stamp("batch"), table_format=table_format, workers=workers,
+                       config_file=config, progress=ProgressBar("sessions"))
+    sessions = len({r["session_id"] for r in result.rows})
+    typer.echo(f"{sessions} sessions fitted and verified, {len(result.failed_checks)} failed verification, "
+               f"{len(result.failures)} not processed")
+    for source, reason in result.failures:
+        typer.echo(f"  - {source}: {reason}")
+    for source in result.failed_checks:
+        typer.echo(f"  - {source}: verification failed")
+    typer.echo(f"table: {result.table}")
+    typer.echo(f"summary: {result.summary}")
+    if not result.ok:
+        raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+@handle_errors
+def config_show(
+    config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
+) -> None:
+    """Print the configuration in force (the defaults in data/, overridden by --config) as TOML."""
+    from capture.config import load_config
+
+    cfg = load_config(config)
+    source = f"defaults overridden by {config}" if config else "defaults"
+    typer.echo(f"# elltio configuration in force ({source})\n")
+    typer.echo(dump_toml(cfg).rstrip() + "\n")
+
+
+@handle_errors
+def convert(
+    session: Path = typer.Argument(..., help="A session directory or samples CSV."),
+    to: str = typer.Option("sto", "--to", help="sto (OpenSim Storage) or csv."),
+    out: Path = typer.Option(..., "--out", help="File to write."),
+    units: str = typer.Option("deg", "--units", help="deg or rad."),
+    side: str = typer.Option("r", "--side", help="Leg side for OpenSim coordinate names: r or l."),
+) -> None:
+    """Export a session's angles as OpenSim .sto or CSV with units in the header."""
+    from pipeline.interop import convert_session
+
+    path = convert_session(session, out, to=to, units=units, side=side)
+    typer.echo(f"wrote {path}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add demo, run, batch, config show and convert to the ``elltio`` app."""
+    app.command("demo")(demo)
+    app.command("run")(run)
+    app.command("batch")(batch)
+    app.command("convert")(convert)
+    group = typer.Typer(help="The configuration in force.", no_args_is_help=True)
+    group.command("show")(config_show)
+    app.add_typer(group, name="config")

@@ -1,0 +1,284 @@
+"""The report's figures, drawn with matplotlib's Agg canvas (no display, no pyplot state).
+
+Every function takes plain data (a :class:`capture.session.Recording`, the fitting
+stage's JSON for one session, the verification's named signals) and returns a
+:class:`matplotlib.figure.Figure`, or ``None`` when the data it needs is absent.
+Angles are drawn in degrees and labelled so; the data stay in radians inside.
+:func:`png_bytes` renders a figure to PNG.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from capture.session import Recording
+from fitting.model import TrajectoryParams, clipped
+
+JOINT_ORDER = ("knee", "ankle", "hip")
+JOINT_LABEL = {"knee": "knee q1", "ankle": "ankle q2", "hip": "hip"}
+RECORDED = dict(color="tab:blue", linestyle="--", linewidth=0.8)
+FITTED = dict(color="tab:red", linewidth=1.2)
+
+
+def png_bytes(fig: Figure, dpi: int = 90) -> bytes:
+    """Render a figure to PNG bytes."""
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
+def _figure(rows: int, title: str, height: float = 2.4) -> tuple[Figure, list[Any]]:
+    fig = Figure(figsize=(9.0, 0.6 + height * rows), layout="constrained")
+    axes = [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
+    fig.suptitle(title)
+    return fig, axes
+
+
+def moving_joints(fit: Mapping[str, Any]) -> list[str]:
+    """Joints of a session fit that carry a trajectory (not reported as static)."""
+    joints = fit.get("joints", {})
+    return [j for j in JOINT_ORDER if j in joints and not joints[j].get("static") and "omega" in joints[j]]
+
+
+def params_of(joint_fit: Mapping[str, Any], form: str = "intended") -> TrajectoryParams:
+    """The :class:`TrajectoryParams` of one joint's entry in the fit JSON."""
+    return TrajectoryParams(
+        B=float(joint_fit["B"]), C=float(joint_fit["C"]), Ci=float(joint_fit["Ci"]),
+        omega=float(joint_fit["omega"]), t_shift=float(joint_fit.get("t_shift") or 0.0),
+        sat_low=joint_fit.get("sat_low"), sat_high=joint_fit.get("sat_high"),
+        form=joint_fit.get("form", form),  # type: ignore[arg-type]
+    )
+
+
+def fitted_curve(rec: Recording, fit: Mapping[str, Any], joint: str) -> np.ndarray:
+    """The fitted (hard-clipped) paper trajectory at the recording's times, in radians."""
+    return clipped(rec.t, params_of(fit["joints"][joint], fit.get("form", "intended")))
+
+
+def demonstration_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | None:
+    """The paper's Figure 7: the recorded demonstration against the fitted trajectory."""
+    joints = [j for j in moving_joints(fit) if j in rec.angles]
+    if not joints:
+        return None
+    fig, axes = _figure(len(joints), "Demonstration (recorded) and fitted trajectory")
+    for ax, joint in zip(axes, joints):
+        ax.plot(rec.t, np.degrees(rec.angles[joint]), label="recorded", **RECORDED)
+        ax.plot(rec.t, np.degrees(fitted_curve(rec, fit, joint)), label="fitted (paper's model)", **FITTED)
+        ax.set_ylabel(f"{JOINT_LABEL[joint]} (deg)")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def residuals_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | None:
+    """Residuals (recorded minus fitted) over time, with their RMS, per joint."""
+    joints = [j for j in moving_joints(fit) if j in rec.angles]
+    if not joints:
+        return None
+    fig, axes = _figure(len(joints), "Residuals of the paper's model", height=2.0)
+    for ax, joint in zip(axes, joints):
+        res = np.degrees(rec.angles[joint] - fitted_curve(rec, fit, joint))
+        rms = float(np.sqrt(np.mean(res**2)))
+        ax.plot(rec.t, res, color="tab:gray", linewidth=0.6)
+        ax.axhline(0.0, color="black", linewidth=0.5)
+        ax.set_ylabel(f"{JOINT_LABEL[joint]} residual (deg)")
+        ax.set_title(f"RMS {rms:.2f} deg", fontsize=9, loc="right")
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+PER_CYCLE_KEYS = ("start_s", "period_s", "amplitude_rad", "hold_low_s", "hold_high_s")
+
+
+def per_cycle(cycles: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One dict per cycle from the fit's ``cycles`` entry (per-cycle lists, column-wise)."""
+    rows = cycles.get("per_cycle") or cycles.get("table")
+    if isinstance(rows, list):
+        return [dict(r) for r in rows if isinstance(r, Mapping)]
+    columns = {k: cycles[k] for k in PER_CYCLE_KEYS if isinstance(cycles.get(k), list)}
+    n = min((len(v) for v in columns.values()), default=0)
+    return [{k: v[i] for k, v in columns.items()} for i in range(n)]
+
+
+def cycles_figure(fit: Mapping[str, Any]) -> Figure | None:
+    """Per-cycle period, amplitude and holds: how consistent the therapist was."""
+    joints = [j for j in moving_joints(fit) if per_cycle(fit["joints"][j].get("cycles") or {})]
+    if not joints:
+        return None
+    fig = Figure(figsize=(9.0, 0.6 + 2.4 * len(joints)), layout="constrained")
+    fig.suptitle("Repetitions: period, amplitude and holds per cycle")
+    for row, joint in enumerate(joints):
+        rows = per_cycle(fit["joints"][joint]["cycles"])
+        n = np.arange(1, len(rows) + 1)
+        ax1 = fig.add_subplot(len(joints), 2, 2 * row + 1)
+        ax1.plot(n, [r.get("period_s", math.nan) for r in rows], "o-", color="tab:blue")
+        ax1.set_ylabel(f"{joint} period (s)")
+        ax1.set_xlabel("cycle")
+        ax2 = fig.add_subplot(len(joints), 2, 2 * row + 2)
+        amp = [math.degrees(r.get("amplitude_rad", math.nan)) for r in rows]
+        ax2.plot(n, amp, "o-", color="tab:red", label="amplitude")
+        for key, style in (("hold_high_s", "^"), ("hold_low_s", "v")):
+            if any(key in r for r in rows):
+                ax3 = ax2.twinx()
+                ax3.plot(n, [r.get(key, math.nan) for r in rows], style, color="tab:green")
+                ax3.set_ylabel("hold (s)", color="tab:green")
+        ax2.set_ylabel(f"{joint} amplitude (deg)")
+        ax2.set_xlabel("cycle")
+    return fig
+
+
+def comparison_rows(joint_fit: Mapping[str, Any]) -> list[tuple[str, float, float]]:
+    """(model, RMSE in rad, BIC) for each model of a joint's comparison, as found."""
+    comp = joint_fit.get("comparison") or {}
+    models = comp.get("models", comp)
+    rows = []
+    if isinstance(models, Mapping):
+        items = models.items()
+    else:
+        items = [(m.get("name", m.get("model", "?")), m) for m in models if isinstance(m, Mapping)]
+    for name, entry in items:
+        if isinstance(entry, Mapping) and "rmse" in entry:
+            rows.append((str(name), float(entry["rmse"]), float(entry.get("bic", math.nan))))
+    return rows
+
+
+def comparison_figure(fit: Mapping[str, Any]) -> Figure | None:
+    """RMSE of each candidate model per joint (the paper's model, Fourier, template...)."""
+    joints = [j for j in moving_joints(fit) if comparison_rows(fit["joints"][j])]
+    if not joints:
+        return None
+    fig = Figure(figsize=(9.0, 3.2), layout="constrained")
+    fig.suptitle("Model comparison: RMS residual")
+    for i, joint in enumerate(joints):
+        ax = fig.add_subplot(1, len(joints), i + 1)
+        rows = comparison_rows(fit["joints"][joint])
+        ax.bar([r[0] for r in rows], [math.degrees(r[1]) for r in rows], color="tab:purple")
+        ax.set_ylabel("RMSE (deg)")
+        ax.set_title(JOINT_LABEL[joint])
+        ax.tick_params(axis="x", labelrotation=20, labelsize=8)
+    return fig
+
+
+def gap_times(meta: Mapping[str, Any]) -> list[float]:
+    """Start time (s) of each gap session.json records (``t_s``, or ``t_us`` of the brace clock)."""
+    out = []
+    for gap in meta.get("gaps") or []:
+        if isinstance(gap, Mapping) and gap.get("t_s") is not None:
+            out.append(float(gap["t_s"]))
+        elif isinstance(gap, Mapping) and gap.get("t_us") is not None:
+            out.append(float(gap["t_us"]) * 1e-6)
+    return out
+
+
+def link_figure(rec: Recording) -> Figure:
+    """Link quality: the interval between consecutive samples, gaps from session.json marked."""
+    fig, (ax,) = _figure(1, "Link: sample spacing and gaps", height=2.4)
+    dt_ms = np.diff(rec.t) * 1e3
+    ax.plot(rec.t[1:], dt_ms, color="tab:blue", linewidth=0.6)
+    for when in gap_times(rec.meta):
+        ax.axvline(when, color="tab:red", linewidth=0.8, alpha=0.7)
+    ax.set_yscale("log")
+    ax.set_ylabel("sample spacing (ms)")
+    ax.set_xlabel("time (s)")
+    return fig
+
+
+def routine_figure(routine: Mapping[str, Mapping[str, np.ndarray]],
+                   limits: Mapping[str, tuple[float, float] | None]) -> Figure | None:
+    """The exported routine per joint (``{"knee": {"t": ..., "q": ...}}``) with its comfort range."""
+    joints = [j for j in JOINT_ORDER if j in routine]
+    if not joints:
+        return None
+    fig, axes = _figure(len(joints), "Exported routine and the limits it was checked against")
+    for ax, joint in zip(axes, joints):
+        ax.plot(routine[joint]["t"], np.degrees(routine[joint]["q"]), color="tab:red", linewidth=1.0)
+        lim = limits.get(joint)
+        if lim is not None:
+            for value in lim:
+                ax.axhline(math.degrees(value), color="black", linestyle=":", linewidth=0.9)
+        ax.set_ylabel(f"{JOINT_LABEL[joint]} q_d (deg)")
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def joint_series(signals: Mapping[str, Any], key: str, index: int, joint: str) -> np.ndarray | None:
+    """One joint's column of a verification signal: arrays (n, 2), (2, n) or per-joint dicts."""
+    value = signals.get(key)
+    if value is None:
+        return None
+    if isinstance(value, Mapping):
+        return None if joint not in value else np.asarray(value[joint], dtype=float)
+    arr = np.asarray(value, dtype=float)
+    n = len(np.asarray(signals["t"]))
+    if arr.ndim == 1:
+        return arr if index == 0 else None
+    if arr.shape[0] == n:
+        return arr[:, index]
+    return arr[index]
+
+
+def _signal_joints(signals: Mapping[str, Any], joints: Sequence[str]) -> list[tuple[int, str]]:
+    return [(i, j) for i, j in enumerate(joints) if joint_series(signals, "q", i, j) is not None]
+
+
+def tracking_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "ankle")) -> Figure | None:
+    """The paper's Figure 8: the routine (dotted) and the simulated joint (full line)."""
+    if not signals or "t" not in signals:
+        return None
+    t = np.asarray(signals["t"], dtype=float)
+    pairs = _signal_joints(signals, joints)
+    fig, axes = _figure(len(pairs), "Closed-loop tracking (simulated exoskeleton)")
+    for ax, (i, joint) in zip(axes, pairs):
+        ax.plot(t, np.degrees(joint_series(signals, "q_d", i, joint)), color="tab:blue", linestyle=":", label="q_d routine")
+        ax.plot(t, np.degrees(joint_series(signals, "q", i, joint)), color="tab:red", linewidth=0.9, label="q simulated")
+        ax.set_ylabel(f"{JOINT_LABEL[joint]} (deg)")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def error_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "ankle")) -> Figure | None:
+    """The paper's Figure 9: the tracking error q_d - q and its running RMS, per joint."""
+    if not signals or "t" not in signals:
+        return None
+    t = np.asarray(signals["t"], dtype=float)
+    pairs = _signal_joints(signals, joints)
+    fig, axes = _figure(len(pairs), "Tracking error and its RMS", height=2.0)
+    for ax, (i, joint) in zip(axes, pairs):
+        err = joint_series(signals, "error", i, joint)
+        if err is None:
+            err = joint_series(signals, "q_d", i, joint) - joint_series(signals, "q", i, joint)
+        err_deg = np.degrees(err)
+        running = np.sqrt(np.cumsum(err_deg**2) / np.arange(1, err_deg.size + 1))
+        ax.plot(t, err_deg, color="tab:gray", linewidth=0.6, label="error")
+        ax.plot(t, running, color="tab:red", linewidth=1.0, label="RMS so far")
+        ax.set_ylabel(f"{joint} error (deg)")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def estimates_figure(signals: Mapping[str, Any]) -> Figure | None:
+    """The identifiable parameter estimates and the Lyapunov function V over time."""
+    if not signals or "theta_hat" not in signals or "t" not in signals:
+        return None
+    t = np.asarray(signals["t"], dtype=float)
+    theta = np.asarray(signals["theta_hat"], dtype=float)
+    if theta.ndim == 2 and theta.shape[0] != t.size:
+        theta = theta.T
+    has_v = "V" in signals and signals["V"] is not None
+    fig, axes = _figure(2 if has_v else 1, "Parameter estimates and Lyapunov function", height=2.2)
+    axes[0].plot(t, theta.reshape(t.size, -1), linewidth=0.9)
+    axes[0].set_ylabel("theta_hat (SI)")
+    if has_v:
+        axes[1].plot(t, np.asarray(signals["V"], dtype=float), color="tab:green")
+        axes[1].set_ylabel("V")
+    axes[-1].set_xlabel("time (s)")
+    return fig

@@ -1,0 +1,293 @@
+"""Per-session report: one self-contained HTML page (figures embedded as base64 PNG) and
+the same figures as PNG files beside it.
+
+The page shows the demonstration against the fitted trajectory (the paper's Figure 7),
+the residuals, the per-cycle table and its consistency, the model comparison, the fit in
+continuous-passive-motion terms, the link quality and gaps, the exported routine with the
+limits it was checked against, the closed-loop tracking, error and estimates (the
+paper's Figures 8 and 9), and pass or fail with the reasons. Every text that comes from
+data is escaped with :func:`html.escape`; angles are shown in degrees and labelled.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from capture.session import Recording, atomic_write_bytes, atomic_write_text
+from pipeline import figures as F
+
+CSS = (
+    "body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}"
+    "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 6px;"
+    "font-size:90%;text-align:right}th{background:#eee}img{max-width:100%}"
+    ".pass{color:#070;font-weight:bold}.fail{color:#b00;font-weight:bold}"
+)
+ANGLE_KEYS = ("B", "C", "Ci", "sat_low", "sat_high", "mean")
+
+
+@dataclass
+class SessionReport:
+    """Everything one session's report shows (plain data, radians inside).
+
+    Attributes
+    ----------
+    rec
+        The recording.
+    fit
+        The fitting stage's JSON for this session (``SessionFit.to_dict()``).
+    verification
+        The verification's JSON (``VerificationResult.to_json()`` as a dict), or ``None``.
+    signals
+        The verification's named time series (``t``, ``q``, ``q_d``, ``error``, ...).
+    export
+        ``{"dir", "files", "routine": {joint: {"t", "q"}}, "limits": {joint: (lo, hi)}}``,
+        or ``None`` when nothing was exported.
+    passed, reasons
+        The session's verdict and why.
+    """
+
+    rec: Recording
+    fit: Mapping[str, Any]
+    verification: Mapping[str, Any] | None = None
+    signals: Mapping[str, Any] | None = None
+    export: Mapping[str, Any] | None = None
+    passed: bool = False
+    reasons: list[str] = field(default_factory=list)
+
+
+def esc(value: Any) -> str:
+    """Escape any value for HTML text."""
+    return html.escape(str(value), quote=True)
+
+
+def fmt(value: Any) -> str:
+    """A readable, escaped cell: 4 significant digits for floats, '-' for None."""
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.4g}"
+    return esc(value)
+
+
+def _scalars(mapping: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    rows: list[tuple[str, Any]] = []
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            rows.extend(_scalars(value, f"{name}."))
+        elif value is None or isinstance(value, (str, int, float, bool)):
+            rows.append((name, value))
+    return rows
+
+
+def kv_table(mapping: Mapping[str, Any] | None, *, skip: tuple[str, ...] = ()) -> str:
+    """A two-column table of the (flattened) scalar entries of a mapping."""
+    if not mapping:
+        return "<p>none recorded</p>"
+    rows = [(k, v) for k, v in _scalars(mapping) if k.split(".")[0] not in skip]
+    body = "".join(f"<tr><th>{esc(k)}</th><td>{fmt(v)}</td></tr>" for k, v in rows)
+    return f"<table>{body}</table>"
+
+
+def table(header: list[str], rows: list[list[Any]]) -> str:
+    """A table with a header row; every cell escaped."""
+    head = "".join(f"<th>{esc(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{fmt(c)}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _deg(value: Any) -> float | None:
+    return None if value is None else math.degrees(float(value))
+
+
+def fit_table(fit: Mapping[str, Any]) -> str:
+    """The paper's parameters per joint, angles in degrees, with standard errors."""
+    rows = []
+    for joint, jf in fit.get("joints", {}).items():
+        if jf.get("static"):
+            rows.append([joint, "static", _deg(jf.get("mean")), None, None, None, None, None, None, None])
+            continue
+        se = jf.get("stderr") or {}
+        omega = float(jf["omega"])
+        rows.append([
+            joint, "paper's model", _deg(jf["B"]), _deg(jf["C"]), _deg(jf["Ci"]),
+            f"{omega:.5g} ± {float(se.get('omega') or 0):.2g}", 2 * math.pi / omega if omega else None,
+            _deg(jf.get("sat_high")), _deg(jf.get("rmse")), jf.get("r2"),
+        ])
+    return table(["joint", "model", "B (deg)", "C (deg)", "Ci (deg)", "omega (rad/s)", "period (s)",
+                  "hold at (deg)", "RMSE (deg)", "R²"], rows)
+
+
+def cycles_html(fit: Mapping[str, Any]) -> str:
+    """Per-cycle table and consistency (coefficient of variation) for each moving joint."""
+    parts = []
+    for joint in F.moving_joints(fit):
+        cycles = fit["joints"][joint].get("cycles") or {}
+        per = F.per_cycle(cycles)
+        parts.append(f"<h3>{esc(joint)}</h3>")
+        if per:
+            keys = list(dict.fromkeys(k for r in per for k in r))
+            rows = [[(math.degrees(r[k]) if k.endswith("_rad") and r.get(k) is not None else r.get(k))
+                     for k in keys] for r in per]
+            parts.append(table([k.replace("_rad", "_deg") for k in keys], rows))
+        parts.append(kv_table(cycles, skip=("per_cycle", "table") + F.PER_CYCLE_KEYS))
+    return "".join(parts) or "<p>no moving joint</p>"
+
+
+def comparison_html(fit: Mapping[str, Any]) -> str:
+    """Which model explains the demonstration best, and by how much."""
+    parts = []
+    for joint in F.moving_joints(fit):
+        jf = fit["joints"][joint]
+        rows = [[name, math.degrees(rmse), bic] for name, rmse, bic in F.comparison_rows(jf)]
+        comp = jf.get("comparison") or {}
+        best = comp.get("best") if isinstance(comp, Mapping) else None
+        parts.append(f"<h3>{esc(joint)}</h3>" + table(["model", "RMSE (deg)", "BIC"], rows))
+        if best is not None:
+            parts.append(f"<p>Best: <b>{esc(best)}</b> (the paper's model stays the one exported).</p>")
+    return "".join(parts) or "<p>no comparison available</p>"
+
+
+def cpm_html(fit: Mapping[str, Any]) -> str:
+    """The fit in continuous-passive-motion terms (range of motion, speed, pauses, warm-up)."""
+    parts = [f"<h3>{esc(j)}</h3>" + kv_table(fit["joints"][j].get("cpm")) for j in F.moving_joints(fit)]
+    return "".join(parts) or "<p>no moving joint</p>"
+
+
+def link_html(rec: Recording) -> str:
+    """Link statistics and the list of gaps, as session.json records them."""
+    meta = rec.meta
+    stats = meta.get("link") or meta.get("link_stats") or meta.get("link_statistics")
+    gaps = [g for g in (meta.get("gaps") or []) if isinstance(g, Mapping)]
+    dt = np.diff(rec.t)
+    derived = {"samples": int(rec.t.size), "duration_s": float(rec.t[-1] - rec.t[0]),
+               "median_spacing_ms": float(np.median(dt) * 1e3), "largest_spacing_ms": float(dt.max() * 1e3)}
+    out = "<h3>from the samples</h3>" + kv_table(derived) + "<h3>recorded by the capture</h3>" + kv_table(stats)
+    if gaps:
+        keys = list(dict.fromkeys(k for g in gaps for k in g))
+        out += f"<h3>gaps ({len(gaps)})</h3>" + table(keys, [[g.get(k) for k in keys] for g in gaps[:200]])
+    else:
+        out += "<p>no gap recorded</p>"
+    return out
+
+
+def export_html(export: Mapping[str, Any] | None) -> str:
+    """The exported files and the limits the routine was checked against (degrees)."""
+    if not export:
+        return "<p class='fail'>nothing exported</p>"
+    parts = []
+    if export.get("error"):
+        parts.append(f"<p class='fail'>refused by the safety gate: {esc(export['error'])}</p>")
+    files = export.get("files") or []
+    if files:
+        parts.append("<p>files: " + ", ".join(f"<code>{esc(Path(f).name)}</code>" for f in files) + "</p>")
+    limits = export.get("limits") or {}
+    rows = [[j, _deg(v[0]), _deg(v[1])] for j, v in limits.items() if v is not None]
+    parts.append("<h3>comfort range checked</h3>" + table(["joint", "min (deg)", "max (deg)"], rows))
+    if export.get("motion_limits"):
+        parts.append("<h3>motion limits</h3>" + kv_table(export["motion_limits"]))
+    if export.get("summary"):
+        parts.append("<h3>routine</h3>" + kv_table(export["summary"]))
+    return "".join(parts)
+
+
+def verification_html(verification: Mapping[str, Any] | None) -> str:
+    """Per-joint closed-loop results and the scenarios."""
+    if not verification:
+        return "<p class='fail'>not verified</p>"
+    joints = verification.get("joints") or {}
+    keys = list(dict.fromkeys(k for v in joints.values() if isinstance(v, Mapping) for k, x in v.items()
+                              if x is None or isinstance(x, (int, float, bool, str))))
+    out = table(["joint"] + keys, [[j] + [v.get(k) for k in keys] for j, v in joints.items()])
+    scen = verification.get("scenarios")
+    if scen:
+        out += "<h3>scenarios</h3>" + kv_table(scen)
+    return out
+
+
+def _figure_set(report: SessionReport) -> dict[str, Any]:
+    limits = (report.export or {}).get("limits") or {}
+    routine = (report.export or {}).get("routine") or {}
+    sig = report.signals or {}
+    figs = {
+        "demonstration": F.demonstration_figure(report.rec, report.fit),
+        "residuals": F.residuals_figure(report.rec, report.fit),
+        "cycles": F.cycles_figure(report.fit),
+        "comparison": F.comparison_figure(report.fit),
+        "link": F.link_figure(report.rec),
+        "routine": F.routine_figure(routine, limits),
+        "tracking": F.tracking_figure(sig),
+        "error": F.error_figure(sig),
+        "estimates": F.estimates_figure(sig),
+    }
+    return {k: v for k, v in figs.items() if v is not None}
+
+
+def _img(name: str, png: bytes) -> str:
+    data = base64.b64encode(png).decode("ascii")
+    return f"<figure><img alt='{esc(name)}' src='data:image/png;base64,{data}'></figure>"
+
+
+def render(report: SessionReport, pngs: Mapping[str, bytes]) -> str:
+    """The HTML page of one session."""
+    meta, fit = report.rec.meta, report.fit
+    verdict = "PASS" if report.passed else "FAIL"
+    reasons = "".join(f"<li>{esc(r)}</li>" for r in report.reasons) or "<li>every check passed</li>"
+    ident = {"session": meta.get("session_id") or fit.get("session_id"), "patient": meta.get("patient_id"),
+             "exercise": meta.get("exercise") or fit.get("exercise"), "start": meta.get("start_time"),
+             "synthetic": meta.get("synthetic"), "source": report.rec.source}
+    fig = lambda name: _img(name, pngs[name]) if name in pngs else ""  # noqa: E731
+    sections = [
+        ("Verdict", f"<p class='{verdict.lower()}'>{verdict}</p><ul>{reasons}</ul>"),
+        ("Session", kv_table(ident)),
+        ("Demonstration and fitted trajectory (Figure 7)", fit_table(fit) + fig("demonstration")),
+        ("Residuals", fig("residuals")),
+        ("Repetitions and consistency", cycles_html(fit) + fig("cycles")),
+        ("Model comparison", comparison_html(fit) + fig("comparison")),
+        ("Summary in CPM terms", cpm_html(fit)),
+        ("Link quality and gaps", link_html(report.rec) + fig("link")),
+        ("Exported routine", export_html(report.export) + fig("routine")),
+        ("Closed-loop verification (Figures 8 and 9)",
+         verification_html(report.verification) + fig("tracking") + fig("error") + fig("estimates")),
+    ]
+    body = "".join(f"<h2>{esc(title)}</h2>{content}" for title, content in sections)
+    title = esc(f"elltio report: {ident['session'] or Path(report.rec.source).parent.name}")
+    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}</title>"
+            f"<style>{CSS}</style></head><body><h1>{title}</h1>{body}</body></html>\n")
+
+
+def write_session_report(out_dir: str | Path, report: SessionReport) -> Path:
+    """Write ``report.html`` and ``figures/<name>.png`` into ``out_dir``; return the HTML path."""
+    out = Path(out_dir)
+    pngs = {name: F.png_bytes(figure) for name, figure in _figure_set(report).items()}
+    for name, png in pngs.items():
+        atomic_write_bytes(out / "figures" / f"{name}.png", png)
+    path = out / "report.html"
+    atomic_write_text(path, render(report, pngs))
+    return path
+
+
+def write_index(path: str | Path, title: str, rows: list[dict[str, Any]], notes: list[str] = ()) -> Path:
+    """A summary page: one row per session with its verdict and a link to its report."""
+    header = list(dict.fromkeys(k for r in rows for k in r if k != "report"))
+    body = []
+    for r in rows:
+        cells = "".join(f"<td>{fmt(r.get(k))}</td>" for k in header)
+        link = f"<td><a href='{esc(r['report'])}'>report</a></td>" if r.get("report") else "<td></td>"
+        body.append(f"<tr>{cells}{link}</tr>")
+    head = "".join(f"<th>{esc(h)}</th>" for h in header) + "<th></th>"
+    note_html = "".join(f"<p>{esc(n)}</p>" for n in notes)
+    page = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(title)}</title>"
+            f"<style>{CSS}</style></head><body><h1>{esc(title)}</h1>{note_html}"
+            f"<table><tr>{head}</tr>{''.join(body)}</table></body></html>\n")
+    atomic_write_text(path, page)
+    return Path(path)

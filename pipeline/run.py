@@ -1,0 +1,293 @@
+"""Orchestration: from a demonstration to a verified, exported exercise, with a report.
+
+:func:`process_session` is the one flow every entry point shares: read the
+session, fit the paper's trajectory, export the firmware tables through the safety
+gate, run the closed-loop verification, write the report. :func:`run_session`,
+:func:`run_port` and :func:`run_demo` bring a session to it from a directory, from
+a real brace or from the built-in brace simulator over a real pseudo-terminal;
+:func:`pipeline.batch.run_batch` does it for every session under a folder.
+
+The stages are imported inside the functions, so this module imports while a
+stage is being built.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from capture.config import comfort_limits, load_config
+from capture.session import Recording, atomic_write_text, read_recording
+from pipeline.errors import PipelineError
+from pipeline.report import SessionReport, write_index, write_session_report
+
+#: (exercise, speed factor, motion seconds or None for the paper's length) of the demo.
+#: Exercise 1 is 500 s of motion: at 50x it streams in 10 s; exercise 2 (100 s) at 10x.
+DEMO_PLAN = (("exercise1", 50.0, None), ("exercise2", 10.0, None))
+#: The test suite's fast mode: shorter sessions, still several cycles of each exercise.
+FAST_PLAN = (("exercise1", 50.0, 180.0), ("exercise2", 10.0, 40.0))
+
+
+@dataclass
+class SessionResult:
+    """What :func:`process_session` produced for one session.
+
+    Attributes
+    ----------
+    session
+        The session directory (or CSV) processed.
+    out_dir
+        Where the fit, the tables, the verification and the report were written.
+    report
+        The session's ``report.html``.
+    passed
+        True when the export's safety gate and the verification both passed.
+    reasons
+        Why it failed (empty when it passed).
+    fit
+        The fitting stage's JSON for the session.
+    verification
+        The verification's JSON (``None`` when it could not run).
+    export_dir
+        The exported tables' directory (``None`` when the gate refused them).
+    timings_s
+        Wall time of each step (s).
+    """
+
+    session: Path
+    out_dir: Path
+    report: Path
+    passed: bool
+    reasons: list[str]
+    fit: dict[str, Any]
+    verification: dict[str, Any] | None = None
+    export_dir: Path | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        """One line of the index page."""
+        v = self.verification or {}
+        row: dict[str, Any] = {"session": self.fit.get("session_id") or self.session.name,
+                               "exercise": self.fit.get("exercise"), "verdict": "PASS" if self.passed else "FAIL"}
+        for joint, jv in (v.get("joints") or {}).items():
+            if isinstance(jv, Mapping) and "rms_deg" in jv:
+                row[f"{joint}_rms_deg"] = jv["rms_deg"]
+        row["reasons"] = "; ".join(self.reasons)
+        row["report"] = str(self.report.relative_to(self.out_dir.parent)) if self.out_dir.parent in self.report.parents else str(self.report)
+        return row
+
+
+@dataclass
+class DemoResult:
+    """Result of :func:`run_demo`: the index report and each session's result."""
+
+    report: Path
+    sessions: list[SessionResult]
+    wall_s: float
+    capture_s: float
+
+    @property
+    def passed(self) -> bool:
+        """True when every session passed."""
+        return all(s.passed for s in self.sessions)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically (numpy values converted)."""
+    atomic_write_text(path, json.dumps(data, indent=2, default=_json_default) + "\n")
+
+
+def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = "intended") -> dict[str, Any]:
+    """Fit a recording with the fitting stage; the session's JSON (``SessionFit.to_dict()``)."""
+    from fitting.session_fit import fit_recording
+
+    return fit_recording(rec, joints=joints, form=form).to_dict()
+
+
+def export_session(fit_json: dict[str, Any], out_dir: Path, config: dict[str, Any]) -> tuple[Path | None, str | None]:
+    """Export the firmware tables through the safety gate: (directory, None) or (None, why refused)."""
+    from export.errors import SafetyError
+    from export.exporter import export_fit
+
+    try:
+        export_fit(fit_json, out_dir, config=config)
+    except SafetyError as exc:
+        return None, f"export refused by the safety gate: {exc}"
+    return out_dir, None
+
+
+def routine_of(export_dir: Path | None) -> dict[str, dict[str, np.ndarray]]:
+    """The exported routine per joint (``{"knee": {"t", "q"}}``) as the firmware evaluates it."""
+    if export_dir is None:
+        return {}
+    from export.tables import load_table_reference
+
+    ref = load_table_reference(export_dir)
+    t = np.asarray(ref["t"], dtype=float)
+    out = {}
+    for joint, q in (ref.get("q") or {}).items():
+        out[joint] = {"t": t, "q": np.asarray(q, dtype=float)}
+    return out
+
+
+def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
+    """Closed-loop verification of the fit: (JSON, signals, passed, reasons)."""
+    from export.verify import verify_fit
+
+    res = verify_fit(fit_json, session_index=0, config=config)
+    data = res.to_json()
+    data = json.loads(data) if isinstance(data, str) else dict(data)
+    return data, dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
+
+
+def process_session(session: str | Path, out_dir: str | Path, *, config: dict[str, Any] | None = None,
+                    config_file: str | Path | None = None, form: str = "intended") -> SessionResult:
+    """Fit, export, verify and report one recorded session.
+
+    Parameters
+    ----------
+    session
+        A session directory or a samples CSV.
+    out_dir
+        Output folder: ``fit.json``, ``export/`` (trajectory.h/.c/.bin/.json),
+        ``verification.json``, ``report.html`` and ``figures/*.png``.
+    config, config_file
+        The configuration in force, or a clinic TOML file over the defaults.
+    form
+        The trajectory reading fitted (``"intended"`` by default).
+
+    Raises
+    ------
+    capture.errors.SessionError, fitting.errors.InputError
+        Bad input (exit 2 at the command line); a failed check is a result, not an error.
+    """
+    cfg = config if config is not None else load_config(config_file)
+    out = Path(out_dir)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    rec = read_recording(session)
+    fit = fit_session(rec, form=form)
+    fit_json = {"sessions": [fit]}
+    write_json(out / "fit.json", fit_json)
+    timings["fit"] = time.perf_counter() - t0
+    reasons: list[str] = []
+    t0 = time.perf_counter()
+    export_dir, refused = export_session(fit_json, out / "export", cfg)
+    if refused:
+        reasons.append(refused)
+    timings["export"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    verification, signals, passed, why = verify_session(fit_json, cfg)
+    write_json(out / "verification.json", verification)
+    reasons.extend(why if not passed else [])
+    timings["verify"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    export_info = {"dir": export_dir, "error": refused, "limits": comfort_limits(cfg["limits"]),
+                   "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
+                   "routine": routine_of(export_dir), "motion_limits": cfg["limits"].get("motion")}
+    ok = passed and refused is None
+    report = write_session_report(out, SessionReport(rec, fit, verification, signals, export_info, ok, reasons))
+    timings["report"] = time.perf_counter() - t0
+    return SessionResult(Path(session), out, report, ok, reasons, fit, verification, export_dir, timings)
+
+
+def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
+                form: str = "intended") -> SessionResult:
+    """The whole flow on a recorded session (``elltio run --session``)."""
+    return process_session(session_dir, out_dir, config_file=config_file, form=form)
+
+
+def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None, patient_id: str | None = None,
+             exercise: str | None = None, config_file: str | Path | None = None,
+             capture_options: Mapping[str, Any] | None = None) -> SessionResult:
+    """Record a session from a real brace on ``port``, then the whole flow (``elltio run --port``).
+
+    Raises
+    ------
+    capture.errors.LinkError
+        The port cannot be opened or vanishes (exit 3 at the command line).
+    """
+    from capture.capture import capture_session
+
+    out = Path(out_dir)
+    options = dict(capture_options or {})
+    if duration_s is not None:
+        options["duration_s"] = duration_s
+    if patient_id is not None:
+        options["patient_id"] = patient_id
+    if exercise is not None:
+        options["exercise"] = exercise
+    capture_session(port, out / "session", config_file=config_file, **options)
+    return process_session(out / "session", out, config_file=config_file)
+
+
+def _capture_one(out: Path, exercise: str, speed: float, duration: float | None, seed: int) -> Path:
+    from capture.capture import capture_simulated
+
+    session_dir = out / exercise / "session"
+    capture_simulated(session_dir, exercise=exercise, speed=speed, duration_s=duration, seed=seed)
+    return session_dir
+
+
+def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path | None = None,
+             plan: tuple[tuple[str, float, float | None], ...] | None = None, seed: int = 0,
+             progress: Callable[[str], None] | None = None) -> DemoResult:
+    """The main job: the simulated brace streams the paper's exercises 1 and 2 through a real
+    pseudo-terminal, the capture stage records them (concurrently), then each is fitted,
+    exported, verified and reported.
+
+    Parameters
+    ----------
+    out_dir
+        Output folder; refused when it already holds a demo (recorded data is never overwritten).
+    fast
+        Shorter sessions for the test suite (:data:`FAST_PLAN`).
+    plan
+        ``(exercise, speed factor, motion seconds or None)`` per session, overriding the default.
+    progress
+        Called with a line of text after each step (the command line prints it on a terminal).
+
+    Returns
+    -------
+    DemoResult
+        ``.report`` is the index page linking each session's report.
+    """
+    out = Path(out_dir)
+    if (out / "report.html").exists():
+        raise PipelineError(f"{out}: already holds a demo report; choose another --out (nothing is overwritten)")
+    steps = plan or (FAST_PLAN if fast else DEMO_PLAN)
+    say = progress or (lambda _msg: None)
+    cfg = load_config(config_file)
+    start = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=len(steps)) as pool:
+        futures = [pool.submit(_capture_one, out, ex, speed, dur, seed + i) for i, (ex, speed, dur) in enumerate(steps)]
+        sessions = [f.result() for f in futures]
+    capture_s = time.perf_counter() - start
+    say(f"captured {len(sessions)} sessions through a pseudo-terminal in {capture_s:.1f} s")
+    results = []
+    for session_dir in sessions:
+        res = process_session(session_dir, session_dir.parent, config=cfg)
+        say(f"{session_dir.parent.name}: {'PASS' if res.passed else 'FAIL'} "
+            + " ".join(f"{k} {v:.1f}s" for k, v in res.timings_s.items()))
+        results.append(res)
+    wall = time.perf_counter() - start
+    notes = [f"Simulated brace over a real pseudo-terminal; wall time {wall:.1f} s "
+             f"(capture {capture_s:.1f} s).", "Every session is synthetic (the built-in simulated therapist)."]
+    index = write_index(out / "report.html", "elltio demo", [r.summary() for r in results], notes)
+    return DemoResult(index, results, wall, capture_s)
