@@ -431,12 +431,7 @@ class FrameDecoder:
                     continue
                 need = length + 3
                 if size >= need:
-                    fd = unesc[2 : need - 1]
-                    if (sum(fd) + unesc[need - 1]) & 0xFF != 0xFF:
-                        append(BadFrame("checksum", end - i))
-                        pos = end
-                        continue
-                    append(_frame_event(fd))
+                    # raw end of the frame; what follows up to the next 0x7E is junk
                     if size == need:
                         pos = lim
                     elif nesc:
@@ -444,6 +439,11 @@ class FrameDecoder:
                         pos = i + 1 + need + sum(1 for e in escs if e < need)
                     else:
                         pos = i + 1 + need
+                    fd = unesc[2 : need - 1]
+                    if (sum(fd) + unesc[need - 1]) & 0xFF == 0xFF:
+                        append(_frame_event(fd))
+                    else:
+                        append(BadFrame("checksum", pos - i))
                     continue
             # the frame is not complete in this piece
             if status == 1:

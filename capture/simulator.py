@@ -1,0 +1,476 @@
+"""A brace and its coordinator radio on a pseudo-terminal, for demos and tests.
+
+:class:`BraceSimulator` opens a pty, exposes the slave path as :attr:`~BraceSimulator.port`
+(open it with pyserial like a USB serial port) and streams a demonstration
+exactly as the brace and the coordinator XBee would: samples payloads version 1
+inside ``0x90`` (or ``0x80``/``0x81``) API frames, API mode 1 or 2, paced to the
+baud rate (a pty never overruns, so the simulator paces itself at 10 bits a
+byte) and to the brace clock scaled by a speed factor. It injects faults on
+request and keeps an exact account of them in :attr:`~BraceSimulator.injected`,
+and it answers AT command frames (``0x08``) for AP, BD and NP with ``0x88``
+responses, like a real coordinator.
+
+Faults (each a per-packet probability, seeded):
+
+- ``drop``: the packet never reaches the PC (its seq is used: a gap);
+- ``corrupt``: one frame-data byte of the payload altered (a bad checksum);
+- ``truncate``: the frame cut short, the next frame follows at once;
+- ``garbage``: 1 to 16 bytes of line noise (never 0x7E) before the frame;
+- ``dup``: the frame sent twice;
+- ``disconnect_after_s``: after that much brace time the pty is closed (the
+  port vanishes, as when the USB cable is pulled).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capture.errors import ConfigError, LinkError
+from capture.frames import (
+    FrameDecoder,
+    OtherFrame,
+    checksum,
+    encode_frame,
+    encode_rx_frame,
+    escape,
+    unescape,
+)
+from capture.payload import MAX_SAMPLES, encode_samples_payload
+from capture.radio import RadioState
+
+JOINTS = ("hip", "knee", "ankle")
+
+
+@dataclass
+class Faults:
+    """Fault probabilities per packet (0..1) and the brace time after which the port vanishes."""
+
+    drop: float = 0.0
+    corrupt: float = 0.0
+    truncate: float = 0.0
+    garbage: float = 0.0
+    dup: float = 0.0
+    disconnect_after_s: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "corrupt", "truncate", "garbage", "dup"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ConfigError(f"fault probability {name}: expected 0..1, got {value!r}")
+        if self.disconnect_after_s is not None and self.disconnect_after_s < 0:
+            raise ConfigError(
+                f"disconnect_after_s: expected >= 0 seconds, got {self.disconnect_after_s!r}"
+            )
+
+
+@dataclass
+class Encoder:
+    """One incremental encoder: counts = zero_count + round(angle * counts_per_rev * gear / 2pi * sign)."""
+
+    counts_per_rev: int = 512
+    gear_ratio: float = 1.0
+    sign: int = 1
+    zero_count: int = 0
+
+    def counts(self, angle_rad: np.ndarray) -> np.ndarray:
+        """Encoder counts of angles in radians (int64)."""
+        scale = self.counts_per_rev * self.gear_ratio / (2 * math.pi) * self.sign
+        return self.zero_count + np.round(np.asarray(angle_rad) * scale).astype(np.int64)
+
+
+def _empty_injected() -> dict[str, Any]:
+    return {
+        "dropped_packets": 0,
+        "dropped_samples": 0,
+        "corrupted_frames": 0,
+        "corrupted_samples": 0,
+        "truncated_frames": 0,
+        "truncated_samples": 0,
+        "garbage_bursts": 0,
+        "garbage_bytes": 0,
+        "duplicates": 0,
+        "lost_seqs": [],
+        "disconnected": False,
+        "disconnected_at_s": None,
+    }
+
+
+@dataclass
+class _Packet:
+    index: int  # packet number from 0
+    first: int  # first sample index
+    n: int
+    seq: int
+    t0_us: int
+    due_s: float  # brace time at which the packet leaves the brace (its last sample)
+
+
+@dataclass
+class SimulatorOptions:
+    """How the simulated brace and coordinator behave (see :class:`BraceSimulator`)."""
+
+    samples_per_packet: int = 5
+    frame_type: int = 0x90
+    api_mode: int = 2
+    baud: int = 115200
+    speed: float = 1.0
+    preroll_s: float = 3.0
+    reference_pose: dict[str, float] = field(default_factory=dict)
+    seq_start: int = 0
+    t0_start_us: int = 0
+    flags: int = 0
+    seed: int = 0
+    source64: int = 0x0013A20040A1B2C3
+    source16: int = 0x1A2B
+    faults: Faults = field(default_factory=Faults)
+    encoders: dict[str, Encoder] | None = None
+
+    def check(self) -> None:
+        """Raise ConfigError naming the first option out of range."""
+        if not 1 <= self.samples_per_packet <= MAX_SAMPLES:
+            raise ConfigError(
+                f"samples_per_packet: expected 1..{MAX_SAMPLES}, got {self.samples_per_packet!r}"
+            )
+        if self.frame_type not in (0x90, 0x80, 0x81):
+            raise ConfigError(f"frame_type: expected 0x90, 0x80 or 0x81, got {self.frame_type!r}")
+        if self.api_mode not in (1, 2):
+            raise ConfigError(f"api_mode: expected 1 or 2, got {self.api_mode!r}")
+        if self.baud < 0 or self.speed <= 0 or self.preroll_s < 0:
+            raise ConfigError(
+                f"baud >= 0 (0: unpaced), speed > 0 and preroll_s >= 0 expected, got "
+                f"baud={self.baud!r}, speed={self.speed!r}, preroll_s={self.preroll_s!r}"
+            )
+        if not 0 <= self.seq_start <= 0xFFFF or not 0 <= self.t0_start_us <= 0xFFFFFFFF:
+            raise ConfigError(
+                f"seq_start 0..65535 and t0_start_us 0..2^32-1 expected, got "
+                f"{self.seq_start!r} and {self.t0_start_us!r}"
+            )
+
+
+def _default_encoders(seed: int) -> dict[str, Encoder]:
+    """Encoders with an unknown zero, like incremental encoders at power-up."""
+    rng = np.random.default_rng(seed + 7919)
+    return {j: Encoder(zero_count=int(rng.integers(-50_000, 50_000))) for j in JOINTS}
+
+
+class BraceSimulator:
+    """Stream a demonstration over a pseudo-terminal as the brace and coordinator would.
+
+    Parameters
+    ----------
+    t
+        Sample times of the motion in seconds (regular; the spacing of the
+        first two samples is the period). May be empty (an idle radio).
+    angles
+        Joint -> angles in radians, each the length of ``t``; missing joints are 0.
+    options
+        :class:`SimulatorOptions`; keyword arguments override its fields.
+
+    Attributes
+    ----------
+    port : str
+        The pty slave path, to open with pyserial.
+    injected : dict
+        Exact account of the injected faults (see the module docstring).
+    sent : dict
+        Packets, frames and bytes written, samples delivered intact.
+    counts : ndarray
+        (N, 3) int64 encoder counts of every sample the brace took (pre-roll included).
+    sample_t_s : ndarray
+        Brace time of every sample, seconds from the first (pre-roll included).
+    """
+
+    def __init__(
+        self,
+        t: np.ndarray,
+        angles: dict[str, np.ndarray],
+        options: SimulatorOptions | None = None,
+        **overrides: Any,
+    ) -> None:
+        opts = options or SimulatorOptions()
+        for key, value in overrides.items():
+            if not hasattr(opts, key):
+                raise ConfigError(f"unknown simulator option {key!r}")
+            setattr(opts, key, value)
+        opts.check()
+        self.options = opts
+        self.encoders = opts.encoders or _default_encoders(opts.seed)
+        self.radio = RadioState(api_mode=opts.api_mode, baud=opts.baud)
+        self._build_samples(np.asarray(t, dtype=float), angles)
+        self._packets = self._plan_packets()
+        self.injected = _empty_injected()
+        self.sent = {"packets": 0, "frames": 0, "bytes": 0, "samples": 0, "at_commands": 0}
+        self.done = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._rng = random.Random(opts.seed)
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        tty.setraw(self._master)
+        os.set_blocking(self._master, False)
+        self.port = os.ttyname(self._slave)
+        self._closed = False
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_exercise(
+        cls, exercise: str = "exercise1", duration_s: float | None = None, **kwargs: Any
+    ) -> "BraceSimulator":
+        """Simulate the paper's exercise 1 or 2 as a therapist would demonstrate it."""
+        from capture import demonstration
+
+        rate = float(kwargs.pop("rate_hz", 100.0))
+        seed = int(kwargs.get("seed", 0))
+        t, angles = demonstration.generate(exercise, duration_s, rate, seed, lsb_rad=0.0)
+        return cls(t, angles, **kwargs)
+
+    @classmethod
+    def from_csv(cls, path: str | Path, **kwargs: Any) -> "BraceSimulator":
+        """Stream angles read from a session directory or samples CSV."""
+        from capture.session import read_recording
+
+        rec = read_recording(path)
+        return cls(rec.t - rec.t[0], rec.angles, **kwargs)
+
+    @classmethod
+    def idle(cls, **kwargs: Any) -> "BraceSimulator":
+        """A coordinator with a silent brace (answers AT commands only)."""
+        kwargs.setdefault("preroll_s", 0.0)
+        return cls(np.zeros(0), {}, **kwargs)
+
+    def _build_samples(self, t: np.ndarray, angles: dict[str, np.ndarray]) -> None:
+        opts = self.options
+        unknown = sorted(set(angles) - set(JOINTS))
+        if unknown:
+            raise ConfigError(f"angles: unknown joint(s) {unknown}; expected some of {JOINTS}")
+        for joint, values in angles.items():
+            if len(values) != len(t):
+                raise ConfigError(
+                    f"angles[{joint!r}]: {len(values)} values for {len(t)} sample times"
+                )
+        dt = float(t[1] - t[0]) if len(t) > 1 else 0.01
+        if not 1e-4 <= dt <= 0.065:
+            raise ConfigError(f"sample spacing {dt!r} s: expected 0.0001 to 0.065 s")
+        self.period_us = int(round(dt * 1e6))
+        n_pre = int(round(opts.preroll_s / dt)) if len(t) else 0
+        cols = []
+        for joint in JOINTS:
+            pose = float(opts.reference_pose.get(joint, 0.0))
+            motion = np.asarray(angles.get(joint, np.zeros(len(t))), dtype=float)
+            cols.append(self.encoders[joint].counts(np.concatenate([np.full(n_pre, pose), motion])))
+        self.counts = np.stack(cols, axis=1) if cols[0].size else np.zeros((0, 3), np.int64)
+        self.sample_t_s = np.arange(len(self.counts)) * (self.period_us * 1e-6)
+
+    def _plan_packets(self) -> list[_Packet]:
+        opts = self.options
+        per = opts.samples_per_packet
+        packets = []
+        for k, first in enumerate(range(0, len(self.counts), per)):
+            n = min(per, len(self.counts) - first)
+            t0 = (opts.t0_start_us + first * self.period_us) & 0xFFFFFFFF
+            due = (first + n - 1) * self.period_us * 1e-6
+            packets.append(_Packet(k, first, n, (opts.seq_start + k) & 0xFFFF, t0, due))
+        return packets
+
+    # ------------------------------------------------------------------ accounting
+
+    @property
+    def n_packets(self) -> int:
+        """Packets the brace will send over the whole demonstration."""
+        return len(self._packets)
+
+    @property
+    def lost_samples(self) -> int:
+        """Samples that never reach the PC intact (dropped, corrupted, truncated)."""
+        inj = self.injected
+        return inj["dropped_samples"] + inj["corrupted_samples"] + inj["truncated_samples"]
+
+    def packet_counts(self, packet_index: int) -> np.ndarray:
+        """The (n, 3) counts of one packet, by packet number."""
+        p = self._packets[packet_index]
+        return self.counts[p.first : p.first + p.n]
+
+    # ------------------------------------------------------------------ running
+
+    def start(self) -> "BraceSimulator":
+        """Start streaming (and answering AT commands) in a background thread."""
+        if self._thread is not None:
+            raise LinkError("simulator already started")
+        self._thread = threading.Thread(target=self._run, name="brace-simulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop streaming and close the pty (the port vanishes)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(5.0)
+        self._close()
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait until every packet is written (or the port vanished); True when done."""
+        return self.done.wait(timeout)
+
+    def __enter__(self) -> "BraceSimulator":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        finally:
+            self.done.set()
+
+    def _loop(self) -> None:
+        opts = self.options
+        faults = opts.faults
+        at_decoder = FrameDecoder(api_mode=self.radio.api_mode)
+        out = bytearray()
+        start = time.monotonic()
+        line_free = start
+        k = 0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            brace_s = (now - start) * opts.speed
+            if (
+                faults.disconnect_after_s is not None
+                and brace_s >= faults.disconnect_after_s
+                and not out  # the cable is pulled between two frames: exact accounting
+            ):
+                self.injected["disconnected"] = True
+                self.injected["disconnected_at_s"] = faults.disconnect_after_s
+                self._close()
+                return
+            if not out and k < len(self._packets):
+                pkt = self._packets[k]
+                if pkt.due_s <= brace_s and line_free <= now:
+                    out += self._packet_bytes(pkt)
+                    self.sent["packets"] += 1
+                    k += 1
+                    if opts.baud:
+                        line_free = max(line_free, now) + len(out) * 10.0 / self.radio.baud
+            if k >= len(self._packets) and not out and not self.done.is_set():
+                self.done.set()
+            timeout = self._next_wait(k, start, now, line_free, bool(out))
+            rlist, wlist, _ = select.select(
+                [self._master], [self._master] if out else [], [], timeout
+            )
+            if rlist:
+                out += self._answer(at_decoder)
+                if at_decoder.api_mode != self.radio.api_mode:
+                    at_decoder = FrameDecoder(api_mode=self.radio.api_mode)
+            if wlist and out:
+                try:
+                    written = os.write(self._master, out)
+                except BlockingIOError:
+                    written = 0
+                del out[:written]
+                self.sent["bytes"] += written
+
+    def _next_wait(self, k: int, start: float, now: float, line_free: float, busy: bool) -> float:
+        if busy:
+            return 0.05
+        waits = [0.05]
+        if k < len(self._packets):
+            due_wall = start + self._packets[k].due_s / self.options.speed
+            waits.append(max(due_wall, line_free) - now)
+        fa = self.options.faults.disconnect_after_s
+        if fa is not None:
+            waits.append(start + fa / self.options.speed - now)
+        return max(0.0, min(waits))
+
+    def _answer(self, decoder: FrameDecoder) -> bytes:
+        try:
+            data = os.read(self._master, 4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            return b""
+        out = bytearray()
+        for ev in decoder.feed(data):
+            if isinstance(ev, OtherFrame) and ev.frame_type in (0x08, 0x09):
+                self.sent["at_commands"] += 1
+                out += encode_frame(self.radio.respond(ev.data), self.radio.api_mode)
+                self.radio.apply_pending()
+        return bytes(out)
+
+    def _packet_bytes(self, pkt: _Packet) -> bytes:
+        """The bytes on the line for one packet, faults applied and accounted."""
+        opts, faults, rng, inj = self.options, self.options.faults, self._rng, self.injected
+        if faults.drop and rng.random() < faults.drop:
+            inj["dropped_packets"] += 1
+            inj["dropped_samples"] += pkt.n
+            inj["lost_seqs"].append(pkt.seq)
+            return b""
+        payload = encode_samples_payload(
+            pkt.seq, pkt.t0_us, self.period_us, opts.flags, self.packet_counts(pkt.index).tolist()
+        )
+        frame = encode_rx_frame(
+            payload, opts.frame_type, opts.source64, opts.source16, api_mode=self.radio.api_mode
+        )
+        out = bytearray()
+        if faults.garbage and rng.random() < faults.garbage and not self._last_truncated:
+            burst = bytes(rng.choice(_NOISE) for _ in range(rng.randint(1, 16)))
+            inj["garbage_bursts"] += 1
+            inj["garbage_bytes"] += len(burst)
+            out += burst
+        self._last_truncated = False
+        if faults.corrupt and rng.random() < faults.corrupt:
+            frame = self._corrupt(frame, payload, rng)
+            inj["corrupted_frames"] += 1
+            inj["corrupted_samples"] += pkt.n
+            inj["lost_seqs"].append(pkt.seq)
+        elif faults.truncate and rng.random() < faults.truncate:
+            frame = frame[: rng.randint(1, len(frame) - 1)]
+            inj["truncated_frames"] += 1
+            inj["truncated_samples"] += pkt.n
+            inj["lost_seqs"].append(pkt.seq)
+            self._last_truncated = True
+        else:
+            self.sent["samples"] += pkt.n
+            if faults.dup and rng.random() < faults.dup:
+                inj["duplicates"] += 1
+                out += frame
+        out += frame
+        self.sent["frames"] += 1
+        return bytes(out)
+
+    _last_truncated = False
+
+    def _corrupt(self, frame: bytes, payload: bytes, rng: random.Random) -> bytes:
+        """Alter one payload byte (never the length) and keep the old checksum: it always fails."""
+        mode = self.radio.api_mode
+        body = unescape(frame[1:]) if mode == 2 else frame[1:]
+        data = bytearray(body[2:-1])
+        pos = len(data) - len(payload) + rng.randrange(len(payload))
+        data[pos] ^= rng.randint(1, 255)
+        bad = body[:2] + bytes(data) + bytes((checksum(body[2:-1]),))
+        return b"\x7e" + (escape(bad) if mode == 2 else bad)
+
+
+#: Line-noise byte values: anything but the start delimiter (so the fault is exactly "garbage").
+_NOISE = tuple(b for b in range(256) if b != 0x7E)
