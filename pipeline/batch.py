@@ -106,7 +106,8 @@ def joint_rows(fit: Mapping[str, Any], meta: Mapping[str, Any], verification: Ma
     for joint, jf in (fit.get("joints") or {}).items():
         if jf.get("static"):
             continue
-        cpm = jf.get("cpm") or {}
+        model = jf.get("cpm") or {}
+        cpm = {**model, **{k: v for k, v in (model.get("measured") or {}).items() if v is not None}}
         cycles = jf.get("cycles") or {}
         omega = float(jf["omega"])
         rows.append({
@@ -114,10 +115,9 @@ def joint_rows(fit: Mapping[str, Any], meta: Mapping[str, Any], verification: Ma
             "session_id": meta.get("session_id") or fit.get("session_id") or Path(source).name,
             "start": session_start(meta), "exercise": meta.get("exercise") or fit.get("exercise"),
             "joint": joint, "source": source,
-            "rom_deg": _g(cpm, "range_of_motion_deg", "rom_deg"),
-            "speed_deg_per_min": _g(cpm, "speed_deg_per_min", "speed_deg_min"),
-            "hold_high_s": _g(cpm, "pause_high_s", "hold_high_s", "pause_top_s"),
-            "hold_low_s": _g(cpm, "pause_low_s", "hold_low_s", "pause_bottom_s"),
+            "rom_deg": _g(cpm, "rom_span_deg"), "rom_min_deg": _g(cpm, "rom_min_deg"),
+            "rom_max_deg": _g(cpm, "rom_max_deg"), "speed_deg_per_min": _g(cpm, "speed_deg_min"),
+            "hold_high_s": _g(cpm, "pause_high_s"), "hold_low_s": _g(cpm, "pause_low_s"),
             "period_s": 2 * math.pi / omega if omega else None,
             "B_deg": _deg(jf["B"]), "C_deg": _deg(jf["C"]),
             "rmse_deg": _deg(jf.get("rmse")), "r2": jf.get("r2"), "n_cycles": cycles.get("n_cycles"),
@@ -150,7 +150,8 @@ def write_summary(out: Path, frame: pd.DataFrame, failures: list[tuple[str, str]
     parts = [f"<h1>elltio batch: {frame['session_id'].nunique() if len(frame) else 0} sessions</h1>"]
     shown = ["start", "session_id", "exercise", "joint", "rom_deg", "speed_deg_per_min", "hold_high_s",
              "rmse_deg", "r2", "verified", "track_rms_deg"]
-    for patient, part in frame.groupby(frame["patient_id"].fillna("unknown")):
+    groups = frame.groupby(frame["patient_id"].fillna("unknown")) if len(frame) else []
+    for patient, part in groups:
         part = part.sort_values(["start", "joint"], na_position="last")
         png = png_bytes(patient_figure(part, str(patient)))
         atomic_write_bytes(out / "figures" / f"patient_{patient}.png", png)
@@ -181,15 +182,12 @@ def write_table(path: Path, frame: pd.DataFrame) -> Path:
     return path
 
 
-def _fit_all(paths: list[Path], workers: int | None, progress: Progress | None):
+def _fit_all(paths: list[Path], workers: int | None) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
     from fitting.batch import fit_many
 
-    result = fit_many([str(p) for p in paths], workers=workers, progress=progress)
-    fits = [s.to_dict() if hasattr(s, "to_dict") else dict(s) for s in result.sessions]
-    failures = [(str(getattr(f, "source", f[0] if isinstance(f, tuple) else f)),
-                 str(getattr(f, "reason", f[1] if isinstance(f, tuple) else "")))
-                for f in result.failures]
-    return fits, failures
+    # the fitting stage draws its own progress bar, on a terminal only
+    result = fit_many([str(p) for p in paths], workers=workers, progress=None)
+    return [dict(s) for s in result.sessions], [(str(f.source), str(f.error)) for f in result.failures]
 
 
 def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv", workers: int | None = None,
@@ -210,7 +208,8 @@ def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv
     verify
         Run the closed-loop verification of each fit.
     progress
-        ``progress(done, total)`` after each session of each step.
+        ``progress(done, total)`` after each session's verification (the fitting
+        stage draws its own bar on a terminal).
     """
     from pipeline.run import verify_session
 
@@ -218,7 +217,7 @@ def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv
         raise PipelineError(f"--format: expected 'csv' or 'parquet', got {table_format!r}")
     cfg = load_config(config_file)
     paths = find_sessions(root)
-    fits, failures = _fit_all(paths, workers, progress)
+    fits, failures = _fit_all(paths, workers)
     rows: list[dict[str, Any]] = []
     failed_checks: list[str] = []
     for i, fit in enumerate(fits):

@@ -58,8 +58,14 @@ def params_of(joint_fit: Mapping[str, Any], form: str = "intended") -> Trajector
 
 
 def fitted_curve(rec: Recording, fit: Mapping[str, Any], joint: str) -> np.ndarray:
-    """The fitted (hard-clipped) paper trajectory at the recording's times, in radians."""
-    return clipped(rec.t, params_of(fit["joints"][joint], fit.get("form", "intended")))
+    """The fitted (hard-clipped) paper trajectory at the recording's times, in radians.
+
+    The fit's time origin (``time_origin_s``: the end of the calibration window) is
+    the model's t = 0; before it (the leg held still) the curve is NaN.
+    """
+    origin = float(fit.get("time_origin_s") or 0.0)
+    q = clipped(rec.t - origin, params_of(fit["joints"][joint], fit.get("form", "intended")))
+    return np.where(rec.t >= origin, q, np.nan)
 
 
 def demonstration_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | None:
@@ -85,7 +91,7 @@ def residuals_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | None:
     fig, axes = _figure(len(joints), "Residuals of the paper's model", height=2.0)
     for ax, joint in zip(axes, joints):
         res = np.degrees(rec.angles[joint] - fitted_curve(rec, fit, joint))
-        rms = float(np.sqrt(np.mean(res**2)))
+        rms = float(np.sqrt(np.nanmean(res**2)))
         ax.plot(rec.t, res, color="tab:gray", linewidth=0.6)
         ax.axhline(0.0, color="black", linewidth=0.5)
         ax.set_ylabel(f"{JOINT_LABEL[joint]} residual (deg)")
@@ -112,25 +118,25 @@ def cycles_figure(fit: Mapping[str, Any]) -> Figure | None:
     joints = [j for j in moving_joints(fit) if per_cycle(fit["joints"][j].get("cycles") or {})]
     if not joints:
         return None
-    fig = Figure(figsize=(9.0, 0.6 + 2.4 * len(joints)), layout="constrained")
+    fig = Figure(figsize=(10.0, 0.6 + 2.3 * len(joints)), layout="constrained")
     fig.suptitle("Repetitions: period, amplitude and holds per cycle")
     for row, joint in enumerate(joints):
         rows = per_cycle(fit["joints"][joint]["cycles"])
         n = np.arange(1, len(rows) + 1)
-        ax1 = fig.add_subplot(len(joints), 2, 2 * row + 1)
-        ax1.plot(n, [r.get("period_s", math.nan) for r in rows], "o-", color="tab:blue")
-        ax1.set_ylabel(f"{joint} period (s)")
-        ax1.set_xlabel("cycle")
-        ax2 = fig.add_subplot(len(joints), 2, 2 * row + 2)
-        amp = [math.degrees(r.get("amplitude_rad", math.nan)) for r in rows]
-        ax2.plot(n, amp, "o-", color="tab:red", label="amplitude")
-        for key, style in (("hold_high_s", "^"), ("hold_low_s", "v")):
-            if any(key in r for r in rows):
-                ax3 = ax2.twinx()
-                ax3.plot(n, [r.get(key, math.nan) for r in rows], style, color="tab:green")
-                ax3.set_ylabel("hold (s)", color="tab:green")
-        ax2.set_ylabel(f"{joint} amplitude (deg)")
-        ax2.set_xlabel("cycle")
+        get = lambda key, scale=1.0: [scale * r[key] if r.get(key) is not None else math.nan for r in rows]  # noqa: E731
+        ax = fig.add_subplot(len(joints), 3, 3 * row + 1)
+        ax.plot(n, get("period_s"), "o-", color="tab:blue")
+        ax.set_ylabel(f"{joint} period (s)")
+        ax = fig.add_subplot(len(joints), 3, 3 * row + 2)
+        ax.plot(n, get("amplitude_rad", 180.0 / math.pi), "o-", color="tab:red")
+        ax.set_ylabel(f"{joint} amplitude (deg)")
+        ax = fig.add_subplot(len(joints), 3, 3 * row + 3)
+        ax.plot(n, get("hold_high_s"), "^-", color="tab:green", label="hold at top")
+        ax.plot(n, get("hold_low_s"), "v-", color="tab:olive", label="hold at bottom")
+        ax.set_ylabel(f"{joint} hold (s)")
+        ax.legend(fontsize=7)
+        for k in range(3):
+            fig.axes[3 * row + k].set_xlabel("cycle")
     return fig
 
 

@@ -153,7 +153,9 @@ def comparison_html(fit: Mapping[str, Any]) -> str:
         best = comp.get("best") if isinstance(comp, Mapping) else None
         parts.append(f"<h3>{esc(joint)}</h3>" + table(["model", "RMSE (deg)", "BIC"], rows))
         if best is not None:
-            parts.append(f"<p>Best: <b>{esc(best)}</b> (the paper's model stays the one exported).</p>")
+            parts.append(f"<p>Best (lowest BIC): <b>{esc(best)}</b>; the paper's model stays the one exported.</p>")
+        if isinstance(comp, Mapping) and comp.get("explanation"):
+            parts.append(f"<p>{esc(comp['explanation'])}</p>")
     return "".join(parts) or "<p>no comparison available</p>"
 
 

@@ -132,18 +132,21 @@ def export_session(fit_json: dict[str, Any], out_dir: Path, config: dict[str, An
     return out_dir, None
 
 
-def routine_of(export_dir: Path | None) -> dict[str, dict[str, np.ndarray]]:
-    """The exported routine per joint (``{"knee": {"t", "q"}}``) as the firmware evaluates it."""
+def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
+               every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
+    """The exported routine per joint (``{"knee": {"t", "q"}}``), as the firmware evaluates it.
+
+    Read back from ``trajectory.bin`` (:func:`export.tables.load_table_reference`) and
+    thinned to one point every ``every_s`` seconds for plotting.
+    """
     if export_dir is None:
         return {}
     from export.tables import load_table_reference
 
-    ref = load_table_reference(export_dir)
-    t = np.asarray(ref["t"], dtype=float)
-    out = {}
-    for joint, q in (ref.get("q") or {}).items():
-        out[joint] = {"t": t, "q": np.asarray(q, dtype=float)}
-    return out
+    t, q_d, _qd, _qdd = load_table_reference(export_dir, control_rate_hz)
+    step = max(1, int(round(every_s * control_rate_hz)))
+    q_d = np.asarray(q_d, dtype=float)
+    return {joint: {"t": np.asarray(t)[::step], "q": q_d[::step, i]} for i, joint in enumerate(("knee", "ankle"))}
 
 
 def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:

@@ -1,0 +1,154 @@
+"""The per-session report: self-contained HTML that parses, every figure embedded and on disk."""
+
+import base64
+import importlib
+import json
+from html.parser import HTMLParser
+
+import numpy as np
+import pytest
+
+from capture.demonstration import generate
+from capture.session import Recording, read_recording, write_session
+from pipeline import figures as F
+from pipeline.report import SessionReport, render, write_session_report
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+DATA_URI = "data:image/png;base64,"
+
+
+def need(module: str):
+    """Import a stage's module; skip (saying which) only while that stage is not built."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name and module.startswith(exc.name):
+            pytest.skip(f"stage module {module} not built yet")
+        raise
+
+
+class Page(HTMLParser):
+    """Collects the images, links and text of a page; fails on tags left open."""
+
+    VOID = {"meta", "img", "br", "hr", "link", "input"}
+
+    def __init__(self):
+        super().__init__()
+        self.images, self.links, self.text, self.stack = [], [], [], []
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "img":
+            self.images.append(attrs.get("src", ""))
+        if tag == "a":
+            self.links.append(attrs.get("href", ""))
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        assert self.stack and self.stack[-1] == tag, f"</{tag}> closes {self.stack[-1:]}"
+        self.stack.pop()
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def parse(html_text: str) -> Page:
+    page = Page()
+    page.feed(html_text)
+    page.close()
+    assert page.stack == [], f"unclosed tags {page.stack}"
+    return page
+
+
+def embedded_pngs(page: Page) -> list[bytes]:
+    pngs = [base64.b64decode(src[len(DATA_URI):]) for src in page.images if src.startswith(DATA_URI)]
+    assert all(p.startswith(PNG_MAGIC) for p in pngs)
+    return pngs
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    t, angles = generate("exercise2", duration_s=40.0, seed=11)
+    meta = {"patient_id": "P-042", "session_id": "S<1>&", "exercise": "exercise2", "synthetic": True,
+            "start_utc": "2026-01-05T10:00:00Z",
+            "gaps": [{"t_s": 12.5, "samples_missing": 5, "note": "<script>alert(1)</script>"}]}
+    return write_session(tmp_path_factory.mktemp("rep") / "s", Recording("x", t, angles), meta)
+
+
+@pytest.fixture(scope="module")
+def processed(session, tmp_path_factory):
+    need("fitting.session_fit")
+    need("export.verify")
+    need("export.exporter")
+    from pipeline.run import process_session
+
+    return process_session(session, tmp_path_factory.mktemp("out") / "S1")
+
+
+def test_full_report_parses_and_embeds_every_figure_also_written_as_png(processed):
+    page = parse(processed.report.read_text(encoding="utf-8"))
+    pngs = embedded_pngs(page)
+    files = sorted((processed.out_dir / "figures").glob("*.png"))
+    names = {f.stem for f in files}
+    expected = {"demonstration", "residuals", "cycles", "comparison", "link", "routine", "tracking", "error", "estimates"}
+    assert names == expected
+    assert len(pngs) == len(files) == len(expected)
+    assert sorted(pngs) == sorted(f.read_bytes() for f in files)
+    text = " ".join(page.text)
+    for heading in ("Figure 7", "Residuals", "Repetitions", "Model comparison", "CPM", "Link quality",
+                    "Exported routine", "Figures 8 and 9", "Verdict"):
+        assert heading in text
+    assert ("PASS" in text) == processed.passed
+    assert "(deg)" in text
+    assert "src='http" not in processed.report.read_text() and "<link" not in processed.report.read_text()
+
+
+def test_report_escapes_every_text_from_the_data(processed):
+    raw = processed.report.read_text(encoding="utf-8")
+    assert "<script>" not in raw
+    assert "&lt;script&gt;" in raw
+    assert "S&lt;1&gt;&amp;" in raw
+
+
+def test_outputs_beside_the_report(processed):
+    fit = json.loads((processed.out_dir / "fit.json").read_text())
+    assert fit["sessions"][0]["joints"]["knee"]["omega"] > 0
+    verification = json.loads((processed.out_dir / "verification.json").read_text())
+    assert verification["pass"] is processed.passed
+    assert {p.name for p in (processed.out_dir / "export").iterdir()} >= {
+        "trajectory.h", "trajectory.c", "trajectory.bin", "trajectory.json"}
+
+
+def test_fitted_curve_follows_the_recording(session):
+    need("fitting.session_fit")
+    from pipeline.run import fit_session
+
+    rec = read_recording(session)
+    fit = fit_session(rec)
+    q = F.fitted_curve(rec, fit, "knee")
+    ok = np.isfinite(q)
+    assert ok.mean() > 0.9
+    rms = float(np.sqrt(np.mean((q[ok] - rec.angles["knee"][ok]) ** 2)))
+    assert rms == pytest.approx(fit["joints"]["knee"]["rmse"], rel=0.25)
+
+
+def test_a_report_without_verification_says_fail_and_why(session, tmp_path):
+    need("fitting.session_fit")
+    from pipeline.run import fit_session
+
+    rec = read_recording(session)
+    report = SessionReport(rec, fit_session(rec), passed=False, reasons=["closed loop not run <here>"])
+    path = write_session_report(tmp_path, report)
+    page = parse(path.read_text(encoding="utf-8"))
+    text = " ".join(page.text)
+    assert "FAIL" in text and "closed loop not run <here>" in text and "not verified" in text
+    assert len(embedded_pngs(page)) == len(list((tmp_path / "figures").glob("*.png"))) == 5
+
+
+def test_render_of_a_static_only_fit_has_no_trajectory_figures(session):
+    rec = read_recording(session)
+    fit = {"joints": {"hip": {"static": True, "mean": 0.01, "std": 0.001}}}
+    page = parse(render(SessionReport(rec, fit), {}))
+    assert page.images == []
+    assert F.demonstration_figure(rec, fit) is None and F.cycles_figure(fit) is None
