@@ -1,0 +1,95 @@
+"""``elltio capture``, ``elltio replay`` and ``elltio calibrate``: thin over the capture stage."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from capture.errors import ConfigError
+from pipeline.cliutil import handle_errors
+
+
+def _body(values: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in values:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--body {item!r}: expected KEY=VALUE, e.g. mass_kg=70")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError as exc:
+            raise ConfigError(f"--body {item!r}: expected a number after '=', got {value!r}") from exc
+    return out
+
+
+@handle_errors
+def capture_cmd(
+    port: Optional[str] = typer.Option(None, "--port", help="Serial port of the coordinator XBee."),
+    out: Path = typer.Option(..., "--out", help="Session directory (never overwritten)."),
+    baud: int = typer.Option(115200, "--baud"),
+    api_mode: int = typer.Option(2, "--api-mode", help="1 (unescaped) or 2 (escaped)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after S seconds (default: Ctrl-C)."),
+    patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (never a name)."),
+    exercise: Optional[str] = typer.Option(None, "--exercise", help="Exercise name (exercise1, exercise2 with --simulate)."),
+    body: list[str] = typer.Option([], "--body", help="Body parameter KEY=VALUE (SI: mass_kg=70, height_m=1.75, ...)."),
+    calibration: Optional[Path] = typer.Option(None, "--calibration", help="Calibration file from `elltio calibrate`."),
+    still: Optional[float] = typer.Option(None, "--still", help="Seconds held still at the start for calibration (default 2)."),
+    reconnect: bool = typer.Option(False, "--reconnect", help="Wait for a vanished port and continue the session."),
+    simulate: bool = typer.Option(False, "--simulate", help="Capture the built-in brace simulator over a pseudo-terminal."),
+    speed: float = typer.Option(1.0, "--speed", help="Simulator speed factor (with --simulate)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
+) -> None:
+    """Record a demonstration from the brace into a session directory."""
+    from capture.capture import capture_session, capture_simulated
+
+    common = dict(
+        api_mode=api_mode, duration_s=duration, patient_id=patient, body=_body(body),
+        calibration=calibration, still_s=still, config=config,
+    )
+    if simulate:
+        capture_simulated(out, exercise=exercise or "exercise1", speed=speed, **common)
+    else:
+        if not port:
+            raise ConfigError("--port: expected the serial port of the coordinator (or --simulate)")
+        capture_session(port, out, baud=baud, exercise=exercise, reconnect=reconnect, **common)
+
+
+@handle_errors
+def replay_cmd(
+    raw_bin: Path = typer.Argument(..., help="A session's raw.bin."),
+    out: Path = typer.Option(..., "--out", help="New session directory."),
+    calibration: Optional[Path] = typer.Option(None, "--calibration", help="Use this calibration file instead."),
+    api_mode: Optional[int] = typer.Option(None, "--api-mode", help="Override the recorded API mode."),
+) -> None:
+    """Decode a session's raw.bin again (the same samples.csv, bit for bit)."""
+    from capture.replay import replay
+
+    directory = replay(raw_bin, out, calibration=calibration, api_mode=api_mode)
+    typer.echo(f"replayed {raw_bin} into {directory}")
+
+
+@handle_errors
+def calibrate_cmd(
+    port: str = typer.Option(..., "--port", help="Serial port of the coordinator XBee."),
+    out: Path = typer.Option(..., "--out", help="Calibration file to write (JSON)."),
+    still: Optional[float] = typer.Option(None, "--still", help="Seconds to hold the leg still (default 2)."),
+    baud: int = typer.Option(115200, "--baud"),
+    api_mode: int = typer.Option(2, "--api-mode"),
+    config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
+) -> None:
+    """Zero the encoders: hold the leg still at the reference pose."""
+    from capture.calibrate_port import calibrate_port
+
+    cal = calibrate_port(port, out, baud=baud, api_mode=api_mode, still_s=still, config=config)
+    zeros = ", ".join(f"{j} {z:.2f}" for j, z in cal.zero_count.items())
+    moved = ", ".join(f"{j} {m:.2f}" for j, m in cal.motion_deg.items())
+    typer.echo(f"calibration written to {out}: zero counts {zeros} (motion_deg {moved})")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``capture``, ``replay`` and ``calibrate`` to the ``elltio`` app."""
+    app.command("capture")(capture_cmd)
+    app.command("replay")(replay_cmd)
+    app.command("calibrate")(calibrate_cmd)
