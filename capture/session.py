@@ -238,7 +238,13 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         raise
 
 
-def write_session(directory: str | Path, recording: Recording, meta: dict[str, Any]) -> Path:
+def write_session(
+    directory: str | Path,
+    recording: Recording,
+    meta: dict[str, Any],
+    *,
+    float_format: str = "%.9g",
+) -> Path:
     """Write a complete session directory (metadata and samples), each file atomically.
 
     Parameters
@@ -250,6 +256,8 @@ def write_session(directory: str | Path, recording: Recording, meta: dict[str, A
         The samples (times in seconds, angles in radians).
     meta
         Metadata for ``session.json``; ``schema_version`` is added.
+    float_format
+        printf format of the samples (``"%.9g"``; ``"%.6g"`` keeps example files small).
 
     Raises
     ------
@@ -262,7 +270,7 @@ def write_session(directory: str | Path, recording: Recording, meta: dict[str, A
     if "patient_id" in meta and meta["patient_id"] is not None:
         validate_patient_id(str(meta["patient_id"]))
     frame = recording.to_frame()
-    atomic_write_text(directory / "samples.csv", frame.to_csv(index=False, float_format="%.9g"))
+    atomic_write_text(directory / "samples.csv", frame.to_csv(index=False, float_format=float_format))
     body = {"schema_version": SCHEMA_VERSION, **meta}
     atomic_write_text(directory / "session.json", json.dumps(body, indent=2, sort_keys=False) + "\n")
     return directory

@@ -1,0 +1,216 @@
+"""Fit many sessions: directories, globs, parallel processes, a progress bar, failures listed.
+
+Inputs are expanded into sessions: a session directory (``session.json``
+inside), a bare CSV, a directory of those (searched recursively; the
+``samples.csv`` of a session directory belongs to its session), or a glob.
+Sessions are fitted in worker processes (``ProcessPoolExecutor``, chunked);
+a session that fails is listed with its reason and the batch goes on.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, TextIO
+
+from capture.session import read_recording
+from fitting.model import Form
+from fitting.session_fit import fit_recording
+
+_GLOB_CHARS = set("*?[")
+
+
+@dataclass
+class Failure:
+    """A session that could not be fitted."""
+
+    source: str
+    error: str
+
+    def to_dict(self) -> dict[str, str]:
+        """``{"source": ..., "error": ...}``."""
+        return {"source": self.source, "error": self.error}
+
+
+@dataclass
+class BatchResult:
+    """The sessions fitted (JSON-ready dicts, see :meth:`SessionFit.to_dict`) and the failures."""
+
+    sessions: list[dict[str, Any]] = field(default_factory=list)
+    failures: list[Failure] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when no session failed."""
+        return not self.failures
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"sessions": [...], "failures": [{"source", "error"}]}``."""
+        return {"sessions": list(self.sessions), "failures": [f.to_dict() for f in self.failures]}
+
+
+def _sessions_under(folder: Path) -> list[Path]:
+    if (folder / "session.json").is_file():
+        return [folder]
+    found: list[Path] = []
+    for root, dirs, files in os.walk(folder):
+        here = Path(root)
+        if "session.json" in files:
+            found.append(here)
+            dirs[:] = []  # a session's own files are not sessions
+            continue
+        dirs.sort()
+        found += [here / f for f in sorted(files) if f.lower().endswith(".csv")]
+    return found
+
+
+def expand_paths(paths: Iterable[str | Path]) -> tuple[list[str], list[Failure]]:
+    """Turn paths, directories and globs into session paths (sorted, no duplicates).
+
+    Returns
+    -------
+    sessions, failures
+        Session directories / CSV files found, and inputs that name nothing.
+    """
+    out: list[str] = []
+    failures: list[Failure] = []
+    for raw in paths:
+        text = str(raw)
+        candidates = [Path(text)]
+        if not Path(text).exists() and _GLOB_CHARS & set(text):
+            candidates = [Path(p) for p in sorted(glob.glob(text, recursive=True))]
+            if not candidates:
+                failures.append(Failure(text, f"{text}: the pattern matches no file or directory"))
+                continue
+        for path in candidates:
+            if path.is_dir():
+                inner = _sessions_under(path)
+                if not inner:
+                    failures.append(Failure(str(path), f"{path}: no session directory or CSV file inside"))
+                out += [str(p) for p in inner]
+            else:
+                out.append(str(path))  # a missing file fails when read, with its own message
+    seen: set[str] = set()
+    unique = [p for p in out if not (p in seen or seen.add(p))]
+    return unique, failures
+
+
+def fit_path(path: str, joints: list[str] | None = None, form: Form = "intended") -> dict[str, Any]:
+    """Read and fit one session; the JSON-ready result (raises on bad input)."""
+    return fit_recording(read_recording(path), joints=joints, form=form).to_dict()
+
+
+def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form) -> list[tuple[str, Any, str | None]]:
+    out: list[tuple[str, Any, str | None]] = []
+    for path in paths:
+        try:
+            out.append((path, fit_path(path, joints, form), None))
+        except (ValueError, OSError) as exc:
+            out.append((path, None, str(exc) or type(exc).__name__))
+        except Exception as exc:  # a bug must not stop the batch either; say what it was
+            out.append((path, None, f"{path}: internal error {type(exc).__name__}: {exc}"))
+    return out
+
+
+class Progress:
+    """A tiny text progress bar on a terminal stream (nothing when disabled)."""
+
+    def __init__(self, total: int, stream: TextIO | None = None, enabled: bool = True) -> None:
+        self.total, self.done, self.failed = total, 0, 0
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled and total > 0
+        self.t0 = time.monotonic()
+
+    def update(self, n: int, failed: int = 0) -> None:
+        """Count ``n`` more sessions (``failed`` of them failed) and redraw."""
+        self.done += n
+        self.failed += failed
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * self.done / self.total)
+        rate = self.done / max(time.monotonic() - self.t0, 1e-9)
+        bar = "#" * filled + "." * (width - filled)
+        fail = f", {self.failed} failed" if self.failed else ""
+        self.stream.write(f"\rfit [{bar}] {self.done}/{self.total} ({rate:.1f}/s{fail})")
+        if self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _is_tty(stream: TextIO) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+def _chunks(items: list[str], size: int) -> list[list[str]]:
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def fit_many(
+    paths: list[str | Path],
+    *,
+    joints: list[str] | None = None,
+    form: Form = "intended",
+    workers: int | None = None,
+    progress: bool | None = None,
+) -> BatchResult:
+    """Fit every session the paths name, in parallel; failures are listed, not raised.
+
+    Parameters
+    ----------
+    paths
+        Session directories, CSV files, directories of them (recursive) or globs.
+    joints, form
+        As :func:`fitting.session_fit.fit_recording`.
+    workers
+        Worker processes (default: the CPU count, at most one per session);
+        1 fits in this process.
+    progress
+        Draw a progress bar on stderr; default: only when stderr is a terminal.
+
+    Returns
+    -------
+    BatchResult
+        Sessions in input order, and the failures (path and reason).
+    """
+    sessions, failures = expand_paths(paths)
+    result = BatchResult(failures=list(failures))
+    if progress is None:
+        progress = _is_tty(sys.stderr)
+    bar = Progress(len(sessions), enabled=bool(progress))
+    n_workers = max(1, min(workers or os.cpu_count() or 1, len(sessions)))
+    done: dict[str, tuple[Any, str | None]] = {}
+    if n_workers == 1 or len(sessions) <= 1:
+        for path in sessions:
+            ((_, value, error),) = _fit_chunk([path], joints, form)
+            done[path] = (value, error)
+            bar.update(1, error is not None)
+    else:
+        size = max(1, min(8, len(sessions) // (4 * n_workers)))
+        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+            futures = {pool.submit(_fit_chunk, chunk, joints, form): chunk
+                       for chunk in _chunks(sessions, size)}
+            for future in as_completed(futures):
+                try:
+                    items = future.result()
+                except Exception as exc:  # a worker died (out of memory, killed): those sessions fail
+                    items = [(p, None, f"{p}: worker process failed: {type(exc).__name__}: {exc}")
+                             for p in futures[future]]
+                for path, value, error in items:
+                    done[path] = (value, error)
+                bar.update(len(items), sum(e is not None for _, _, e in items))
+    for path in sessions:
+        value, error = done[path]
+        if error is None:
+            result.sessions.append(value)
+        else:
+            result.failures.append(Failure(path, error))
+    return result

@@ -1,0 +1,281 @@
+"""How well does the paper's model explain a demonstration? Three models on the same data.
+
+- ``paper``: the fitted trajectory (a single sine with the paper's ramps, clipped
+  at the saturation levels); its parameters come from the fit.
+- ``fourier``: a Fourier series of K harmonics of the fitted fundamental,
+  ``a0 + sum_k a_k cos(k w tau) + b_k sin(k w tau)``, K = 1..10 chosen by BIC.
+  It captures any fixed periodic shape (holds, asymmetric turns) but not drift.
+- ``template``: a phase-normalised per-cycle template. Each cycle (from
+  :mod:`fitting.cycles`) is time-warped to its own period, phase 0..1; the
+  template is the average cycle over that phase (piecewise linear on M nodes,
+  M chosen by BIC). It captures the therapist's period drift, cycle by cycle.
+
+Fourier and template also get the paper's offset ramp ``exp(-ramp_a tau^2)``
+as a free regressor when the ramp is still visible in the window, so that the
+start transient is not counted against them.
+
+All three are scored on the same samples: those inside the complete cycles
+(the template is not defined outside them). BIC = n ln(RSS/n) + k ln n, with k
+the number of fitted parameters (for the template, the M nodes and the cycle
+boundaries). The noise floor (:func:`fitting.cycles.noise_floor`) is reported
+beside the RMSEs: it is the best any model can do.
+
+The paper's model stays the default for export: the others only say how far it
+is from what the therapist did.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fitting.cycles import CycleAnalysis, analyse_cycles, noise_floor
+from fitting.model import TrajectoryParams, clipped, model_time
+
+MAX_HARMONICS = 10
+TEMPLATE_NODES = (8, 16, 32, 64, 128)
+DEFAULT_MODEL = "paper"
+
+
+@dataclass
+class ModelScore:
+    """One model's score on the comparison window."""
+
+    name: str
+    k: int
+    rmse: float
+    bic: float
+    detail: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self, paper_bic: float) -> dict[str, Any]:
+        """JSON-ready, with ``delta_bic`` = this BIC minus the paper model's."""
+        return {"k": self.k, "rmse": self.rmse, "bic": self.bic,
+                "delta_bic": self.bic - paper_bic, **self.detail}
+
+
+@dataclass
+class Comparison:
+    """The models' scores on one joint, and which explains the demonstration best."""
+
+    window_s: tuple[float, float]
+    n: int
+    noise_floor_rad: float
+    scores: dict[str, ModelScore]
+
+    @property
+    def best(self) -> str:
+        """Name of the model with the lowest BIC."""
+        return min(self.scores.values(), key=lambda s: s.bic).name
+
+    def explanation(self) -> str:
+        """One paragraph for the user: how far the paper's model is from the therapist."""
+        paper, best = self.scores["paper"], self.scores[self.best]
+        sigma = self.noise_floor_rad
+        text = (
+            f"The paper's model leaves {paper.rmse:.3g} rad RMS where the noise floor is "
+            f"{sigma:.3g} rad ({paper.rmse / sigma:.1f}x)." if sigma > 0 else
+            f"The paper's model leaves {paper.rmse:.3g} rad RMS."
+        )
+        fourier = self.scores.get("fourier")
+        if fourier is not None:
+            text += (f" A fixed periodic shape (Fourier, K={fourier.detail['K']}) leaves "
+                     f"{fourier.rmse:.3g} rad.")
+        template = self.scores.get("template")
+        if template is not None:
+            share = 1.0 - (template.rmse / paper.rmse) ** 2 if paper.rmse > 0 else 0.0
+            text += (f" Time-warping each cycle to its own period (template) leaves "
+                     f"{template.rmse:.3g} rad: {100 * share:.0f} % of the paper model's residual "
+                     "variance is the therapist's cycle-to-cycle drift, not noise.")
+        if self.best != "paper":
+            text += (f" Best by BIC: {self.best} (delta BIC {best.bic - paper.bic:.4g} vs the paper's model).")
+        else:
+            text += " Best by BIC: the paper's model."
+        return text + " The paper's model stays the default for export."
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready comparison."""
+        paper = self.scores["paper"]
+        best = self.scores[self.best]
+        return {
+            "window_s": list(self.window_s),
+            "n": self.n,
+            "noise_floor_rad": self.noise_floor_rad,
+            "models": {name: s.to_dict(paper.bic) for name, s in self.scores.items()},
+            "best": self.best,
+            "delta_bic_best": best.bic - paper.bic,
+            "rmse_ratio_paper_to_best": paper.rmse / best.rmse if best.rmse > 0 else None,
+            "paper_rmse_over_noise": paper.rmse / self.noise_floor_rad if self.noise_floor_rad > 0 else None,
+            "default_for_export": DEFAULT_MODEL,
+            "explanation": self.explanation(),
+        }
+
+
+def _bic(rss: float, n: int, k: int) -> float:
+    return n * math.log(max(rss, 1e-300) / n) + k * math.log(n)
+
+
+def _score(name: str, resid: np.ndarray, k: int, **detail: Any) -> ModelScore:
+    n = resid.size
+    rss = float(resid @ resid)
+    return ModelScore(name, k, math.sqrt(rss / n), _bic(rss, n, k), detail)
+
+
+def _transient(t: np.ndarray, params: TrajectoryParams) -> np.ndarray | None:
+    e = np.exp(-params.ramp_a * model_time(t, params.t_shift) ** 2)
+    return e if float(e.max()) > 1e-3 else None
+
+
+def _solve_normal(G: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-squares coefficients from the normal equations (small, well-posed systems)."""
+    try:
+        return np.linalg.solve(G, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(G, b, rcond=None)[0]
+
+
+def _score_normal(name: str, G: np.ndarray, b: np.ndarray, yy: float, n: int, k: int,
+                  **detail: Any) -> ModelScore:
+    coef = _solve_normal(G, b)
+    rss = max(yy - float(b @ coef), 0.0)
+    return ModelScore(name, k, math.sqrt(rss / n), _bic(rss, n, k), detail)
+
+
+def fourier_score(
+    t: np.ndarray, q: np.ndarray, params: TrajectoryParams, max_k: int = MAX_HARMONICS
+) -> ModelScore:
+    """Fourier series of the fitted fundamental, K = 1..``max_k`` chosen by BIC."""
+    phase = params.omega * model_time(t, params.t_shift)
+    cols = [np.ones_like(t)]
+    trans = _transient(t, params)
+    if trans is not None:
+        cols.append(trans)
+    base = len(cols)
+    z1 = np.exp(1j * phase)
+    z = np.ones_like(z1)
+    for _ in range(max_k):
+        z = z * z1  # exp(i k phase), one multiplication per harmonic
+        cols += [z.real, z.imag]
+    X = np.column_stack(cols)
+    G, b, yy = X.T @ X, X.T @ q, float(q @ q)
+    best: ModelScore | None = None
+    bics = []
+    for k in range(1, max_k + 1):
+        m = base + 2 * k
+        score = _score_normal("fourier", G[:m, :m], b[:m], yy, t.size, m, K=k)
+        bics.append(score.bic)
+        if best is None or score.bic < best.bic:
+            best = score
+    assert best is not None
+    best.detail["bic_by_K"] = bics
+    return best
+
+
+def _warped_phase(t: np.ndarray, crossings: np.ndarray) -> np.ndarray:
+    idx = np.clip(np.searchsorted(crossings, t, side="right") - 1, 0, crossings.size - 2)
+    return (t - crossings[idx]) / (crossings[idx + 1] - crossings[idx])
+
+
+def _hat_normal(
+    phi: np.ndarray, q: np.ndarray, m: int, trans: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Normal equations of a periodic piecewise-linear template on ``m`` nodes (+ transient).
+
+    Each sample weighs its two neighbouring nodes by ``1 - w`` and ``w``; the
+    Gram matrix is accumulated with ``bincount`` instead of forming the n x m design.
+    """
+    pos = phi * m
+    fl = np.floor(pos)
+    w = pos - fl
+    m0 = fl.astype(int) % m
+    m1 = (m0 + 1) % m
+    u = 1.0 - w
+    size = m + (trans is not None)
+    G = np.zeros((size, size))
+    diag = np.bincount(m0, u * u, m) + np.bincount(m1, w * w, m)
+    G[np.arange(m), np.arange(m)] = diag
+    off = np.bincount(m0, u * w, m)  # between node m0 and m0 + 1
+    G[np.arange(m), (np.arange(m) + 1) % m] += off
+    G[(np.arange(m) + 1) % m, np.arange(m)] += off
+    b = np.zeros(size)
+    b[:m] = np.bincount(m0, u * q, m) + np.bincount(m1, w * q, m)
+    if trans is not None:
+        cross = np.bincount(m0, u * trans, m) + np.bincount(m1, w * trans, m)
+        G[:m, m] = G[m, :m] = cross
+        G[m, m] = float(trans @ trans)
+        b[m] = float(trans @ q)
+    return G, b
+
+
+def template_score(
+    t: np.ndarray, q: np.ndarray, params: TrajectoryParams, crossings: np.ndarray
+) -> ModelScore | None:
+    """Average cycle over normalised phase, each cycle warped to its own period.
+
+    ``t`` must lie inside ``[crossings[0], crossings[-1]]``. Returns ``None``
+    with fewer than two complete cycles.
+    """
+    n_cycles = crossings.size - 1
+    if n_cycles < 2:
+        return None
+    phi = _warped_phase(t, crossings)
+    trans = _transient(t, params)
+    per_cycle = t.size / n_cycles
+    yy = float(q @ q)
+    best: ModelScore | None = None
+    for m in TEMPLATE_NODES:
+        if m > per_cycle / 2:
+            break
+        G, b = _hat_normal(phi, q, m, trans)
+        score = _score_normal("template", G, b, yy, t.size, G.shape[0] + n_cycles + 1,
+                              nodes=m, n_cycles=n_cycles)
+        if best is None or score.bic < best.bic:
+            best = score
+    return best
+
+
+def compare_models(
+    t: np.ndarray,
+    q: np.ndarray,
+    params: TrajectoryParams,
+    *,
+    cycles: CycleAnalysis | None = None,
+) -> Comparison:
+    """Score the paper's model, a Fourier series and a per-cycle template on the same samples.
+
+    Parameters
+    ----------
+    t, q
+        The samples the fit used (s, rad).
+    params
+        The paper model's fitted parameters.
+    cycles
+        The joint's cycle analysis (computed with default settings when not given).
+
+    Returns
+    -------
+    Comparison
+        Scores on the samples inside the complete cycles (all samples when
+        there are fewer than two).
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if cycles is None:
+        cycles = analyse_cycles(t, q, sat_low=params.sat_low, sat_high=params.sat_high)
+    crossings = np.asarray(cycles.crossings_s, dtype=float)
+    if crossings.size >= 3:
+        sel = (t >= crossings[0]) & (t <= crossings[-1])
+    else:
+        sel = np.ones(t.size, dtype=bool)
+    tw, qw = t[sel], q[sel]
+    paper_k = 5 + (params.sat_low is not None) + (params.sat_high is not None)
+    scores = {
+        "paper": _score("paper", qw - clipped(tw, params), paper_k),
+        "fourier": fourier_score(tw, qw, params),
+    }
+    template = template_score(tw, qw, params, crossings) if crossings.size >= 3 else None
+    if template is not None:
+        scores["template"] = template
+    return Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise_floor(tw, qw), scores)

@@ -1,0 +1,273 @@
+"""Segment a demonstration into repetitions and measure how consistent the therapist was.
+
+A human therapist does not repeat a motion like a sine generator: the period
+drifts, the amplitude drifts, the holds vary. This module cuts a recording into
+cycles at the upward crossings of the signal through a centre line, with
+hysteresis so that noise near the line does not create false cycles, and
+measures per cycle:
+
+- ``start_s`` and ``period_s`` (time to the next upward crossing);
+- ``amplitude_rad``: half the peak-to-peak range of the lightly smoothed signal;
+- ``hold_low_s`` / ``hold_high_s``: time spent held at each end.
+
+Hold time. At an end where the joint saturates (a known level, from the fit),
+the hold is the time the smoothed signal stays within ``tol`` of that level. At
+an end with no saturation, a smooth turn also dwells near its extreme (a sine
+of amplitude C spends ``2 sqrt(2 tol / C) / omega`` within ``tol`` of its
+peak); there the hold is the dwell in excess of that turn, so an unheld sine
+reports about 0 s and a genuine pause reports its length.
+
+The session's consistency is the mean, standard deviation and coefficient of
+variation (std / mean) of each per-cycle quantity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+
+DEFAULT_LSB_RAD = 2 * math.pi / 512
+#: Smoothing window for amplitudes and holds, as a fraction of the period.
+SMOOTH_FRACTION = 1.0 / 25.0
+
+
+def noise_floor(t: np.ndarray, q: np.ndarray) -> float:
+    """Standard deviation of the white measurement noise (rad), model-free.
+
+    Uses second differences: for white noise of variance s^2 the second
+    difference has variance 6 s^2, while a slow motion sampled at 100 Hz adds
+    almost nothing to it (far less than to first differences, whose
+    ``std(diff)/sqrt(2)`` the quick estimate uses). Differences across gaps
+    (steps longer than 1.5 median steps) are left out. Quantisation counts as
+    noise (LSB^2/12), as it does in the fit's residuals.
+
+    Parameters
+    ----------
+    t, q
+        Times (s) and angles (rad).
+
+    Returns
+    -------
+    float
+        Noise standard deviation (rad); 0 for fewer than 3 samples.
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if q.size < 3:
+        return 0.0
+    dt = np.diff(t)
+    regular = dt <= 1.5 * float(np.median(dt))
+    ok = regular[1:] & regular[:-1]
+    d2 = q[2:] - 2 * q[1:-1] + q[:-2]
+    d2 = d2[ok] if ok.any() else d2
+    return float(np.std(d2) / math.sqrt(6.0))
+
+
+@dataclass
+class Cycle:
+    """One repetition: times in seconds, angles in radians."""
+
+    index: int
+    start_s: float
+    period_s: float
+    amplitude_rad: float
+    min_rad: float
+    max_rad: float
+    hold_low_s: float
+    hold_high_s: float
+
+
+def _stats(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"mean": None, "std": None, "cv": None}
+    arr = np.asarray(values, dtype=float)
+    mean = float(arr.mean())
+    std = float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+    cv = std / abs(mean) if mean != 0 else None
+    return {"mean": mean, "std": std, "cv": cv}
+
+
+@dataclass
+class CycleAnalysis:
+    """The cycles of one joint's recording and their consistency.
+
+    Attributes
+    ----------
+    cycles
+        Complete cycles, in order (partial cycles at the ends are left out).
+    crossings_s
+        Times of the upward crossings that bound them.
+    hysteresis_rad, hold_tol_rad, noise_rad
+        Thresholds used and the noise floor estimated from the data.
+    """
+
+    cycles: list[Cycle]
+    crossings_s: list[float]
+    hysteresis_rad: float
+    hold_tol_rad: float
+    noise_rad: float
+    consistency: dict[str, dict[str, float | None]] = field(default_factory=dict)
+
+    @property
+    def n_cycles(self) -> int:
+        """Number of complete cycles."""
+        return len(self.cycles)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary: per-cycle lists and their mean / std / CV."""
+        return {
+            "n_cycles": self.n_cycles,
+            "start_s": [c.start_s for c in self.cycles],
+            "period_s": [c.period_s for c in self.cycles],
+            "amplitude_rad": [c.amplitude_rad for c in self.cycles],
+            "hold_low_s": [c.hold_low_s for c in self.cycles],
+            "hold_high_s": [c.hold_high_s for c in self.cycles],
+            "consistency": self.consistency,
+            "hysteresis_rad": self.hysteresis_rad,
+            "hold_tol_rad": self.hold_tol_rad,
+            "noise_rad": self.noise_rad,
+        }
+
+    def table(self) -> list[dict[str, Any]]:
+        """One dict per cycle (for tables and reports)."""
+        return [asdict(c) for c in self.cycles]
+
+
+def _upward_crossings(t: np.ndarray, x: np.ndarray, h: float) -> list[float]:
+    """Times where ``x`` rises through 0, having been below ``-h`` and reaching ``+h``."""
+    state = 0  # -1 armed (was below -h), +1 was above +h
+    out: list[float] = []
+    below = np.flatnonzero(x < -h)
+    above = np.flatnonzero(x > h)
+    if below.size == 0 or above.size == 0:
+        return out
+    i = int(below[0])
+    state = -1
+    n = x.size
+    while i < n:
+        if state == -1:
+            nxt = above[np.searchsorted(above, i)] if np.searchsorted(above, i) < above.size else None
+            if nxt is None:
+                break
+            # last sample at or below 0 before reaching +h: interpolate the 0 crossing
+            seg = x[i : nxt + 1]
+            k = i + int(np.flatnonzero(seg <= 0)[-1])
+            x0, x1 = x[k], x[k + 1]
+            frac = x0 / (x0 - x1) if x1 != x0 else 0.0
+            out.append(float(t[k] + frac * (t[k + 1] - t[k])))
+            i, state = int(nxt), 1
+        else:
+            j = np.searchsorted(below, i)
+            if j >= below.size:
+                break
+            i, state = int(below[j]), -1
+    return out
+
+
+def _dwell(t: np.ndarray, mask: np.ndarray) -> float:
+    """Total time covered by the samples in ``mask`` (each sample counts its step)."""
+    if not mask.any():
+        return 0.0
+    dt = np.diff(t)
+    step = np.append(dt, dt[-1] if dt.size else 0.0)
+    med = float(np.median(dt)) if dt.size else 0.0
+    step = np.minimum(step, 1.5 * med) if med > 0 else step  # gaps do not count as holding
+    return float(step[mask].sum())
+
+
+def analyse_cycles(
+    t: np.ndarray,
+    q: np.ndarray,
+    *,
+    center: float | np.ndarray | None = None,
+    period_hint_s: float | None = None,
+    sat_low: float | None = None,
+    sat_high: float | None = None,
+    lsb_rad: float = DEFAULT_LSB_RAD,
+    hysteresis_rad: float | None = None,
+    hold_tol_rad: float | None = None,
+) -> CycleAnalysis:
+    """Cut a joint's recording into cycles and measure each.
+
+    Parameters
+    ----------
+    t, q
+        Times (s, increasing) and angles (rad).
+    center
+        Centre line (rad), a constant or one value per sample (for instance the
+        fitted offset ramp). Default: the middle of the range reached.
+    period_hint_s
+        Expected period (s), for the smoothing window; estimated from the
+        crossings when not given.
+    sat_low, sat_high
+        Saturation levels (rad) where the joint is held, when known.
+    lsb_rad
+        Quantisation step (rad).
+    hysteresis_rad, hold_tol_rad
+        Override the thresholds (default: from the noise floor and ``lsb_rad``).
+
+    Returns
+    -------
+    CycleAnalysis
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    sigma = noise_floor(t, q)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    lo_r, hi_r = np.percentile(q, [0.5, 99.5]) if q.size else (0.0, 0.0)
+    half_range = 0.5 * float(hi_r - lo_r)
+    if center is None:
+        center = 0.5 * float(hi_r + lo_r)
+    x = q - np.asarray(center, dtype=float)
+    h = hysteresis_rad if hysteresis_rad is not None else max(4 * sigma, lsb_rad, 0.1 * half_range)
+    pre = uniform_filter1d(x, size=max(1, int(round(0.2 / dt))), mode="nearest")
+    crossings = _upward_crossings(t, pre, h)
+    period = period_hint_s
+    if period is None and len(crossings) > 1:
+        period = float(np.median(np.diff(crossings)))
+    width = max(1, int(round((period or 1.0) * SMOOTH_FRACTION / dt)))
+    smooth = uniform_filter1d(q, size=width, mode="nearest")
+    tol = hold_tol_rad if hold_tol_rad is not None else max(lsb_rad, 4 * sigma / math.sqrt(width))
+    cycles = [
+        _measure(i, t, smooth, a, b, sat_low, sat_high, tol)
+        for i, (a, b) in enumerate(zip(crossings[:-1], crossings[1:]))
+    ]
+    analysis = CycleAnalysis(cycles, crossings, float(h), float(tol), sigma)
+    analysis.consistency = {
+        name: _stats([getattr(c, name) for c in cycles])
+        for name in ("period_s", "amplitude_rad", "hold_low_s", "hold_high_s")
+    }
+    return analysis
+
+
+def _measure(
+    index: int,
+    t: np.ndarray,
+    smooth: np.ndarray,
+    start: float,
+    end: float,
+    sat_low: float | None,
+    sat_high: float | None,
+    tol: float,
+) -> Cycle:
+    sel = (t >= start) & (t < end)
+    tt, ss = t[sel], smooth[sel]
+    period = end - start
+    lo, hi = float(ss.min()), float(ss.max())
+    amp = 0.5 * (hi - lo)
+    omega = 2 * math.pi / period
+    # a smooth (sine) turn's dwell within tol of its extreme; only subtracted where no saturation
+    turn = 2 * math.sqrt(2 * tol / amp) / omega if amp > tol else period
+    if sat_high is not None:
+        hold_high = _dwell(tt, ss >= sat_high - tol)
+    else:
+        hold_high = max(0.0, _dwell(tt, ss >= hi - tol) - turn)
+    if sat_low is not None:
+        hold_low = _dwell(tt, ss <= sat_low + tol)
+    else:
+        hold_low = max(0.0, _dwell(tt, ss <= lo + tol) - turn)
+    return Cycle(index, float(start), float(period), amp, lo, hi, hold_low, hold_high)

@@ -1,0 +1,304 @@
+"""Fit every joint of one recorded session: trajectory, cycles, CPM terms, model comparison.
+
+The samples before the end of the session's calibration window (the leg held
+still at the reference pose, written by the capture stage in
+``session.json``) are left out, and the fit's time origin is that end:
+``t_shift`` is then relative to ``time_origin_s`` (reported).
+
+Without an explicit joint list, a joint that does not move (the hip, often) is
+reported as static with its mean and standard deviation, not as an error. A
+joint that is asked for must move: otherwise an :class:`~fitting.errors.InputError`
+names the file, the column and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+
+from capture.config import comfort_limits
+from capture.session import JOINTS, Recording
+from fitting.compare import Comparison, compare_models
+from fitting.cpm import cpm_summary, settled_center, settled_range
+from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles
+from fitting.errors import InputError
+from fitting.fit import JointFit, fit_joint
+from fitting.model import Form, TrajectoryParams, paper_trajectory
+
+#: A joint whose smoothed peak-to-peak stays below this many quantisation steps does not move.
+STATIC_LSB_STEPS = 4
+#: Below this R^2 the fitted sine explains nothing: the joint has no periodic motion.
+MIN_PERIODIC_R2 = 0.3
+
+
+@dataclass
+class JointResult:
+    """One moving joint: the fit and what is derived from it."""
+
+    joint: str
+    fit: JointFit
+    cycles: CycleAnalysis
+    cpm: dict[str, Any]
+    comparison: Comparison
+
+    def to_dict(self) -> dict[str, Any]:
+        """The contract's per-joint dict (radians, rad/s, seconds; degrees only in ``cpm``)."""
+        out = self.fit.to_dict()
+        out["static"] = False
+        out["cycles"] = self.cycles.to_dict()
+        out["cpm"] = self.cpm
+        out["comparison"] = self.comparison.to_dict()
+        return out
+
+
+@dataclass
+class StaticJoint:
+    """A joint that does not move (or not periodically): its mean and spread."""
+
+    joint: str
+    mean: float
+    std: float
+    reason: str
+    error: InputError | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"static": true, "mean": ..., "std": ..., "reason": ...}`` in radians."""
+        return {"static": True, "mean": self.mean, "std": self.std, "reason": self.reason}
+
+
+@dataclass
+class SessionFit:
+    """Every joint of one session, with the session's identity."""
+
+    source: str
+    meta: dict[str, Any]
+    time_origin_s: float
+    joints: dict[str, JointResult | StaticJoint] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: source, session and patient IDs, exercise, synthetic flag, joints."""
+        return {
+            "source": self.source,
+            "session_id": self.meta.get("session_id"),
+            "patient_id": self.meta.get("patient_id"),
+            "exercise": self.meta.get("exercise"),
+            "synthetic": bool(self.meta.get("synthetic", False)),
+            "time_origin_s": self.time_origin_s,
+            "joints": {name: j.to_dict() for name, j in self.joints.items()},
+        }
+
+
+def calibration_end_s(meta: dict[str, Any]) -> float | None:
+    """End of the calibration window (s) recorded in a session's metadata, if any.
+
+    Accepts ``calibration.end_s``, ``calibration.window_s = [start, end]`` and
+    ``calibration_end_s``.
+    """
+    cal = meta.get("calibration")
+    value: Any = None
+    if isinstance(cal, dict):
+        value = cal.get("end_s")
+        if value is None and isinstance(cal.get("window_s"), (list, tuple)) and len(cal["window_s"]) == 2:
+            value = cal["window_s"][1]
+    if value is None:
+        value = meta.get("calibration_end_s")
+    try:
+        return None if value is None else float(value)
+    except (TypeError, ValueError):
+        return None
+
+
+def joint_lsb(meta: dict[str, Any], joint: str) -> float:
+    """Quantisation step (rad) of a joint's encoder, from the session's brace configuration."""
+    brace = meta.get("brace") if isinstance(meta.get("brace"), dict) else {}
+    for table in (brace.get("joints", {}).get(joint) if isinstance(brace.get("joints"), dict) else None, brace):
+        if isinstance(table, dict):
+            if isinstance(table.get("lsb_rad"), (int, float)) and table["lsb_rad"] > 0:
+                return float(table["lsb_rad"])
+            cpr = table.get("counts_per_rev")
+            if isinstance(cpr, (int, float)) and cpr > 0:
+                return 2 * math.pi / (float(cpr) * float(table.get("gear_ratio", 1.0) or 1.0))
+    return DEFAULT_LSB_RAD
+
+
+def _where(rec: Recording, joint: str) -> str:
+    return f"{rec.source}: column {joint + '_rad'!r}"
+
+
+def _smoothed_ptp(t: np.ndarray, q: np.ndarray) -> float:
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    s = uniform_filter1d(q, size=max(1, int(round(0.5 / dt))), mode="nearest")
+    return float(np.ptp(s)) if s.size else 0.0
+
+
+def _cycle_center(t: np.ndarray, p: TrajectoryParams) -> np.ndarray:
+    """The fitted offset ramp, shifted to the middle of the (clipped) excursion."""
+    offset = paper_trajectory(t, p.B, 0.0, p.Ci, p.omega, p.t_shift, p.ramp_a, p.ramp_b, p.form)
+    lo, hi = settled_range(p)
+    return offset + (0.5 * (lo + hi) - settled_center(p))
+
+
+def analyse_joint(
+    t: np.ndarray, q: np.ndarray, fit: JointFit, lsb_rad: float = DEFAULT_LSB_RAD
+) -> JointResult:
+    """Cycles, CPM terms and model comparison of one fitted joint."""
+    p = fit.params
+    cycles = analyse_cycles(
+        t, q, center=_cycle_center(t, p), period_hint_s=2 * math.pi / abs(p.omega),
+        sat_low=p.sat_low, sat_high=p.sat_high, lsb_rad=lsb_rad,
+    )
+    return JointResult(fit.joint, fit, cycles, cpm_summary(p, cycles, lsb_rad), compare_models(t, q, p, cycles=cycles))
+
+
+def _fit_one(rec: Recording, joint: str, t: np.ndarray, q: np.ndarray, form: Form,
+             comfort: tuple[float, float] | None, lsb: float, asked: bool) -> JointResult | StaticJoint:
+    ptp = _smoothed_ptp(t, q)
+    static = StaticJoint(joint, float(np.mean(q)), float(np.std(q)), "")
+    if ptp < STATIC_LSB_STEPS * lsb:
+        if asked:
+            raise InputError(
+                f"{_where(rec, joint)}: expected a moving joint (smoothed peak-to-peak at least "
+                f"{STATIC_LSB_STEPS} quantisation steps = {STATIC_LSB_STEPS * lsb:.4g} rad), "
+                f"got a constant signal (peak-to-peak {ptp:.4g} rad)"
+            )
+        static.reason = f"does not move: smoothed peak-to-peak {ptp:.4g} rad < {STATIC_LSB_STEPS} LSB"
+        return static
+    try:
+        fit = fit_joint(t, q, joint=joint, form=form, comfort=comfort)
+    except InputError as exc:
+        error = InputError(f"{_where(rec, joint)}: {exc}")
+        if asked:
+            raise error from exc
+        static.reason = str(exc)
+        static.error = None if "does not move" in str(exc) else error
+        return static
+    if not asked and not (fit.r2 >= MIN_PERIODIC_R2):
+        static.reason = f"no periodic motion: the fitted sine explains R2 = {fit.r2:.3g}"
+        return static
+    return analyse_joint(t, q, fit, lsb)
+
+
+def fit_recording(
+    rec: Recording,
+    *,
+    joints: list[str] | None = None,
+    form: Form = "intended",
+    comfort: dict[str, tuple[float, float] | None] | None = None,
+) -> SessionFit:
+    """Fit every joint of a recording.
+
+    Parameters
+    ----------
+    rec
+        The recording (:func:`capture.session.read_recording`).
+    joints
+        Joints to fit; each must be present and move. ``None``: every joint
+        present, a still one reported as static.
+    form
+        ``"intended"`` (default) or ``"paper"``.
+    comfort
+        Comfort range per joint (rad), starting values for the hold levels
+        (default: the configuration's).
+
+    Returns
+    -------
+    SessionFit
+
+    Raises
+    ------
+    fitting.errors.InputError
+        Naming the file and the column: a joint asked for is missing or does
+        not move, fewer than two cycles, a calibration window that leaves no
+        samples, or no joint moves at all.
+    """
+    if form not in ("intended", "paper"):
+        raise InputError(f"form: expected 'intended' or 'paper', got {form!r}")
+    asked = joints is not None
+    names = list(joints) if asked else rec.joints
+    for joint in names:
+        if joint not in JOINTS:
+            raise InputError(f"joint {joint!r}: expected one of {list(JOINTS)}")
+        if joint not in rec.angles:
+            raise InputError(
+                f"{rec.source}: missing column {joint + '_rad'!r} (asked for joint {joint!r}); "
+                f"found {[j + '_rad' for j in rec.joints]}"
+            )
+    comfort = comfort_limits() if comfort is None else comfort
+    t0 = calibration_end_s(rec.meta)
+    keep = rec.t >= t0 if t0 is not None else np.ones(rec.t.size, dtype=bool)
+    if keep.sum() < 16:
+        raise InputError(
+            f"{rec.source}: column 't_s': expected samples after the calibration window "
+            f"(ends at {t0} s), got {int(keep.sum())}"
+        )
+    origin = float(t0) if t0 is not None else 0.0
+    t = rec.t[keep] - origin
+    out = SessionFit(rec.source, dict(rec.meta), origin)
+    for joint in names:
+        q = rec.angles[joint][keep]
+        lsb = joint_lsb(rec.meta, joint)
+        out.joints[joint] = _fit_one(rec, joint, t, q, form, comfort.get(joint), lsb, asked)
+    if not any(isinstance(j, JointResult) for j in out.joints.values()):
+        for j in out.joints.values():
+            if isinstance(j, StaticJoint) and j.error is not None:
+                raise j.error  # e.g. fewer than two cycles: say so rather than "static"
+        detail = "; ".join(f"{j}_rad {s.reason}" for j, s in out.joints.items() if isinstance(s, StaticJoint))
+        raise InputError(
+            f"{rec.source}: no joint moves ({detail}); expected at least one joint moving "
+            "through two or more cycles"
+        )
+    return out
+
+
+_STDERR_UNITS = {"B": "rad", "C": "rad", "Ci": "rad", "omega": "rad_s", "t_shift": "s",
+                 "sat_low": "rad", "sat_high": "rad"}
+_CPM_KEYS = ("rom_min_deg", "rom_max_deg", "rom_span_deg", "speed_deg_min", "pause_low_s",
+             "pause_high_s", "warm_up_s", "cycles_per_min")
+
+
+def _moving_row(j: dict[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "form": j.get("form"), "B_rad": j["B"], "C_rad": j["C"], "Ci_rad": j["Ci"],
+        "omega_rad_s": j["omega"], "period_s": 2 * math.pi / j["omega"] if j["omega"] else None,
+        "t_shift_s": j["t_shift"], "sat_low_rad": j["sat_low"], "sat_high_rad": j["sat_high"],
+    }
+    for name, unit in _STDERR_UNITS.items():
+        row[f"stderr_{name}_{unit}"] = j.get("stderr", {}).get(name)
+    row.update({"rmse_rad": j["rmse"], "r2": j["r2"], "aic": j["aic"], "bic": j["bic"],
+                "n": j["n"], "converged": j["converged"]})
+    cons = j["cycles"]["consistency"]
+    row.update({
+        "n_cycles": j["cycles"]["n_cycles"],
+        "period_mean_s": cons["period_s"]["mean"], "period_cv": cons["period_s"]["cv"],
+        "amplitude_mean_rad": cons["amplitude_rad"]["mean"], "amplitude_cv": cons["amplitude_rad"]["cv"],
+        "hold_low_mean_s": cons["hold_low_s"]["mean"], "hold_high_mean_s": cons["hold_high_s"]["mean"],
+    })
+    row.update({f"cpm_{k}": j["cpm"][k] for k in _CPM_KEYS})
+    cmp_ = j["comparison"]
+    models = cmp_["models"]
+    row.update({
+        "noise_floor_rad": cmp_["noise_floor_rad"], "best_model": cmp_["best"],
+        "delta_bic_best": cmp_["delta_bic_best"], "paper_window_rmse_rad": models["paper"]["rmse"],
+        "fourier_K": models["fourier"]["K"], "fourier_rmse_rad": models["fourier"]["rmse"],
+        "template_rmse_rad": models.get("template", {}).get("rmse"),
+    })
+    return row
+
+
+def flat_rows(session: dict[str, Any]) -> list[dict[str, Any]]:
+    """One flat row per joint of a :meth:`SessionFit.to_dict` result (units in column names)."""
+    head = {k: session.get(k) for k in ("source", "session_id", "patient_id", "exercise", "synthetic")}
+    head["time_origin_s"] = session.get("time_origin_s")
+    rows = []
+    for name, j in session["joints"].items():
+        row = {**head, "joint": name, "static": bool(j.get("static"))}
+        if j.get("static"):
+            row.update({"mean_rad": j["mean"], "std_rad": j["std"]})
+        else:
+            row.update(_moving_row(j))
+        rows.append(row)
+    return rows

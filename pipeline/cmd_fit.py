@@ -1,0 +1,168 @@
+"""``elltio fit``: fit the paper's trajectory to recorded sessions (one or a batch)."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any, Optional
+
+import pandas as pd
+import typer
+
+from capture.session import JOINTS, atomic_write_bytes, atomic_write_text
+from fitting.batch import BatchResult, fit_many
+from fitting.session_fit import flat_rows
+from pipeline.cliutil import handle_errors
+from pipeline.errors import EXIT_BAD_INPUT, PipelineError
+
+OUT_FORMATS = (".json", ".csv", ".parquet")
+
+HELP = (
+    "Fit the paper's trajectory to sessions. PATH is a session directory, a CSV file "
+    "(t_s plus hip_rad/knee_rad/ankle_rad or *_deg), a directory of them (searched "
+    "recursively) or a glob. Each joint gets B, C, Ci, omega, t_shift and its holds with "
+    "standard errors, the per-cycle consistency, CPM terms and a model comparison; a joint "
+    "that does not move is reported as static unless --joints asks for it."
+    "\n\n"
+    "Exit status: 0 all fitted; 2 bad input or usage. With one session, bad input gets one "
+    "line naming the file, the column and what was expected, and nothing is written. In a "
+    "batch the good sessions are fitted and written, the failed ones are listed on stderr "
+    "(and under \"failures\" with --json), and the exit status is 2."
+)
+
+
+def parse_joints(text: str | None) -> list[str] | None:
+    """``"knee,ankle"`` -> ``["knee", "ankle"]``; ``None`` stays ``None`` (every joint)."""
+    if text is None:
+        return None
+    names = [p.strip().lower() for p in text.split(",") if p.strip()]
+    bad = [n for n in names if n not in JOINTS]
+    if not names or bad:
+        raise PipelineError(
+            f"--joints: expected a comma-separated list of {', '.join(JOINTS)}, got {text!r}"
+        )
+    return list(dict.fromkeys(names))
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe copy: NaN and inf become null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def result_json(result: BatchResult) -> str:
+    """The command's JSON document: ``{"sessions": [...], "failures": [...]}``."""
+    return json.dumps(_clean(result.to_dict()), indent=2, allow_nan=False) + "\n"
+
+
+def write_output(path: Path, result: BatchResult) -> None:
+    """Write the results atomically as JSON, CSV or Parquet (by extension)."""
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        atomic_write_text(path, result_json(result))
+        return
+    rows = [row for session in result.sessions for row in flat_rows(session)]
+    frame = pd.DataFrame(rows)
+    if suffix == ".csv":
+        atomic_write_text(path, frame.to_csv(index=False))
+    else:
+        buffer = io.BytesIO()
+        frame.to_parquet(buffer, index=False)
+        atomic_write_bytes(path, buffer.getvalue())
+
+
+def _fmt(x: Any, scale: float = 1.0, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return f"{x * scale:.{digits}g}"
+
+
+def _deg(x: Any) -> str:
+    return "-" if x is None else _fmt(math.degrees(x))
+
+
+def table(result: BatchResult) -> str:
+    """A readable summary, one block per session (angles in degrees, labelled)."""
+    cols = ("joint", "B_deg", "C_deg", "period_s", "sat_low_deg", "sat_high_deg", "rmse_deg",
+            "noise_deg", "R2", "cycles", "period_CV", "ROM_deg", "speed_deg/min", "pause_lo/hi_s",
+            "best_model")
+    lines: list[str] = []
+    for s in result.sessions:
+        tag = " (synthetic)" if s.get("synthetic") else ""
+        lines.append(f"{s['source']}: {s.get('exercise') or '-'}, patient {s.get('patient_id') or '-'}{tag}")
+        rows, notes = [cols], []
+        for name, j in s["joints"].items():
+            if j.get("static"):
+                notes.append(f"  {name}: static, mean {_deg(j['mean'])} deg, std {_deg(j['std'])} deg")
+                continue
+            cons, cpm, cmp_ = j["cycles"]["consistency"], j["cpm"], j["comparison"]
+            rows.append((
+                name, _deg(j["B"]), _deg(j["C"]), _fmt(2 * math.pi / j["omega"]), _deg(j["sat_low"]),
+                _deg(j["sat_high"]), _deg(j["rmse"]), _deg(cmp_["noise_floor_rad"]), _fmt(j["r2"], digits=3),
+                str(j["cycles"]["n_cycles"]), _fmt(cons["period_s"]["cv"], 100, 2) + "%",
+                f"{_fmt(cpm['rom_min_deg'], digits=3)}..{_fmt(cpm['rom_max_deg'], digits=3)}",
+                _fmt(cpm["speed_deg_min"], digits=3),
+                f"{_fmt(cpm['pause_low_s'], digits=3)}/{_fmt(cpm['pause_high_s'], digits=3)}",
+                f"{cmp_['best']} (dBIC {_fmt(cmp_['delta_bic_best'], digits=3)})",
+            ))
+            notes.append(f"  {name}: {cmp_['explanation']}")
+        widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
+        lines += ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+        lines += notes + [""]
+    return "\n".join(lines)
+
+
+def run_fit(
+    paths: list[str],
+    *,
+    as_json: bool = False,
+    out: Path | None = None,
+    joints: str | None = None,
+    form: str = "intended",
+    workers: int | None = None,
+) -> BatchResult:
+    """The command's work, without typer: fit, print, write; raise on bad input."""
+    names = parse_joints(joints)
+    if form not in ("intended", "paper"):
+        raise PipelineError(f"--form: expected 'intended' or 'paper', got {form!r}")
+    if out is not None and out.suffix.lower() not in OUT_FORMATS:
+        raise PipelineError(f"--out {out}: expected a file ending in {', '.join(OUT_FORMATS)}, got {out.suffix or 'no extension'!r}")
+    if workers is not None and workers < 1:
+        raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
+    result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
+    if len(result.failures) == 1 and not result.sessions:
+        raise PipelineError(result.failures[0].error)  # one bad input: one clear line, nothing written
+    if result.sessions and out is not None:
+        write_output(out, result)
+    typer.echo(result_json(result) if as_json else table(result), nl=not as_json)
+    for failure in result.failures:
+        typer.echo(f"elltio: error: {failure.error}", err=True)
+    if result.failures:
+        total = len(result.sessions) + len(result.failures)
+        typer.echo(f"elltio: {len(result.failures)} of {total} session(s) failed", err=True)
+    return result
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``elltio fit`` to the command line."""
+
+    @app.command("fit", help=HELP)
+    @handle_errors
+    def fit_command(
+        paths: list[str] = typer.Argument(..., metavar="PATH...", help="Sessions, CSV files, directories or globs."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON document on stdout."),
+        out: Optional[Path] = typer.Option(None, "--out", help="Also write the results: .json, .csv or .parquet."),
+        joints: Optional[str] = typer.Option(None, "--joints", help="Joints to fit, e.g. knee,ankle (each must move)."),
+        form: str = typer.Option("intended", "--form", help="Trajectory reading: intended or paper."),
+        workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes (default: CPU count)."),
+    ) -> None:
+        result = run_fit(paths, as_json=as_json, out=out, joints=joints, form=form, workers=workers)
+        if result.failures:
+            raise typer.Exit(EXIT_BAD_INPUT)
