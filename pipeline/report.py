@@ -170,6 +170,7 @@ def link_html(rec: Recording) -> str:
     meta = rec.meta
     stats = meta.get("link") or meta.get("link_stats") or meta.get("link_statistics")
     gaps = [g for g in (meta.get("gaps") or []) if isinstance(g, Mapping)]
+    outages = [g for g in (meta.get("link_outages") or []) if isinstance(g, Mapping)]
     dt = np.diff(rec.t)
     derived = {"samples": int(rec.t.size), "duration_s": float(rec.t[-1] - rec.t[0]),
                "median_spacing_ms": float(np.median(dt) * 1e3), "largest_spacing_ms": float(dt.max() * 1e3)}
@@ -179,6 +180,9 @@ def link_html(rec: Recording) -> str:
         out += f"<h3>gaps ({len(gaps)})</h3>" + table(keys, [[g.get(k) for k in keys] for g in gaps[:200]])
     else:
         out += "<p>no gap recorded</p>"
+    if outages:
+        keys = list(dict.fromkeys(k for g in outages for k in g))
+        out += f"<h3>link outages ({len(outages)})</h3>" + table(keys, [[g.get(k) for k in keys] for g in outages])
     return out
 
 

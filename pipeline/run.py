@@ -229,23 +229,38 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     from capture.capture import capture_session
 
     out = Path(out_dir)
-    options = dict(capture_options or {})
+    cfg = load_config(config_file)
+    link = cfg["brace"].get("link", {})
+    options = {"baud": int(link.get("baud", 115200)), "api_mode": int(link.get("api_mode", 2)),
+               **dict(capture_options or {})}
     if duration_s is not None:
         options["duration_s"] = duration_s
     if patient_id is not None:
         options["patient_id"] = patient_id
     if exercise is not None:
         options["exercise"] = exercise
-    capture_session(port, out / "session", config_file=config_file, **options)
-    return process_session(out / "session", out, config_file=config_file)
+    summary = capture_session(port, out / "session", config=cfg, **options)
+    return process_session(summary.directory, out, config=cfg)
 
 
-def _capture_one(out: Path, exercise: str, speed: float, duration: float | None, seed: int) -> Path:
+#: The simulated line's baud rate in the demo: at 50x real time the brace's 100 Hz x 3
+#: joints need about 0.92 Mbit/s (5 samples in a 92-byte frame, 10 bits a byte).
+DEMO_BAUD = 2_000_000
+
+
+def _capture_one(out: Path, exercise: str, speed: float, duration: float | None, seed: int,
+                 config: dict[str, Any]) -> tuple[Path, str]:
+    """Stream one simulated exercise through a pty and record it: (session dir, summary)."""
+    import io
+
     from capture.capture import capture_simulated
+    from capture.live import LiveView
 
     session_dir = out / exercise / "session"
-    capture_simulated(session_dir, exercise=exercise, speed=speed, duration_s=duration, seed=seed)
-    return session_dir
+    summary = capture_simulated(session_dir, exercise=exercise, speed=speed, duration_s=duration, seed=seed,
+                                sim_options={"baud": DEMO_BAUD}, patient_id="DEMO-01", config=config,
+                                live=LiveView(out=io.StringIO(), interactive=False))
+    return Path(summary.directory), summary.text()
 
 
 def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path | None = None,
@@ -279,12 +294,14 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
     cfg = load_config(config_file)
     start = time.perf_counter()
     with ThreadPoolExecutor(max_workers=len(steps)) as pool:
-        futures = [pool.submit(_capture_one, out, ex, speed, dur, seed + i) for i, (ex, speed, dur) in enumerate(steps)]
-        sessions = [f.result() for f in futures]
+        futures = [pool.submit(_capture_one, out, ex, speed, dur, seed + i, cfg)
+                   for i, (ex, speed, dur) in enumerate(steps)]
+        captured = [f.result() for f in futures]
     capture_s = time.perf_counter() - start
-    say(f"captured {len(sessions)} sessions through a pseudo-terminal in {capture_s:.1f} s")
+    say(f"captured {len(captured)} sessions through a pseudo-terminal in {capture_s:.1f} s")
     results = []
-    for session_dir in sessions:
+    for session_dir, text in captured:
+        say(text)
         res = process_session(session_dir, session_dir.parent, config=cfg)
         say(f"{session_dir.parent.name}: {'PASS' if res.passed else 'FAIL'} "
             + " ".join(f"{k} {v:.1f}s" for k, v in res.timings_s.items()))

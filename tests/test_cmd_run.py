@@ -1,0 +1,174 @@
+"""The command line end to end: elltio demo (fast), --help everywhere, config show, exit codes."""
+
+import importlib
+import tomllib
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+import typer.main
+from typer.testing import CliRunner
+
+from capture.config import load_config
+from capture.demonstration import generate
+from capture.session import Recording, write_session
+from pipeline.cli import app
+
+runner = CliRunner()
+
+
+def need(module: str):
+    """Import a stage's module; skip (saying which) only while that stage is not built."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name and module.startswith(exc.name):
+            pytest.skip(f"stage module {module} not built yet")
+        raise
+
+
+def _walk(command, path=()):
+    yield path
+    for name, sub in getattr(command, "commands", {}).items():
+        yield from _walk(sub, path + (name,))
+
+
+def all_command_paths():
+    return list(_walk(typer.main.get_command(app)))
+
+
+def test_help_of_every_command_and_sub_command():
+    paths = all_command_paths()
+    names = {p[0] for p in paths if p}
+    assert {"demo", "run", "batch", "config", "convert"} <= names
+    assert ("config", "show") in paths
+    for path in paths:
+        result = runner.invoke(app, [*path, "--help"])
+        assert result.exit_code == 0, (path, result.output)
+        assert "Usage" in result.output, path
+
+
+def test_config_show_prints_the_configuration_in_force_as_toml(tmp_path):
+    result = runner.invoke(app, ["config", "show"])
+    assert result.exit_code == 0, result.output
+    assert tomllib.loads(result.output) == load_config()
+    clinic = tmp_path / "clinic.toml"
+    clinic.write_text("[limits.comfort.knee]\nmax_deg = 55.0\n[verification]\nrms_max_deg = 0.5\n")
+    result = runner.invoke(app, ["config", "show", "--config", str(clinic)])
+    assert result.exit_code == 0, result.output
+    shown = tomllib.loads(result.output)
+    assert shown == load_config(clinic)
+    assert shown["limits"]["comfort"]["knee"] == {"min_deg": 0.0, "max_deg": 55.0}
+    assert shown["verification"]["rms_max_deg"] == 0.5
+
+
+def test_config_show_bad_clinic_file_is_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[nonsense]\nx = 1\n")
+    result = runner.invoke(app, ["config", "show", "--config", str(bad)])
+    assert result.exit_code == 2
+    assert "unknown section" in result.output and "bad.toml" in result.output
+    result = runner.invoke(app, ["config", "show", "--config", str(tmp_path / "missing.toml")])
+    assert result.exit_code == 2 and "not found" in result.output
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    t, angles = generate("exercise2", duration_s=30.0, seed=5)
+    meta = {"patient_id": "P-001", "exercise": "exercise2", "synthetic": True, "start_utc": "2026-02-01T09:00:00Z"}
+    return write_session(tmp_path_factory.mktemp("cli") / "s", Recording("x", t, angles), meta)
+
+
+def test_convert_to_sto_and_csv(session, tmp_path):
+    result = runner.invoke(app, ["convert", str(session), "--to", "sto", "--out", str(tmp_path / "a.sto")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "a.sto").read_text().splitlines()[1] == "version=1"
+    result = runner.invoke(app, ["convert", str(session), "--to", "csv", "--units", "rad", "--out", str(tmp_path / "a.csv")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "a.csv").read_text().startswith("t_s,hip_rad,knee_rad,ankle_rad\n")
+    result = runner.invoke(app, ["convert", str(session), "--to", "c3d", "--out", str(tmp_path / "a.c3d")])
+    assert result.exit_code == 2 and "--to" in result.output
+    assert not (tmp_path / "a.c3d").exists()
+
+
+def test_run_usage_errors_are_exit_2(session, tmp_path):
+    result = runner.invoke(app, ["run", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "exactly one of --port" in result.output
+    result = runner.invoke(app, ["run", "--port", "/dev/x", "--session", str(session)])
+    assert result.exit_code == 2
+
+
+def test_run_on_a_bad_session_is_exit_2_and_names_the_file(tmp_path):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "session.json").write_text("{}")
+    (bad / "samples.csv").write_text("t_s,knee_rad\n0.0,0.1\n0.01,nan\n")
+    result = runner.invoke(app, ["run", "--session", str(bad), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert "samples.csv" in result.output and "knee_rad" in result.output
+    assert "Traceback" not in result.output
+    result = runner.invoke(app, ["run", "--session", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o2")])
+    assert result.exit_code == 2 and "nowhere" in result.output
+
+
+def test_run_on_a_port_that_does_not_exist_is_exit_3(tmp_path):
+    need("capture.capture")
+    result = runner.invoke(app, ["run", "--port", str(tmp_path / "ttyUSB-none"), "--duration", "1",
+                                 "--out", str(tmp_path / "o")])
+    assert result.exit_code == 3, result.output
+    assert "ttyUSB-none" in result.output
+    assert not (tmp_path / "o" / "session" / "samples.csv").exists()
+
+
+def test_run_session_passes_then_fails_with_an_absurd_rms_threshold(session, tmp_path):
+    need("export.verify")
+    need("export.exporter")
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "ok")])
+    assert result.exit_code == 0, result.output
+    assert "PASS" in result.output and "report:" in result.output
+    clinic = tmp_path / "tight.toml"
+    clinic.write_text("[verification]\nrms_max_deg = 1e-9\n")
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "tight"),
+                                 "--config", str(clinic)])
+    assert result.exit_code == 1, result.output
+    assert "FAIL" in result.output and "rms" in result.output.lower()
+    assert (tmp_path / "tight" / "report.html").exists()
+
+
+class _Images(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.images, self.links = [], []
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "img":
+            self.images.append(attrs.get("src", ""))
+        if tag == "a":
+            self.links.append(attrs.get("href", ""))
+
+
+def test_demo_fast_end_to_end(tmp_path):
+    need("capture.capture")
+    need("fitting.session_fit")
+    need("export.verify")
+    need("export.exporter")
+    out = tmp_path / "demo"
+    result = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    last = result.output.strip().splitlines()[-1]
+    assert last == f"report: {out / 'report.html'}"
+    index = _Images()
+    index.feed((out / "report.html").read_text(encoding="utf-8"))
+    assert sorted(index.links) == ["exercise1/report.html", "exercise2/report.html"]
+    for exercise in ("exercise1", "exercise2"):
+        folder = out / exercise
+        assert {"session.json", "samples.csv", "raw.bin"} <= {p.name for p in (folder / "session").iterdir()}
+        assert (folder / "export" / "trajectory.bin").exists()
+        page = _Images()
+        page.feed((folder / "report.html").read_text(encoding="utf-8"))
+        embedded = [s for s in page.images if s.startswith("data:image/png;base64,")]
+        pngs = list((folder / "figures").glob("*.png"))
+        assert len(embedded) == len(pngs) == 9
+    again = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
+    assert again.exit_code == 2 and "already holds" in again.output
