@@ -1,0 +1,240 @@
+"""Fit the paper's hard-clipped trajectory to one joint's recording.
+
+Stages (each a few milliseconds on 50 000 samples):
+
+1. checks (:class:`fitting.errors.InputError` for NaN/inf, time not increasing,
+   a joint that does not move, fewer than two cycles);
+2. spectral start and 1-D omega search by variable projection
+   (:mod:`fitting.spectral`);
+3. holds, time shift and linear parameters at that omega (:mod:`fitting.start`);
+4. lmfit (MINPACK Levenberg-Marquardt, analytic Jacobian from
+   :mod:`fitting.clipmodel`) on every sample of the clipped model, for the final
+   estimate and the standard errors (covariance scaled by the reduced chi-square).
+
+Ci is reported with ``stderr["Ci"] = None`` and fixed by convention when the
+recording holds no trace of the onset (the ramps settled before it started): it
+is then not identifiable. The convention: intended form Ci = B (a trajectory that
+starts at its mid-range); paper form Ci = 0 (the settled offset A (1 + Ci) is B).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import lmfit
+import numpy as np
+
+from fitting.clipmodel import NAMES, ClippedModel
+from fitting.errors import InputError
+from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
+from fitting.spectral import refine_omega, spectral_peak
+from fitting.start import Start, start_values
+
+MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
+MIN_CYCLES = 2.0
+
+
+@dataclass
+class JointFit:
+    """One joint's fitted trajectory and the fit's quality."""
+
+    joint: str
+    params: TrajectoryParams
+    stderr: dict[str, float | None]
+    rmse: float
+    r2: float
+    aic: float
+    bic: float
+    residual_acf: dict[str, float]
+    n: int
+    nfev: int
+    converged: bool
+    message: str
+    residuals: np.ndarray = field(repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (radians, rad/s, seconds)."""
+        p = self.params
+        return {
+            "B": p.B,
+            "C": p.C,
+            "Ci": p.Ci,
+            "omega": p.omega,
+            "t_shift": p.t_shift,
+            "sat_low": p.sat_low,
+            "sat_high": p.sat_high,
+            "stderr": dict(self.stderr),
+            "rmse": self.rmse,
+            "r2": self.r2,
+            "aic": self.aic,
+            "bic": self.bic,
+            "residual_acf": dict(self.residual_acf),
+            "n": self.n,
+            "converged": self.converged,
+            "form": p.form,
+        }
+
+
+def _check(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    t = np.ascontiguousarray(t, dtype=float)
+    q = np.ascontiguousarray(q, dtype=float)
+    if t.ndim != 1 or q.shape != t.shape:
+        raise InputError(f"t and q must be 1-D and of equal length, got shapes {t.shape} and {q.shape}")
+    if len(t) < 16:
+        raise InputError(f"too few samples: {len(t)}, need at least 16")
+    for name, x in (("t", t), ("q", q)):
+        bad = ~np.isfinite(x)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputError(f"{name} has {int(bad.sum())} NaN/inf value(s), first at sample {i}")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        i = int(np.argmax(dt <= 0))
+        raise InputError(
+            f"time does not increase at sample {i + 1}: t = {t[i]:.6g} s then {t[i + 1]:.6g} s"
+        )
+    ptp = float(np.ptp(q))
+    sigma = float(np.sqrt(np.mean(np.diff(q, 2) ** 2) / 6.0))
+    if ptp < max(MIN_MOTION_RAD, 10.0 * sigma):
+        raise InputError(f"joint does not move: peak-to-peak {ptp:.4g} rad")
+    return t, q
+
+
+def _params(s: Start, form: Form) -> lmfit.Parameters:
+    p = lmfit.Parameters()
+    p.add("B", value=s.B)
+    p.add("C", value=s.C)
+    p.add("Ci", value=s.Ci, vary=s.ci_free)
+    p.add("omega", value=s.omega)
+    p.add("t_shift", value=s.t_shift)
+    if s.sat_high is not None:
+        p.add("sat_high", value=s.sat_high)
+    if s.sat_low is not None:
+        p.add("sat_low", value=s.sat_low)
+    return p
+
+
+def _values(p: lmfit.Parameters) -> dict[str, float | None]:
+    return {k: (p[k].value if k in p else None) for k in NAMES}
+
+
+def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer.MinimizerResult:
+    params = _params(s, form)
+    names = [k for k in params if params[k].vary]
+
+    def resid(p: lmfit.Parameters) -> np.ndarray:
+        return model.residual(_values(p))
+
+    def jac(p: lmfit.Parameters) -> np.ndarray:
+        return model.jacobian(_values(p), names)
+
+    return lmfit.minimize(resid, params, method="leastsq", Dfun=jac, col_deriv=1)
+
+
+def _acf(r: np.ndarray, t: np.ndarray, omega: float) -> dict[str, float]:
+    r = r - r.mean()
+    den = float(r @ r) or 1.0
+    dt = float(np.median(np.diff(t)))
+    k10 = int(max(1, round(0.1 * 2.0 * np.pi / omega / dt)))
+    k10 = min(k10, len(r) - 1)
+    return {
+        "lag1": float(r[:-1] @ r[1:]) / den,
+        "lag_at_10pct_period": float(r[:-k10] @ r[k10:]) / den,
+    }
+
+
+def _drop_empty_holds(res: lmfit.minimizer.MinimizerResult, model: ClippedModel, s: Start) -> bool:
+    """Remove a fitted hold that holds no sample; True when the start was changed."""
+    changed = False
+    v = _values(res.params)
+    model.residual(v)
+    held_hi, held_lo = model._st[12], model._st[13]
+    if s.sat_high is not None and int(np.sum(held_hi)) < 1:
+        s.sat_high, changed = None, True
+    if s.sat_low is not None and int(np.sum(held_lo)) < 1:
+        s.sat_low, changed = None, True
+    if changed:
+        for k in ("B", "C", "Ci", "omega", "t_shift"):
+            setattr(s, k, float(res.params[k].value))
+    return changed
+
+
+def fit_joint(
+    t: np.ndarray,
+    q: np.ndarray,
+    *,
+    joint: str = "knee",
+    form: Form = "intended",
+    comfort: tuple[float, float] | None = None,
+) -> JointFit:
+    """Fit the hard-clipped paper trajectory to one joint.
+
+    Parameters
+    ----------
+    t
+        Times (s), strictly increasing; may be uneven or have gaps.
+    q
+        Joint angle (rad).
+    joint
+        Joint name (reported back).
+    form
+        ``"intended"`` (default) or ``"paper"`` (the bracket as printed).
+    comfort
+        Optional comfort range (rad): starting values for the hold levels only.
+
+    Returns
+    -------
+    JointFit
+
+    Raises
+    ------
+    fitting.errors.InputError
+        NaN/inf, time not increasing, a joint that does not move, fewer than two cycles.
+    """
+    if form not in ("intended", "paper"):
+        raise InputError(f"form: expected 'intended' or 'paper', got {form!r}")
+    t, q = _check(t, q)
+    peak = spectral_peak(t, q)
+    omega = refine_omega(t, q, peak.omega, RAMP_A)
+    duration = float(t[-1] - t[0])
+    cycles = omega * duration / (2.0 * np.pi)
+    if cycles < MIN_CYCLES:
+        raise InputError(f"found {cycles:.1f} cycles over {duration:.1f} s, need at least 2")
+    start = start_values(t, q, omega, form, RAMP_A, RAMP_B, comfort)
+    model = ClippedModel(t, q, form, RAMP_A, RAMP_B)
+    res = _least_squares(model, start, form)
+    if _drop_empty_holds(res, model, start):
+        res = _least_squares(model, start, form)
+    if start.ci_free and not res.errorbars:
+        start.ci_free = False
+        res = _least_squares(model, start, form)
+    return _package(joint, form, t, q, res, model)
+
+
+def _package(joint, form, t, q, res, model: ClippedModel) -> JointFit:
+    p = res.params
+    v = _values(p)
+    r = model.residual(v)
+    n = len(q)
+    sse = float(r @ r)
+    sst = float(np.sum((q - q.mean()) ** 2))
+    k = int(res.nvarys)
+    stderr = {name: (None if name not in p or not p[name].vary else _finite(p[name].stderr)) for name in NAMES}
+    params = TrajectoryParams(
+        B=float(v["B"]), C=float(v["C"]), Ci=float(v["Ci"]), omega=float(v["omega"]),
+        t_shift=float(v["t_shift"]), sat_low=v["sat_low"], sat_high=v["sat_high"], form=form,
+    )
+    ok = bool(res.success) and all(np.isfinite([params.B, params.C, params.omega, params.t_shift]))
+    ok = ok and params.omega > 0 and params.C > 0
+    return JointFit(
+        joint=joint, params=params, stderr=stderr, rmse=float(np.sqrt(sse / n)),
+        r2=1.0 - sse / sst if sst > 0 else float("nan"),
+        aic=float(n * np.log(sse / n) + 2 * k), bic=float(n * np.log(sse / n) + k * np.log(n)),
+        residual_acf=_acf(r, t, params.omega), n=n, nfev=int(model.nfev), converged=ok,
+        message=str(res.message), residuals=r,
+    )
+
+
+def _finite(x: float | None) -> float | None:
+    return float(x) if x is not None and np.isfinite(x) else None

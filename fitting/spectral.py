@@ -1,0 +1,183 @@
+"""Start values for the trajectory fit: the spectral peak and a 1-D search of omega.
+
+Least squares on the paper's model converges only when the starting omega is
+within about 4-6 % of the truth, so the fit starts here:
+
+1. :func:`spectral_peak`: the fundamental's frequency from a Hann-windowed,
+   zero-padded FFT with parabolic interpolation of the log-magnitude peak
+   (evenly sampled data, block-averaged to a few thousand samples first), or
+   from a Lomb-Scargle periodogram (uneven samples or gaps).
+2. :func:`refine_omega`: variable projection. For a fixed omega the settled
+   model ``B + a sin(wt) + b cos(wt)`` (plus an offset-ramp column) is linear,
+   so the residual sum of squares is a function of omega alone. It is scanned
+   on a grid of +-2 FFT bins (vectorised over the grid) and polished with a
+   bounded scalar search. Clipping keeps a signal periodic with the same
+   period, so this stage needs no clip model (the estimator adds it next).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import fft as sfft
+from scipy.optimize import minimize_scalar
+from scipy.signal import lombscargle
+
+FFT_TARGET_LEN = 4096  # evenly sampled data are block-averaged to about this many samples
+LS_TARGET_LEN = 1500  # uneven data: Lomb-Scargle on about this many samples
+SEARCH_TARGET_LEN = 2500  # samples kept for the 1-D omega search
+MIN_DECIMATED_RATE_HZ = 5.0  # decimation never goes below this rate
+SEARCH_HALF_WIDTH_BINS = 2.0
+SEARCH_STEP_BINS = 0.1
+
+
+@dataclass(frozen=True)
+class SpectralPeak:
+    """The fundamental found in a recording.
+
+    Attributes
+    ----------
+    omega
+        Angular frequency (rad/s).
+    amplitude, phase, offset
+        ``offset + amplitude * sin(omega * t + phase)`` fitted by least squares at ``omega``.
+    method
+        ``"fft"`` or ``"lomb-scargle"``.
+    """
+
+    omega: float
+    amplitude: float
+    phase: float
+    offset: float
+    method: str
+
+
+def is_uniform(t: np.ndarray, tol: float = 0.05) -> bool:
+    """True when every sample step is within ``tol`` (relative) of the median step."""
+    dt = np.diff(t)
+    med = float(np.median(dt))
+    return bool(np.max(np.abs(dt - med)) <= tol * med)
+
+
+def decimation_stride(t: np.ndarray, target: int) -> int:
+    """Stride that keeps about ``target`` samples and a rate of at least 5 Hz."""
+    n = len(t)
+    rate = (n - 1) / float(t[-1] - t[0])
+    return int(max(1, min(n // target, rate // MIN_DECIMATED_RATE_HZ)))
+
+
+def project_sinusoid(t: np.ndarray, q: np.ndarray, omega: float) -> tuple[float, float, float]:
+    """Least-squares ``offset + amplitude sin(omega t + phase)``; returns (amplitude, phase, offset)."""
+    X = np.column_stack([np.ones_like(t), np.sin(omega * t), np.cos(omega * t)])
+    (off, a, b), *_ = np.linalg.lstsq(X, q, rcond=None)
+    return float(np.hypot(a, b)), float(np.arctan2(b, a)), float(off)
+
+
+def _parabolic(y: np.ndarray, k: int) -> float:
+    """Vertex offset (in samples, within +-0.5) of the parabola through y[k-1..k+1]."""
+    if k <= 0 or k >= len(y) - 1:
+        return 0.0
+    den = y[k - 1] - 2.0 * y[k] + y[k + 1]
+    return 0.0 if den >= 0 else float(np.clip(0.5 * (y[k - 1] - y[k + 1]) / den, -0.5, 0.5))
+
+
+def _fft_peak(t: np.ndarray, q: np.ndarray) -> float:
+    stride = decimation_stride(t, FFT_TARGET_LEN)
+    m = len(q) // stride
+    x = q[: m * stride].reshape(m, stride).mean(axis=1)  # block average: a low-pass anti-alias
+    dt = float(t[stride] - t[0]) if m > 1 else float(t[1] - t[0])
+    w = np.hanning(m)
+    x = (x - np.dot(w, x) / w.sum()) * w
+    pad = 4
+    nfft = sfft.next_fast_len(pad * m, real=True)
+    mag = np.abs(sfft.rfft(x, nfft))
+    k_min = max(1, int(np.ceil(nfft / m)))  # at least one cycle in the record
+    k = k_min + int(np.argmax(mag[k_min:]))
+    logm = np.log(mag + 1e-300)
+    return 2.0 * np.pi * (k + _parabolic(logm, k)) / (nfft * dt)
+
+
+def _lomb_peak(t: np.ndarray, q: np.ndarray) -> float:
+    stride = max(1, len(t) // LS_TARGET_LEN)
+    td, qd = t[::stride], q[::stride]
+    T = float(td[-1] - td[0])
+    bin_w = 2.0 * np.pi / T
+    w_max = np.pi / float(np.median(np.diff(td)))
+    n_grid = int(min(6000, max(64, (w_max - bin_w) / (0.25 * bin_w))))
+    grid = np.linspace(bin_w, w_max, n_grid)
+    x = qd - np.polyval(np.polyfit(td - td[0], qd, 1), td - td[0])
+    power = lombscargle(td, x, grid)
+    k = int(np.argmax(power))
+    step = grid[1] - grid[0]
+    return float(grid[k] + _parabolic(np.log(power + 1e-300), k) * step)
+
+
+def spectral_peak(t: np.ndarray, q: np.ndarray) -> SpectralPeak:
+    """The fundamental of ``q(t)`` (FFT for even sampling, Lomb-Scargle otherwise).
+
+    Parameters
+    ----------
+    t
+        Strictly increasing times (s).
+    q
+        Joint angle (rad).
+    """
+    uniform = is_uniform(t)
+    omega = _fft_peak(t, q) if uniform else _lomb_peak(t, q)
+    amp, phase, off = project_sinusoid(t, q, omega)
+    return SpectralPeak(omega, amp, phase, off, "fft" if uniform else "lomb-scargle")
+
+
+def _vp_cost(td: np.ndarray, qd: np.ndarray, ramp: np.ndarray, omegas: np.ndarray) -> np.ndarray:
+    """Residual sum of squares of [1, ramp, sin, cos] fitted at each omega (vectorised)."""
+    ph = np.multiply.outer(omegas, td)
+    S, Co = np.sin(ph), np.cos(ph)
+    G, n = S.shape
+    X = np.empty((G, 4, n))
+    X[:, 0] = 1.0
+    X[:, 1] = ramp
+    X[:, 2] = S
+    X[:, 3] = Co
+    XtX = np.einsum("gin,gjn->gij", X, X)
+    Xty = np.einsum("gin,n->gi", X, qd)
+    XtX += np.eye(4) * (1e-12 * np.trace(XtX, axis1=1, axis2=2) / 4)[:, None, None]
+    beta = np.linalg.solve(XtX, Xty[..., None])[..., 0]
+    return float(qd @ qd) - np.einsum("gi,gi->g", beta, Xty)
+
+
+def refine_omega(t: np.ndarray, q: np.ndarray, omega0: float, ramp_a: float) -> float:
+    """Minimise the variable-projection residual over omega around ``omega0``.
+
+    The grid spans +-2 bins of ``2 pi / T`` (never below one cycle per record);
+    the best grid cell is polished by a bounded Brent search.
+
+    Parameters
+    ----------
+    t, q
+        Samples (s, rad).
+    omega0
+        Spectral start (rad/s).
+    ramp_a
+        The offset-ramp constant: a column ``exp(-ramp_a (t - t0)^2)`` absorbs
+        the settling offset of a recording that starts at the onset.
+    """
+    stride = max(1, len(t) // SEARCH_TARGET_LEN)
+    td, qd = t[::stride], q[::stride]
+    ramp = np.exp(-ramp_a * (td - td[0]) ** 2)
+    bin_w = 2.0 * np.pi / float(t[-1] - t[0])
+    lo = max(omega0 - SEARCH_HALF_WIDTH_BINS * bin_w, 0.5 * bin_w)
+    hi = omega0 + SEARCH_HALF_WIDTH_BINS * bin_w
+    grid = np.arange(lo, hi + 1e-12, SEARCH_STEP_BINS * bin_w)
+    cost = _vp_cost(td, qd, ramp, grid)
+    k = int(np.argmin(cost))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    if b <= a:
+        return float(grid[k])
+    res = minimize_scalar(
+        lambda w: float(_vp_cost(td, qd, ramp, np.array([w]))[0]),
+        bounds=(a, b),
+        method="bounded",
+        options={"xatol": 1e-4 * bin_w},
+    )
+    return float(res.x)

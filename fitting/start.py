@@ -1,0 +1,260 @@
+"""Start values at a fixed omega: holds, time shift, and the linear parameters.
+
+At fixed omega and t_shift the unclipped model is linear in its other
+parameters (intended form: B, Ci, C on the columns ``1 - e1``, ``e1``,
+``(1 - e2) sin``; paper form: A, A Ci, C on ``1 - e1``, ``1``, ``(1 - e2) sin``).
+Holds are handled by alternation: samples the current model puts beyond a level
+are excluded from the linear solve and the level is the mean of the data there.
+A hold is kept only when it lowers the residual sum of squares by far more than
+one extra parameter explains (BIC-like), so an unclipped peak is never clipped.
+
+t_shift is known from the phase only modulo the period; the ramps pick the
+multiple. Candidates ``ts0 + k P`` are compared; when the recording starts after
+the ramps have settled they tie, and the smallest |t_shift| is kept. Ci is then
+not identifiable and is fixed by convention (see :data:`CI_UNIDENTIFIED_STD`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fitting.model import Form
+
+START_TARGET_LEN = 5000
+CI_UNIDENTIFIED_STD = 0.25  # rad: Ci is fixed when its standard error would exceed this
+HOLD_MIN_SAMPLES = 3
+ONSET_MIN_GAIN = 25.0  # noise variances a ramp must explain to count as an observed onset
+SETTLE_TAU = 45.0  # s: e1 < exp(-40) after this (a = 0.02)
+
+
+@dataclass
+class Start:
+    """Start values for the final fit."""
+
+    B: float
+    C: float
+    Ci: float
+    omega: float
+    t_shift: float
+    sat_high: float | None
+    sat_low: float | None
+    ci_free: bool
+    sigma: float
+
+
+def _columns(t: np.ndarray, omega: float, ts: float, form: Form, a: float, b: float, ci_free: bool):
+    tau = np.maximum(t + ts, 0.0)
+    e1 = np.exp(-a * tau**2)
+    sine = (1.0 - np.exp(-b * tau**3)) * np.sin(omega * tau)
+    if form == "intended":
+        cols = [1.0 - e1, e1, sine] if ci_free else [np.ones_like(t), sine]
+    else:
+        cols = [1.0 - e1, np.ones_like(t), sine] if ci_free else [1.0 - e1, sine]
+    return np.column_stack(cols), e1
+
+
+def _unpack(beta: np.ndarray, form: Form, ci_free: bool) -> tuple[float, float, float]:
+    """(B, Ci, C) from the linear coefficients."""
+    if not ci_free:
+        B, C = beta
+        return float(B), (float(B) if form == "intended" else 0.0), float(C)
+    if form == "intended":
+        B, Ci, C = beta
+        return float(B), float(Ci), float(C)
+    A, D, C = beta
+    Ci = float(D / A) if abs(A) > 1e-9 else 0.0
+    return float(A + Ci), Ci, float(C)
+
+
+@dataclass
+class _Lin:
+    beta: np.ndarray
+    model: np.ndarray
+    sse: float
+    hi: float | None
+    lo: float | None
+    n_held: int
+
+
+def _clipped_sse(X, q, beta, hi, lo) -> tuple[float, np.ndarray]:
+    m = X @ beta
+    if hi is not None:
+        m = np.minimum(m, hi)
+    if lo is not None:
+        m = np.maximum(m, lo)
+    return float(np.sum((m - q) ** 2)), m
+
+
+def _solve(X: np.ndarray, q: np.ndarray, hi: float | None, lo: float | None, iters: int) -> _Lin:
+    """Least squares of the clipped linear model ``clip(X beta)``.
+
+    Gauss-Newton on the piecewise-linear problem: solve on the samples the
+    current model leaves free, set each level to the mean of the data it holds,
+    and accept the step only with a line search on the clipped cost (plain
+    alternation can oscillate when a column lives only on held samples).
+    """
+    free = np.ones(len(q), dtype=bool)
+    if hi is not None:
+        free &= q < hi
+    if lo is not None:
+        free &= q > lo
+    beta, *_ = np.linalg.lstsq(X[free], q[free], rcond=None)
+    cost, m = _clipped_sse(X, q, beta, hi, lo)
+    for _ in range(iters):
+        raw = X @ beta
+        held_hi = raw > hi if hi is not None else np.zeros(len(q), bool)
+        held_lo = raw < lo if lo is not None else np.zeros(len(q), bool)
+        free = ~(held_hi | held_lo)
+        new_hi = float(q[held_hi].mean()) if held_hi.sum() >= HOLD_MIN_SAMPLES else hi
+        new_lo = float(q[held_lo].mean()) if held_lo.sum() >= HOLD_MIN_SAMPLES else lo
+        target, *_ = np.linalg.lstsq(X[free], q[free], rcond=None)
+        lam, accepted = 1.0, False
+        while lam > 0.05:
+            trial = beta + lam * (target - beta)
+            c, mt = _clipped_sse(X, q, trial, new_hi, new_lo)
+            if c <= cost:
+                beta, cost, m, hi, lo, accepted = trial, c, mt, new_hi, new_lo, True
+                break
+            lam *= 0.5
+        if not accepted or lam < 1.0 and cost == 0.0:
+            break
+    raw = X @ beta
+    n_held = int(np.sum(raw > hi) if hi is not None else 0) + int(np.sum(raw < lo) if lo is not None else 0)
+    return _Lin(beta, m, cost, hi, lo, n_held)
+
+
+def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float | None) -> float | None:
+    """The level of a hold at one end (``"high"`` or ``"low"``), or None.
+
+    The start level is the median of the data where the unclipped fit is in
+    the top (bottom) 15 % of its range (a comfort limit near the data's
+    extreme replaces it); the hold is kept when the clipped fit's cost gain is
+    far above what one extra parameter buys.
+    """
+    m = base.model
+    span = float(m.max() - m.min())
+    high = side == "high"
+    sel = m >= m.max() - 0.15 * span if high else m <= m.min() + 0.15 * span
+    level0 = float(np.median(q[sel]))
+    extreme = q.max() if high else q.min()
+    if prior is not None and abs(prior - extreme) < 0.05 * span:
+        level0 = prior
+    fit = _solve(X, q, level0, other, 8) if high else _solve(X, q, other, level0, 8)
+    held = fit.n_held - base.n_held
+    s2 = fit.sse / max(len(q) - X.shape[1] - 2, 1)
+    gain = (base.sse - fit.sse) / s2
+    if held >= HOLD_MIN_SAMPLES and gain > max(25.0, 3.0 * np.log(len(q))):
+        return fit.hi if high else fit.lo
+    return None
+
+
+def start_values(
+    t: np.ndarray,
+    q: np.ndarray,
+    omega: float,
+    form: Form,
+    ramp_a: float,
+    ramp_b: float,
+    comfort: tuple[float, float] | None = None,
+) -> Start:
+    """Holds, t_shift and linear parameters at a fixed omega (on a decimated copy).
+
+    Parameters
+    ----------
+    t, q
+        Samples (s, rad).
+    omega
+        Refined angular frequency (rad/s).
+    form
+        Trajectory reading.
+    ramp_a, ramp_b
+        Ramp constants.
+    comfort
+        Optional comfort range (rad), used only as starting levels for holds.
+    """
+    stride = max(1, len(t) // START_TARGET_LEN)
+    td, qd = t[::stride], q[::stride]
+    period = 2.0 * np.pi / omega
+    X1 = np.column_stack([np.ones_like(td), np.sin(omega * td), np.cos(omega * td)])
+    _, a1, b1 = np.linalg.lstsq(X1, qd, rcond=None)[0]
+    ts0 = float(np.arctan2(b1, a1)) / omega
+    # holds are found on the settled part (the ramps over), where the model is linear
+    settled = td + ts0 > np.sqrt(12.0 / ramp_a)
+    if settled.sum() < 3 or np.ptp(td[settled]) < 2.0 * period:
+        settled = np.ones(len(td), dtype=bool)
+    Xs = X1[settled]
+    qs = qd[settled]
+    base = _solve(Xs, qs, None, None, 0)
+    prior_lo, prior_hi = comfort if comfort is not None else (None, None)
+    hi = _detect_hold(Xs, qs, base, "high", None, prior_hi)
+    if hi is not None:
+        base = _solve(Xs, qs, hi, None, 8)
+        hi = base.hi
+    lo = _detect_hold(Xs, qs, base, "low", hi, prior_lo)
+    if lo is not None:
+        base = _solve(Xs, qs, hi, lo, 8)
+        hi, lo = base.hi, base.lo
+    raw = X1 @ base.beta
+    free = np.ones(len(td), dtype=bool)
+    if hi is not None:
+        free &= raw < hi
+    if lo is not None:
+        free &= raw > lo
+    ts, ci_free = _pick_shift(td[free], qd[free], omega, ts0, period, form, ramp_a, ramp_b, stride)
+    X, _ = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
+    fit = _solve(X, qd, hi, lo, 8 if (hi is not None or lo is not None) else 0)
+    B, Ci, C = _unpack(fit.beta, form, ci_free)
+    sigma = float(np.sqrt(fit.sse / max(len(qd) - X.shape[1], 1)))
+    return Start(B, C, Ci, omega, ts, fit.hi, fit.lo, ci_free, sigma)
+
+
+def _pick_shift(tf, qf, omega, ts0, period, form, a, b, stride) -> tuple[float, bool]:
+    """The multiple of the period that the ramps prefer, and whether Ci is identifiable.
+
+    The candidates ``ts0 + k P`` share the sine, so the held samples (already
+    removed from ``tf, qf``) stay held and each costs one linear solve. The
+    last candidate starts the recording after the ramps have settled (Ci has no
+    effect there). A ramp candidate must beat it by the BIC price of Ci,
+    ``ln(N) sigma^2`` on the full data; otherwise the recording holds no trace
+    of the onset: t_shift is the first settled candidate and Ci is fixed.
+    Ties between ramp candidates (within 2 sigma^2) go to the smallest |t_shift|.
+    """
+    T = float(tf[-1] - tf[0])
+    k_min = int(np.ceil((-min(0.5 * T, max(2.0 * period, 20.0)) - ts0) / period))
+    k_set = int(np.ceil((SETTLE_TAU - tf[0] - ts0) / period))
+    ks = np.arange(min(k_min, k_set), k_set + 1)
+    costs = np.empty(len(ks))
+    for i, k in enumerate(ks):
+        Xk, _ = _columns(tf, omega, ts0 + k * period, form, a, b, k != k_set)
+        beta, *_ = np.linalg.lstsq(Xk, qf, rcond=None)
+        costs[i] = np.sum((Xk @ beta - qf) ** 2) if beta[-1] > 0 else np.inf
+    settled = float(costs[-1])
+    s2 = min(costs) / max(len(qf) - 4, 1)
+    ramp = costs[:-1]
+    if len(ramp) == 0 or not np.min(ramp) + ONSET_MIN_GAIN * s2 < settled:
+        return float(ts0 + k_set * period), False
+    tied = ks[:-1][ramp <= np.min(ramp) + 2.0 * s2]
+    shifts = ts0 + tied * period
+    ts = float(shifts[np.argmin(np.abs(shifts))])
+    return ts, _ci_identifiable(tf, qf, omega, ts, form, a, b, s2 / stride)
+
+
+def _ci_identifiable(tf, qf, omega, ts, form, a, b, s2_full) -> bool:
+    """Ci's standard error from the linear fit (delta method for the paper form) is small."""
+    X, _ = _columns(tf, omega, ts, form, a, b, True)
+    try:
+        cov = np.linalg.inv(X.T @ X) * s2_full
+    except np.linalg.LinAlgError:
+        return False
+    beta, *_ = np.linalg.lstsq(X, qf, rcond=None)
+    if form == "intended":
+        var = cov[1, 1]
+    else:
+        A, D = beta[0], beta[1]
+        if abs(A) < 10.0 * np.sqrt(max(cov[0, 0], 0.0)):
+            return False  # A = B - Ci near 0: the paper form is degenerate in (B, Ci)
+        g = np.array([-D / A**2, 1.0 / A])
+        var = g @ cov[:2, :2] @ g
+    return bool(np.isfinite(var) and np.sqrt(max(var, 0.0)) < CI_UNIDENTIFIED_STD)

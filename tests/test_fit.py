@@ -1,0 +1,184 @@
+"""Seeded recovery tests of the trajectory fitter (fitting.fit.fit_joint)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fitting.clipmodel import ClippedModel
+from fitting.errors import InputError
+from fitting.fit import JointFit, fit_joint
+from fitting.model import EXERCISE_DURATION_S, PAPER_EXERCISES, TrajectoryParams, clipped, paper_trajectory
+
+LSB = 2 * np.pi / 512
+SIGMA = 0.01
+
+
+def record(p: TrajectoryParams, t: np.ndarray, seed: int, sigma: float = SIGMA) -> np.ndarray:
+    """Clipped trajectory + white noise, quantised like the brace's encoder."""
+    rng = np.random.default_rng(seed)
+    q = clipped(t, p) + rng.normal(0.0, sigma, t.size)
+    return np.round(q / LSB) * LSB
+
+
+def assert_close(fit: JointFit, p: TrajectoryParams, names: tuple[str, ...], k: float = 5.0) -> None:
+    for name in names:
+        est, true, se = getattr(fit.params, name), getattr(p, name), fit.stderr[name]
+        assert se is not None and se > 0, f"{name}: no standard error"
+        assert abs(est - true) < k * se, f"{name}: {est:.6g} vs {true:.6g} (stderr {se:.3g})"
+
+
+def assert_shift_modulo_period(fit: JointFit, p: TrajectoryParams) -> None:
+    period = 2 * np.pi / p.omega
+    err = (fit.params.t_shift - p.t_shift + period / 2) % period - period / 2
+    assert abs(err) < 5 * fit.stderr["t_shift"], f"t_shift {fit.params.t_shift} vs {p.t_shift} mod {period}"
+
+
+@pytest.mark.parametrize("exercise", ["exercise1", "exercise2"])
+@pytest.mark.parametrize("form", ["intended", "paper"])
+def test_recovers_both_exercises_and_forms(exercise: str, form: str) -> None:
+    t = np.arange(0.0, EXERCISE_DURATION_S[exercise], 0.01)
+    for i, (joint, p0) in enumerate(PAPER_EXERCISES[exercise].items()):
+        p = p0.with_(form=form, t_shift=0.5, Ci=p0.B - 0.3 if joint == "knee" else p0.Ci)
+        fit = fit_joint(t, record(p, t, seed=10 + i), joint=joint, form=form)
+        assert fit.converged, fit.message
+        assert fit.params.form == form
+        raw_peak = float(np.max(paper_trajectory(t, p.B, p.C, p.Ci, p.omega, p.t_shift, form=form)))
+        held = raw_peak > p.sat_high + 0.02  # the paper form settles at A (1 + Ci), not at B
+        assert_close(fit, p, ("B", "C", "omega") + (("sat_high",) if held else ()))
+        assert fit.params.sat_low is None and fit.stderr["sat_low"] is None
+        if fit.stderr["Ci"] is not None:
+            assert_close(fit, p, ("Ci", "t_shift"))
+        else:  # no trace of the onset (ankle: B = Ci, the clip hides the amplitude ramp)
+            assert joint == "ankle"
+            assert_shift_modulo_period(fit, p)
+        assert fit.rmse == pytest.approx(np.sqrt(SIGMA**2 + LSB**2 / 12), rel=0.1)
+        assert fit.r2 > 0.95
+
+
+def test_knee_start_value_is_identified_when_the_onset_is_recorded() -> None:
+    p = PAPER_EXERCISES["exercise1"]["knee"].with_(Ci=0.3, t_shift=0.5)
+    t = np.arange(0.0, 500.0, 0.01)
+    fit = fit_joint(t, record(p, t, seed=3))
+    assert fit.stderr["Ci"] is not None and fit.stderr["Ci"] < 0.01
+    assert_close(fit, p, ("Ci", "B"))
+
+
+def test_clip_model_is_unbiased_in_amplitude() -> None:
+    p = PAPER_EXERCISES["exercise2"]["knee"].with_(C=0.6)  # peak 1.25 rad, held above 1.047
+    t = np.arange(0.0, 100.0, 0.01)
+    fits = [fit_joint(t, record(p, t, seed=s)) for s in range(6)]
+    c = np.array([f.params.C for f in fits])
+    se = np.mean([f.stderr["C"] for f in fits])
+    assert abs(c.mean() - p.C) < 4 * se / np.sqrt(len(c))
+    assert all(f.params.sat_high == pytest.approx(p.sat_high, abs=0.003) for f in fits)
+
+
+def test_low_hold_is_detected_and_unheld_joint_has_no_levels() -> None:
+    t = np.arange(0.0, 120.0, 0.01)
+    p = TrajectoryParams(B=0.5, C=0.4, Ci=0.5, omega=2 * np.pi / 8.0, t_shift=1.0, sat_low=0.2)
+    fit = fit_joint(t, record(p, t, seed=4))
+    assert fit.params.sat_high is None
+    assert_close(fit, p, ("sat_low", "C", "omega"))
+    free = p.with_(sat_low=None)
+    fit2 = fit_joint(t, record(free, t, seed=5))
+    assert fit2.params.sat_low is None and fit2.params.sat_high is None
+    assert_close(fit2, free, ("B", "C", "omega"))
+
+
+def test_time_shift_recording_starts_mid_motion() -> None:
+    for ex in ("exercise1", "exercise2"):
+        p0 = PAPER_EXERCISES[ex]["knee"]
+        p = p0.with_(t_shift=0.3 / p0.omega)  # the data start at phase 0.3 rad
+        t = np.arange(0.0, EXERCISE_DURATION_S[ex], 0.01)
+        fit = fit_joint(t, record(p, t, seed=6))
+        assert_close(fit, p, ("t_shift", "omega", "C"))
+
+
+def test_recording_after_the_ramps_reports_ci_as_not_identifiable() -> None:
+    p = PAPER_EXERCISES["exercise2"]["knee"].with_(Ci=0.2, t_shift=60.0 + 0.3)
+    t = np.arange(0.0, 80.0, 0.01)
+    fit = fit_joint(t, record(p, t, seed=7))
+    assert fit.converged
+    assert fit.stderr["Ci"] is None
+    assert_shift_modulo_period(fit, p)
+    assert fit.params.t_shift + t[0] >= 40.0  # reported as starting after the ramps settled
+    assert_close(fit, p, ("B", "C", "omega"))
+
+
+def test_uneven_samples_with_gaps() -> None:
+    rng = np.random.default_rng(8)
+    t = np.sort(rng.uniform(0.0, 100.0, 6000))
+    keep = ~(((t > 30) & (t < 37)) | ((t > 61) & (t < 64)))
+    t = t[keep]
+    p = PAPER_EXERCISES["exercise2"]["ankle"].with_(t_shift=0.4)
+    fit = fit_joint(t, record(p, t, seed=9), joint="ankle")
+    assert fit.converged
+    assert_close(fit, p, ("B", "C", "omega", "t_shift", "sat_high"))
+
+
+@pytest.mark.parametrize("period", [4.0, 11.0, 27.0, 60.0])
+def test_converges_whatever_the_period(period: float) -> None:
+    duration = max(6 * period, 60.0)
+    t = np.arange(0.0, duration, 0.02)
+    p = TrajectoryParams(B=0.7, C=0.5, Ci=0.4, omega=2 * np.pi / period, t_shift=0.7, sat_high=1.05)
+    fit = fit_joint(t, record(p, t, seed=int(period)))
+    assert fit.converged, fit.message
+    assert_close(fit, p, ("omega", "C", "B", "sat_high"))
+
+
+def test_jacobian_matches_central_differences() -> None:
+    t = np.linspace(0.0, 30.0, 700)
+    for form in ("intended", "paper"):
+        v = {"B": 0.6, "C": 0.45, "Ci": 0.3, "omega": 1.1, "t_shift": -0.4, "sat_high": 0.95, "sat_low": 0.25}
+        m = ClippedModel(t, np.zeros_like(t), form, 0.02, 2.0)
+        names = list(v)
+        J = m.jacobian(v, names)
+        for r, name in enumerate(names):
+            h = 1e-6
+            up, dn = dict(v), dict(v)
+            up[name] += h
+            dn[name] -= h
+            num = (m.residual(up) - m.residual(dn)) / (2 * h)
+            ok = np.abs(num - J[r]) < 1e-5 + 1e-4 * np.abs(num)
+            assert ok.mean() > 0.99, f"{form} {name}"  # the few misses sit on the clip's kinks
+
+
+def test_to_dict_is_json_ready() -> None:
+    import json
+
+    p = PAPER_EXERCISES["exercise2"]["knee"]
+    t = np.arange(0.0, 60.0, 0.01)
+    d = fit_joint(t, record(p, t, seed=11)).to_dict()
+    text = json.dumps(d)
+    for key in ("B", "C", "Ci", "omega", "t_shift", "sat_low", "sat_high", "stderr", "rmse", "r2",
+                "aic", "bic", "residual_acf", "n", "converged", "form"):
+        assert key in d, key
+    assert json.loads(text)["sat_low"] is None
+
+
+def test_bad_input_messages() -> None:
+    t = np.arange(0.0, 60.0, 0.01)
+    q = clipped(t, PAPER_EXERCISES["exercise2"]["knee"])
+    bad = q.copy()
+    bad[100] = np.nan
+    with pytest.raises(InputError, match="NaN/inf"):
+        fit_joint(t, bad)
+    bad[100] = np.inf
+    with pytest.raises(InputError, match="NaN/inf"):
+        fit_joint(t, bad)
+    t2 = t.copy()
+    t2[50] = t2[49]
+    with pytest.raises(InputError, match="time does not increase at sample 50"):
+        fit_joint(t2, q)
+    with pytest.raises(InputError, match=r"joint does not move: peak-to-peak 0 rad"):
+        fit_joint(t, np.full_like(t, 0.3))
+    noisy_static = record(TrajectoryParams(B=0.1, C=0.0, Ci=0.1, omega=1.0), t, seed=1)
+    with pytest.raises(InputError, match="joint does not move"):
+        fit_joint(t, noisy_static)
+    ts = np.arange(0.0, 30.0, 0.01)
+    short = clipped(ts, TrajectoryParams(B=0.5, C=0.4, Ci=0.5, omega=2 * np.pi * 1.4 / 30.0))
+    with pytest.raises(InputError, match=r"found 1\.[3-5] cycles over 30\.0 s, need at least 2"):
+        fit_joint(ts, short)
+    with pytest.raises(InputError, match="form"):
+        fit_joint(t, q, form="printed")
