@@ -335,6 +335,7 @@ class FrameDecoder:
         self._buf = b""
         self._base = 0  # absolute stream offset of self._buf[0]
         self._covered = 0  # mode 1: absolute end of the last bad frame's span
+        self._absorb = False  # mode 2: bytes up to the next 0x7E belong to a bad frame
 
     @property
     def pending(self) -> int:
@@ -395,6 +396,11 @@ class FrameDecoder:
         maxlen = self.max_length
         cap = 2 * maxlen + 8  # raw bytes that always hold a whole escaped frame
         pos = 0
+        if self._absorb:  # the bad frame cut at the end of the last chunk goes on
+            pos = find(b"\x7e")
+            if pos < 0:
+                return n
+            self._absorb = False
         while True:
             i = find(b"\x7e", pos)
             if i < 0:
@@ -428,11 +434,12 @@ class FrameDecoder:
                 if length > maxlen or length == 0:
                     append(BadFrame("too_long" if length else "short", end - i))
                     pos = end
+                    self._absorb = j < 0
                     continue
                 need = length + 3
                 if size >= need:
                     # raw end of the frame; what follows up to the next 0x7E is junk
-                    if size == need:
+                    if size == need and status == 0:
                         pos = lim
                     elif nesc:
                         _, escs, _ = _unescape_segment(buf, i + 1, lim)
@@ -449,6 +456,7 @@ class FrameDecoder:
             if status == 1:
                 append(BadFrame("escape", end - i))
                 pos = end
+                self._absorb = j < 0
             elif j >= 0 or final:
                 append(BadFrame("truncated", end - i))
                 pos = end
@@ -474,9 +482,9 @@ class FrameDecoder:
                 return n
             if n - i >= 3:
                 length = (buf[i + 1] << 8) | buf[i + 2]
-                if length > maxlen or length == 0:
-                    append(BadFrame("too_long" if length else "short", 3))
-                    covered = max(covered, i + 3)
+                if length > maxlen or length == 0:  # a zero-length frame spans 4 bytes
+                    append(BadFrame("too_long" if length else "short", 3 if length else 4))
+                    covered = max(covered, i + (3 if length else 4))
                     pos = i + 1
                     continue
                 fe = i + 4 + length
