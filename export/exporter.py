@@ -1,0 +1,237 @@
+"""Export orchestration: fit -> routine -> tables -> safety gate -> atomic write of all files.
+
+Output directory (written only when the gate passes, all four files at once: they are
+written into a temporary sibling directory which is then renamed into place)::
+
+    trajectory.h, trajectory.c   C89 tables and elltio_traj_eval (export.cgen)
+    trajectory.bin               header, program, tables, CRC-32 (export.binfmt)
+    trajectory.json              the same in readable form, with provenance
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+import uuid
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capture.config import load_config
+from export.binfmt import tables_to_json, to_bytes
+from export.cgen import header_text, source_text
+from export.errors import InputError
+from export.fitinput import load_fit, load_params
+from export.gate import GateFailure, GateReport, Verifier, run_gate
+from export.motion import MotionLimits, motion_limits
+from export.routine import Routine, build_routine
+from export.tables import Tables, quantisation_bound
+
+FILES = ("trajectory.h", "trajectory.c", "trajectory.bin", "trajectory.json")
+
+
+@dataclass
+class ExportResult:
+    """What an export produced (``out_dir`` is None for a dry run)."""
+
+    out_dir: Path | None
+    routine: Routine
+    tables: Tables
+    bound: dict[str, dict[str, float]]
+    report: GateReport
+    document: dict[str, Any]
+
+
+def software_version() -> str:
+    """The installed elltio version (``0+unknown`` when not installed)."""
+    try:
+        return metadata.version("elltio")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def candidate_rates(limits: MotionLimits) -> list[int]:
+    """Table rates to try, preferred first: divisors of the control rate, down to the minimum."""
+    return [r for r in range(limits.table_rate_hz, limits.min_table_rate_hz - 1, -1)
+            if limits.control_rate_hz % r == 0] or [limits.table_rate_hz]
+
+
+def _estimate_bytes(routine: Routine) -> int:
+    return routine.n_samples * len(routine.joints) * 3 * 2 + len(routine.segments) * 16
+
+
+def plan(
+    fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
+    config: dict[str, Any] | None = None, verifier: Verifier | None = None,
+) -> tuple[Routine, GateReport, Tables | None]:
+    """Build the routine at the highest table rate within the memory budget, then gate it."""
+    rates = candidate_rates(limits)
+    for rate in rates:
+        routine = build_routine(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s, rate_hz=rate)
+        if _estimate_bytes(routine) <= limits.memory_budget_bytes:
+            break
+    report, tables = run_gate(routine, limits, config=config, verifier=verifier)
+    return routine, report, tables
+
+
+def _summary(value: Any, depth: int = 0) -> Any:
+    """JSON-ready copy keeping scalars and short lists (drops time series)."""
+    if isinstance(value, dict):
+        return {str(k): _summary(v, depth + 1) for k, v in value.items()
+                if not (isinstance(v, (list, tuple, np.ndarray)) and len(v) > 32)}
+    if isinstance(value, (list, tuple)):
+        return [_summary(v, depth + 1) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist() if value.size <= 32 else None
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def _params_json(routine: Routine) -> dict[str, Any]:
+    out = {}
+    for joint, p in routine.params.items():
+        out[joint] = {"B": p.B, "C": p.C, "Ci": p.Ci, "omega": p.omega, "sat_low": p.sat_low,
+                      "sat_high": p.sat_high, "ramp_a": p.ramp_a, "ramp_b": p.ramp_b, "form": p.form}
+    return out
+
+
+def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenance: dict[str, Any],
+                limits: MotionLimits) -> tuple[dict[str, bytes], dict[str, Any]]:
+    """The four files' bytes and the JSON document."""
+    routine, tables, bound, report = result_parts
+    info = {"software_version": software_version(), "quantisation_bound": bound}
+    files = {
+        "trajectory.h": header_text(tables, info).encode("ascii"),
+        "trajectory.c": source_text(tables, info).encode("ascii"),
+        "trajectory.bin": to_bytes(tables),
+    }
+    sc = tables.scales
+    doc = {
+        "format": "elltio-trajectory",
+        "software_version": info["software_version"],
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "provenance": provenance,
+        "routine": {**routine.structure, "table_rate_hz": tables.table_rate_hz,
+                    "control_rate_hz": tables.control_rate_hz, "parameters_used": _params_json(routine)},
+        "scales": {"q_rad_per_unit": sc.lsb[0], "qd_rad_s_per_unit": sc.lsb[1], "qdd_rad_s2_per_unit": sc.lsb[2]},
+        "quantisation_bound": bound,
+        "memory_bytes": dict(tables.memory_bytes(), budget=limits.memory_budget_bytes,
+                             bin_file=len(files["trajectory.bin"])),
+        "limits_applied": limits.raw,
+        "gate": _summary(report.to_json()),
+        "verification": _summary(report.verification),
+        "files": {n: {"bytes": len(b), "sha256": hashlib.sha256(b).hexdigest()} for n, b in files.items()},
+        "tables": tables_to_json(tables),
+    }
+    files["trajectory.json"] = (json.dumps(doc, indent=1, default=_summary) + "\n").encode("utf-8")
+    return files, doc
+
+
+def _write_file(path: Path, data: bytes) -> None:
+    with open(path, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
+    """Write all files into a temporary sibling directory, then rename it to ``out_dir``.
+
+    An existing ``out_dir`` holding only table files is replaced; one holding anything
+    else is refused (nothing of the user's is deleted). On any error nothing is left.
+    """
+    out_dir = Path(out_dir)
+    parent = out_dir.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists():
+        if not out_dir.is_dir():
+            raise InputError(f"{out_dir}: --out must be a directory, it is a file")
+        extra = sorted(set(os.listdir(out_dir)) - set(FILES))
+        if extra:
+            raise InputError(f"{out_dir}: exists and holds other files {extra}; refusing to replace it")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
+    try:
+        for name in FILES:
+            _write_file(tmp / name, files[name])
+        if out_dir.exists():
+            old = parent / f".{out_dir.name}.{uuid.uuid4().hex}.old"
+            os.rename(out_dir, old)
+            try:
+                os.rename(tmp, out_dir)
+            except BaseException:
+                os.rename(old, out_dir)
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def export_routine(
+    fit_json: str | Path | None,
+    out_dir: str | Path | None,
+    *,
+    repetitions: int = 10,
+    sets: int = 1,
+    rest_s: float = 30.0,
+    session: str | int | None = None,
+    config_file: str | Path | None = None,
+    params_file: str | Path | None = None,
+    verifier: Verifier | None = None,
+) -> ExportResult:
+    """Export a fit (or typed parameters) as firmware tables, if and only if the gate passes.
+
+    Parameters
+    ----------
+    fit_json
+        Output of ``elltio fit --json`` (or None with ``params_file``).
+    out_dir
+        Directory to write (None: check only, write nothing).
+    repetitions, sets, rest_s
+        Repetitions per set, sets, rest between sets (s).
+    session
+        Index or ID of the session in a batch fit.
+    config_file
+        Clinic configuration overriding ``data/*.toml``.
+    params_file
+        A therapist's parameter file (degrees) instead of a fit.
+    verifier
+        Closed-loop verification (default :func:`export.verify.verify_reference`).
+
+    Raises
+    ------
+    GateFailure
+        When any check fails (nothing is written).
+    InputError
+        For unusable inputs.
+    """
+    config = load_config(config_file)
+    limits = motion_limits(config)
+    if (fit_json is None) == (params_file is None):
+        raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
+    fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
+    routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
+                                   config=config, verifier=verifier)
+    if not report.passed or tables is None:
+        raise GateFailure(report)
+    bound = quantisation_bound(routine, tables)
+    files, doc = build_files((routine, tables, bound, report), provenance, limits)
+    written = write_table_dir(out_dir, files) if out_dir is not None else None
+    return ExportResult(written, routine, tables, bound, report, doc)

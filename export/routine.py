@@ -1,0 +1,360 @@
+"""The whole routine the exoskeleton runs: approach, warm-up, repetitions, rests, stop.
+
+Layout (one time base for both joints, table samples every ``h = 1/rate`` s):
+
+``approach``
+    Quintic from the rest pose (q, qd, qdd = rest, 0, 0) to the trajectory's start
+    (model time tau = 0), over the shortest whole number of samples that keeps
+    velocity, acceleration and jerk within ``approach_fraction`` of their limits.
+``warmup``
+    The model (the paper's ramps, smooth saturation) for tau in [0, tau_s): tau_s is the
+    first sample after which the remaining ramp (model minus its settled periodic
+    form) is below half a quantisation step in q, qd and qdd.
+``period``
+    One period of the settled trajectory, stored from the "bottom" phase T_b (the
+    phase of the cycle nearest the rest pose, where the velocity is about zero), so
+    that every repetition, rest and the stop start and end there. The period is
+    made a whole number of samples, ``n_P = round(2 pi / omega / h)``; the frequency
+    used is ``omega' = 2 pi / (n_P h)`` for both joints (recorded next to the fitted
+    one). The warm-up flows into the period's tail (samples ``n_P - m .. n_P`` with
+    ``T_b = tau_s + m h``), so no second copy of a period is stored.
+``rest_in, hold, rest_out``
+    Between sets: a quintic from the bottom state to a still pose (same position,
+    zero velocity and acceleration), a hold (one sample repeated), and back.
+``stop, final``
+    Quintic from the bottom state to the rest pose, then the rest pose held.
+
+Every boundary is continuous in q and qd (and qdd): the firmware interpolates from a
+run's last sample to the next run's first (:mod:`export.tables`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from export.errors import InputError
+from export.motion import EXPORT_JOINTS, MotionLimits, Piece, State, blend_duration, quintic
+from fitting.model import TrajectoryParams, evaluate
+
+#: Scan this long (model time) for the ramps to settle before giving up.
+MAX_SETTLE_S = 600.0
+#: Evaluate the settled form this far out (s): exp(-0.02 t^2) underflows to 0 there.
+SETTLED_AT_S = 4000.0
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One run of the firmware program: ``length`` samples from ``start``, ``repeats`` times.
+
+    ``piece`` names the continuous function the samples come from and ``u0`` the
+    local time (s) of the run's first sample in it (repetition r adds ``r*length*h``).
+    """
+
+    kind: str
+    start: int
+    length: int
+    repeats: int
+    piece: str
+    u0: float
+
+
+@dataclass
+class Routine:
+    """A routine: continuous pieces, the table samples and the program over them.
+
+    Attributes
+    ----------
+    rate_hz
+        Table rate (samples per second).
+    joints
+        Joint names, in table order.
+    samples
+        Joint -> array (n_samples, 3) of the continuous q, qd, qdd at the table samples.
+    segments
+        The program, in order.
+    pieces
+        Piece name -> joint -> function of local time giving (q, qd, qdd).
+    structure
+        Sets, repetitions, durations, frequencies (for the JSON and the report).
+    params
+        Joint -> the model parameters used (tau from 0, omega').
+    """
+
+    rate_hz: int
+    joints: tuple[str, ...]
+    samples: dict[str, np.ndarray]
+    segments: list[Segment]
+    pieces: dict[str, dict[str, Piece]]
+    structure: dict[str, Any] = field(default_factory=dict)
+    params: dict[str, TrajectoryParams] = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        """Samples per joint in the tables."""
+        return len(next(iter(self.samples.values())))
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the whole routine (s)."""
+        return sum(s.length * s.repeats for s in self.segments) / self.rate_hz
+
+    def continuous(self, t: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The continuous routine (before quantisation) at times ``t`` (s from the start).
+
+        Past the end the final pose is held.
+        """
+        t = np.asarray(t, dtype=float)
+        h = 1.0 / self.rate_hz
+        out = {j: tuple(np.zeros_like(t) for _ in range(3)) for j in self.joints}
+        t0 = 0.0
+        for k, seg in enumerate(self.segments):
+            span = seg.length * seg.repeats * h
+            last = k == len(self.segments) - 1
+            mask = (t >= t0) & ((t < t0 + span) | last)
+            if np.any(mask):
+                u = seg.u0 + (t[mask] - t0)
+                if seg.kind == "hold" or seg.kind == "final":
+                    u = np.full_like(u, seg.u0)
+                for joint in self.joints:
+                    vals = self.pieces[seg.piece][joint](u)
+                    for arr, v in zip(out[joint], vals):
+                        arr[mask] = v
+            t0 += span
+        return out
+
+
+def _model_piece(p: TrajectoryParams, offset: float = 0.0) -> Piece:
+    def piece(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return evaluate(np.asarray(u, dtype=float) + offset, p)
+
+    return piece
+
+
+def _const_piece(q: float) -> Piece:
+    def piece(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        u = np.asarray(u, dtype=float)
+        return np.full_like(u, q), np.zeros_like(u), np.zeros_like(u)
+
+    return piece
+
+
+def _state(piece: Piece, u: float) -> State:
+    q, qd, qdd = piece(np.array([u]))
+    return float(q[0]), float(qd[0]), float(qdd[0])
+
+
+def common_params(
+    fit: dict[str, TrajectoryParams], rate_hz: int, tolerance: float
+) -> tuple[dict[str, TrajectoryParams], int]:
+    """Parameters with tau from 0 and one frequency making the period whole samples.
+
+    Returns the parameters and the period length in samples. The knee's frequency is
+    used for both joints; the ankle's may differ from it by ``tolerance`` (relative).
+    """
+    for joint in EXPORT_JOINTS:
+        if joint not in fit:
+            raise InputError(f"fit: joint {joint!r} is missing (expected {list(EXPORT_JOINTS)})")
+        if not (math.isfinite(fit[joint].omega) and fit[joint].omega > 0):
+            raise InputError(f"fit: {joint}.omega must be a positive frequency, got {fit[joint].omega}")
+    w_knee, w_ankle = fit["knee"].omega, fit["ankle"].omega
+    if abs(w_ankle - w_knee) > tolerance * w_knee:
+        raise InputError(
+            f"fit: knee and ankle frequencies differ by {abs(w_ankle - w_knee) / w_knee:.1%} "
+            f"({w_knee:.4f} vs {w_ankle:.4f} rad/s), more than the {tolerance:.0%} a common "
+            "period allows ([motion] omega_tolerance)"
+        )
+    n_period = max(2, round(2 * math.pi / w_knee * rate_hz))
+    omega = 2 * math.pi * rate_hz / n_period
+    return {j: fit[j].with_(t_shift=0.0, omega=omega) for j in EXPORT_JOINTS}, n_period
+
+
+def settle_time(params: dict[str, TrajectoryParams], n_period: int, rate_hz: int,
+                thresholds: tuple[float, float, float]) -> float:
+    """First table sample after which the ramps' remainder is below ``thresholds``
+    (q, qd, qdd; half a quantisation step each) for every joint."""
+    h = 1.0 / rate_hz
+    period = n_period * h
+    shift = math.ceil(SETTLED_AT_S / period) * period
+    tau = np.arange(0.0, MAX_SETTLE_S, h)
+    last_bad = -1
+    for p in params.values():
+        now = evaluate(tau, p)
+        settled = evaluate(tau + shift, p)
+        bad = np.zeros(tau.shape, dtype=bool)
+        for a, b, thr in zip(now, settled, thresholds):
+            bad |= np.abs(a - b) >= thr
+        idx = np.flatnonzero(bad)
+        if idx.size:
+            if idx[-1] >= tau.size - 1:
+                raise InputError(f"fit: the ramps do not settle within {MAX_SETTLE_S:.0f} s")
+            last_bad = max(last_bad, int(idx[-1]))
+    return (last_bad + 1) * h
+
+
+def _bottom_offset(params: dict[str, TrajectoryParams], limits: MotionLimits, tau_s: float,
+                   n_period: int, rate_hz: int) -> int:
+    """Samples from tau_s to the phase nearest the rest pose (summed over the joints)."""
+    h = 1.0 / rate_hz
+    tau = tau_s + np.arange(n_period) * h
+    dist = np.zeros(n_period)
+    for joint, p in params.items():
+        q, qd, _ = evaluate(tau, p)
+        dist += np.abs(q - limits.joints[joint].rest) + 0.2 * np.abs(qd)
+    return int(np.argmin(dist))
+
+
+def start_sample(params: dict[str, TrajectoryParams], limits: MotionLimits, n_w: int, n_p: int,
+                 rate_hz: int) -> int:
+    """Table sample of model time where the routine joins the model (0 unless the early warm-up is unsafe).
+
+    The paper's amplitude ramp (about 1 s) is much faster than its offset ramp (about 7 s):
+    with the paper's exercise 2 (Ci = 0) the knee's first trough reaches -13.6 deg at
+    tau = 4.45 s, outside the comfort range [0, 60] deg, and the ramp's jerk exceeds the
+    limits. When every violation of the range or of a limit lies inside the warm-up, the
+    approach goes instead to the knee's first turning point (velocity about zero) after the
+    last violation, and the warm-up runs from there: what follows is the paper's warm-up
+    unchanged. A violation in the settled part is left for the safety gate to refuse.
+    """
+    h = 1.0 / rate_hz
+    tau = np.arange(n_w + n_p) * h
+    bad = np.zeros(tau.shape, dtype=bool)
+    for joint, p in params.items():
+        q, qd, qdd = evaluate(tau, p)
+        lim = limits.joints[joint]
+        jerk = np.gradient(qdd, h)
+        bad |= (q < lim.q_min - 1e-9) | (q > lim.q_max + 1e-9) | (np.abs(qd) > lim.velocity)
+        bad |= (np.abs(qdd) > lim.acceleration) | (np.abs(jerk) > lim.jerk)
+    idx = np.flatnonzero(bad)
+    if idx.size == 0 or idx[-1] >= n_w - 2:
+        return 0
+    qd_knee = evaluate(tau, params["knee"])[1]
+    for i in range(int(idx[-1]) + 1, n_w - 1):
+        if qd_knee[i] * qd_knee[i + 1] <= 0:
+            return i if abs(qd_knee[i]) <= abs(qd_knee[i + 1]) else i + 1
+    return int(idx[-1]) + 1
+
+
+def build_routine(
+    fit: dict[str, TrajectoryParams],
+    limits: MotionLimits,
+    *,
+    repetitions: int = 10,
+    sets: int = 1,
+    rest_s: float = 30.0,
+    rate_hz: int | None = None,
+    thresholds: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> Routine:
+    """Build the whole routine from a fit.
+
+    Parameters
+    ----------
+    fit
+        ``{"knee": TrajectoryParams, "ankle": TrajectoryParams}`` (radians, seconds).
+    limits
+        The motion limits (:func:`export.motion.motion_limits`).
+    repetitions, sets, rest_s
+        Repetitions per set, number of sets, rest between sets (s).
+    rate_hz
+        Table rate (default: ``limits.table_rate_hz``).
+    thresholds
+        Remaining ramp allowed at the end of the warm-up (q, qd, qdd); default half a
+        quantisation step of :mod:`export.tables`' scales.
+
+    Raises
+    ------
+    InputError
+        For a non-positive count or a rest too short for its blends.
+    """
+    rate = limits.table_rate_hz if rate_hz is None else int(rate_hz)
+    if repetitions < 1 or sets < 1:
+        raise InputError(f"routine: repetitions and sets must be >= 1, got {repetitions} and {sets}")
+    if sets > 1 and not (math.isfinite(rest_s) and rest_s >= 0):
+        raise InputError(f"routine: rest must be a non-negative number of seconds, got {rest_s}")
+    if not any(thresholds):
+        from export.tables import SCALES  # noqa: PLC0415 (tables imports this module)
+
+        thresholds = tuple(0.5 * s for s in SCALES.lsb)  # type: ignore[assignment]
+    h = 1.0 / rate
+    params, n_p = common_params(fit, rate, limits.omega_tolerance)
+    tau_s = settle_time(params, n_p, rate, thresholds)
+    n_w = round(tau_s * rate)
+    m = _bottom_offset(params, limits, tau_s, n_p, rate)
+    t_b = (n_w + m) * h
+    i0 = start_sample(params, limits, n_w, n_p, rate)
+    model = {j: _model_piece(p) for j, p in params.items()}
+    bottom = {j: _state(model[j], t_b) for j in EXPORT_JOINTS}
+    rest = {j: (limits.joints[j].rest, 0.0, 0.0) for j in EXPORT_JOINTS}
+    start = {j: _state(model[j], i0 * h) for j in EXPORT_JOINTS}
+    t_app = blend_duration(rest, start, limits, rate, limits.min_blend_s)
+    t_stop = blend_duration(bottom, rest, limits, rate, limits.min_blend_s)
+    pieces: dict[str, dict[str, Piece]] = {
+        "approach": {j: quintic(rest[j], start[j], t_app) for j in EXPORT_JOINTS},
+        "model": model,
+        "stop": {j: quintic(bottom[j], rest[j], t_stop) for j in EXPORT_JOINTS},
+        "final": {j: _const_piece(rest[j][0]) for j in EXPORT_JOINTS},
+    }
+    n_hold = n_blend = 0
+    if sets > 1:
+        still = {j: (bottom[j][0], 0.0, 0.0) for j in EXPORT_JOINTS}
+        n_blend = round(min(limits.rest_blend_s, rest_s / 2) * rate)
+        n_hold = round(rest_s * rate) - 2 * n_blend
+        if n_blend < 1 or n_hold < 1:
+            raise InputError(f"routine: a rest of {rest_s} s is too short for its blends (>= {3 * h:.2f} s)")
+        t_blend = n_blend * h
+        pieces["rest_in"] = {j: quintic(bottom[j], still[j], t_blend) for j in EXPORT_JOINTS}
+        pieces["rest_out"] = {j: quintic(still[j], bottom[j], t_blend) for j in EXPORT_JOINTS}
+        pieces["hold"] = {j: _const_piece(still[j][0]) for j in EXPORT_JOINTS}
+    segments: list[Segment] = []
+    index = {"approach": 0}
+    cursor = 0
+    # Stored blocks, in table order.
+    blocks = [("approach", "approach", 0.0, round(t_app * rate)), ("warmup", "model", i0 * h, n_w - i0),
+              ("period", "model", t_b, n_p)]
+    if sets > 1:
+        blocks += [("rest_in", "rest_in", 0.0, n_blend), ("hold", "hold", 0.0, 1),
+                   ("rest_out", "rest_out", 0.0, n_blend)]
+    blocks += [("stop", "stop", 0.0, round(t_stop * rate)), ("final", "final", 0.0, 1)]
+    samples: dict[str, list[np.ndarray]] = {j: [] for j in EXPORT_JOINTS}
+    for kind, piece, u0, n in blocks:
+        index[kind] = cursor
+        u = u0 + np.arange(n) * h
+        for j in EXPORT_JOINTS:
+            samples[j].append(np.column_stack(pieces[piece][j](u)))
+        cursor += n
+    period = n_p * h
+
+    def seg(kind: str, piece: str, u0: float, start: int, n: int, repeats: int = 1) -> None:
+        if n > 0:
+            segments.append(Segment(kind, start, n, repeats, piece, u0))
+
+    seg("approach", "approach", 0.0, index["approach"], round(t_app * rate))
+    seg("warmup", "model", i0 * h, index["warmup"], n_w - i0)
+    if m > 0:  # the warm-up flows into the period's tail, up to the bottom phase
+        seg("period_tail", "model", t_b - m * h, index["period"] + n_p - m, m)
+    for s in range(sets):
+        seg("period", "model", t_b + s * repetitions * period, index["period"], n_p, repetitions)
+        if s < sets - 1:
+            seg("rest_in", "rest_in", 0.0, index["rest_in"], n_blend)
+            seg("hold", "hold", 0.0, index["hold"], 1, n_hold)
+            seg("rest_out", "rest_out", 0.0, index["rest_out"], n_blend)
+    seg("stop", "stop", 0.0, index["stop"], round(t_stop * rate))
+    seg("final", "final", 0.0, index["final"], 1)
+    routine = Routine(
+        rate_hz=rate, joints=EXPORT_JOINTS,
+        samples={j: np.vstack(v) for j, v in samples.items()},
+        segments=segments, pieces=pieces, params=params,
+    )
+    routine.structure = {
+        "sets": sets, "repetitions_per_set": repetitions,
+        "rest_s": (2 * n_blend + n_hold) * h,
+        "approach_s": t_app, "warmup_start_tau_s": i0 * h, "warmup_s": (n_w - i0) * h, "period_tail_s": m * h,
+        "period_s": period, "stop_s": t_stop, "duration_s": routine.duration_s,
+        "omega_used": params["knee"].omega,
+        "omega_fitted": {j: fit[j].omega for j in EXPORT_JOINTS},
+        "bottom_time_s": t_b,
+    }
+    return routine
