@@ -231,7 +231,9 @@ def _watch(state: _Capture, reader: PortReader, view: LiveView, duration_s: floa
         while True:
             now = time.monotonic()
             if reader.stopped.is_set():
-                return "port vanished" if reader.vanished else "reader stopped"
+                if reader.vanished:
+                    return "port vanished"
+                return "error" if reader.error is not None else "reader stopped"
             if duration_s is not None and now - state.t_start >= duration_s:
                 return "duration"
             if stop is not None and stop():

@@ -1,0 +1,247 @@
+"""End-to-end capture through a real pty and pyserial, against the simulator's ground truth."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from io import StringIO
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from capture.capture import _pty_drained, capture_session, capture_simulated
+from capture.errors import CalibrationError, LinkError
+from capture.live import LiveView
+from capture.session import read_recording
+from capture.simulator import BraceSimulator, Faults
+
+ROOT = Path(__file__).resolve().parent.parent
+RPC = 2 * math.pi / 512
+
+
+def make_sim(duration=10.0, seed=1, **kw):
+    kw.setdefault("speed", 50.0)
+    kw.setdefault("baud", 0)  # unpaced by the line: 50x real time does not fit 115200 baud
+    return BraceSimulator.from_exercise("exercise1", duration, seed=seed, **kw)
+
+
+def check_against_truth(directory, sim):
+    """Every sample on disk equals the simulator's counts; exactly the lost packets' samples are missing."""
+    rec = read_recording(directory)
+    zero = rec.meta["calibration"]["zero_count"]
+    period = sim.period_us * 1e-6
+    opts = sim.options
+    lost = {(s - opts.seq_start) % 65536 for s in sim.injected["lost_seqs"]}
+    keep = [i for p in range(sim.n_packets) if p not in lost
+            for i in range(p * opts.samples_per_packet, min((p + 1) * opts.samples_per_packet, len(sim.counts)))]
+    first = keep[0]
+    idx = np.rint(rec.t / period).astype(int) + first
+    assert idx.tolist() == keep
+    for k, joint in enumerate(("hip", "knee", "ankle")):
+        back = np.rint(rec.angles[joint] / RPC + zero[joint]).astype(np.int64)
+        np.testing.assert_array_equal(back, sim.counts[idx, k])
+    return rec
+
+
+def test_clean_capture_keeps_every_sample(tmp_path):
+    sim = make_sim()
+    summary = capture_simulated(tmp_path / "s", simulator=sim, live=False, patient_id="P007",
+                                body={"mass_kg": 72.0, "height_m": 1.78})
+    rec = check_against_truth(tmp_path / "s", sim)
+    assert rec.t.size == len(sim.counts) == summary.samples
+    assert rec.meta["partial"] is False and rec.meta["synthetic"] is True
+    assert rec.meta["body"] == {"mass_kg": 72.0, "height_m": 1.78}
+    assert rec.meta["gaps"] == [] and summary.stopped == "end of stream"
+    for joint in ("hip", "knee", "ankle"):  # zero counts found from the still pre-roll
+        assert rec.meta["calibration"]["zero_count"][joint] == sim.encoders[joint].zero_count
+    assert (tmp_path / "s" / "raw.bin").stat().st_size == sim.sent["bytes"]
+
+
+@pytest.mark.parametrize("fault", ["drop", "corrupt", "truncate", "garbage", "dup"])
+def test_each_fault_kind_is_accounted_exactly(tmp_path, fault):
+    sim = make_sim(faults=Faults(**{fault: 0.15}), seed=3)
+    capture_simulated(tmp_path / "s", simulator=sim, live=False)
+    inj = sim.injected
+    assert 0 not in inj["lost_seqs"] and sim.n_packets - 1 not in inj["lost_seqs"]
+    rec = check_against_truth(tmp_path / "s", sim)
+    stats = rec.meta["link_stats"]
+    assert stats["receiver"]["samples_lost"] == sim.lost_samples
+    assert sum(g["samples_missing"] for g in rec.meta["gaps"]) == sim.lost_samples
+    assert stats["decoder"]["bad_checksum"] == inj["corrupted_frames"]
+    assert stats["decoder"]["truncated"] == inj["truncated_frames"]
+    assert stats["decoder"]["junk_bytes"] == inj["garbage_bytes"]
+    assert stats["receiver"]["duplicates"] == inj["duplicates"]
+    assert sum(v for k, v in inj.items() if k.endswith(("_frames", "_packets", "duplicates", "bursts"))) > 0
+
+
+@pytest.mark.parametrize("api_mode,frame_type", [(1, 0x90), (2, 0x80), (1, 0x81)])
+def test_api_mode_1_and_other_frame_types_with_faults(tmp_path, api_mode, frame_type):
+    sim = make_sim(api_mode=api_mode, frame_type=frame_type, seed=5,
+                   faults=Faults(drop=0.05, corrupt=0.05, truncate=0.05, garbage=0.05, dup=0.05))
+    capture_simulated(tmp_path / "s", simulator=sim, live=False, api_mode=api_mode)
+    rec = check_against_truth(tmp_path / "s", sim)
+    assert rec.meta["link_stats"]["receiver"]["samples_lost"] == sim.lost_samples
+    assert rec.meta["brace"]["link"]["api_mode"] == api_mode
+
+
+def test_seq_and_t0_wraps(tmp_path):
+    sim = make_sim(seq_start=65530, t0_start_us=2**32 - 1_500_000, faults=Faults(drop=0.05), seed=2)
+    capture_simulated(tmp_path / "s", simulator=sim, live=False)
+    rec = check_against_truth(tmp_path / "s", sim)
+    assert np.all(np.diff(rec.t) > 0) and rec.t[-1] == pytest.approx(12.99)
+
+
+def test_slow_disk_costs_no_frame(tmp_path):
+    sim = make_sim(faults=Faults(drop=0.05), seed=4)
+    capture_simulated(tmp_path / "s", simulator=sim, live=False, write_delay_s=0.25)
+    rec = check_against_truth(tmp_path / "s", sim)
+    assert rec.meta["link_stats"]["receiver"]["samples_lost"] == sim.lost_samples
+
+
+def test_calibration_refused_when_the_leg_moves(tmp_path):
+    sim = make_sim(preroll_s=0.0)  # the motion starts at once
+    with pytest.raises(CalibrationError, match=r"the leg moved .*knee by \d+\.\d+ deg"):
+        capture_simulated(tmp_path / "s", simulator=sim, live=False)
+    assert (tmp_path / "s" / "raw.bin").stat().st_size > 0  # the bytes are kept
+    assert "calibration refused" in json.loads((tmp_path / "s" / "session.json").read_text())["error"]
+
+
+def test_port_closed_mid_capture_stops_with_link_error_and_data_on_disk(tmp_path):
+    sim = make_sim(duration=30.0, speed=10.0, faults=Faults(disconnect_after_s=8.0))
+    t = time.monotonic()
+    with pytest.raises(LinkError, match=r"vanished.*Everything received is on disk: \d+ samples"):
+        capture_simulated(tmp_path / "s", simulator=sim, live=False)
+    assert time.monotonic() - t < 0.8 + 1.0  # 0.8 s of streaming, then stopped within a second
+    rec = read_recording(tmp_path / "s")
+    assert rec.t[-1] == pytest.approx(8.0, abs=0.1) and rec.meta["stopped"] == "port vanished"
+
+
+def test_cli_exit_3_when_the_port_vanishes(tmp_path):
+    from pipeline.cli import app
+
+    sim = make_sim(duration=30.0, speed=10.0, faults=Faults(disconnect_after_s=6.0))
+    threading.Timer(0.3, sim.start).start()
+    result = CliRunner().invoke(app, ["capture", "--port", sim.port, "--out", str(tmp_path / "s")])
+    sim.stop()
+    assert result.exit_code == 3, result.output
+    assert "vanished" in result.output and "on disk" in result.output
+    assert read_recording(tmp_path / "s").t.size > 300
+
+
+def test_reconnect_continues_the_same_session_with_the_outage_as_a_gap(tmp_path):
+    link = tmp_path / "ttyBRACE"
+    sim1 = make_sim(duration=10.0, speed=10.0, faults=Faults(disconnect_after_s=6.0))
+    os.symlink(sim1.port, link)
+    n1 = 600 // 5  # packets sent before the cable is pulled (6 s at 100 Hz)
+    result, sims = {}, {}
+
+    def run():
+        result["summary"] = capture_session(
+            str(link), tmp_path / "s", reconnect=True, live=False, on_started=sim1.start,
+            stop=lambda: "sim2" in sims and sims["sim2"].done.is_set() and _pty_drained(sims["sim2"]))
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    assert sim1.join(3.0)
+    time.sleep(0.6)
+    os.unlink(link)
+    sim1.stop()
+    time.sleep(0.4)  # the port is gone for a while; the brace keeps sampling (here: 40 packets)
+    skip = 40
+    sim2 = make_sim(duration=5.0, speed=10.0, preroll_s=0.0, seq_start=n1 + skip, t0_start_us=(n1 + skip) * 50_000)
+    os.symlink(sim2.port, link)
+    time.sleep(0.5)  # let the reader reopen it first (pyserial flushes the input on open)
+    sims["sim2"] = sim2.start()
+    sim2.join(3.0)
+    thread.join(5.0)
+    sim2.stop()
+    summary = result["summary"]
+    rec = read_recording(tmp_path / "s")
+    assert len(summary.outages) == 1 and rec.meta["link_outages"][0]["duration_s"] > 0.3
+    (gap,) = rec.meta["gaps"]
+    assert gap["samples_missing"] == skip * 5 and gap["t_s"] == pytest.approx(6.0)
+    assert rec.t.size == 600 + len(sim2.counts)
+    np.testing.assert_allclose(np.diff(rec.t)[np.diff(rec.t) > 0.011], [2.01])
+
+
+def test_sigkill_mid_capture_then_recovery_never_overwrites(tmp_path):
+    out = tmp_path / "s"
+    code = (
+        "from capture.capture import capture_simulated\n"
+        f"capture_simulated({str(out)!r}, speed=1.0, duration_s=60.0, live=False, sim_options={{'baud': 115200}})\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.DEVNULL)
+    try:
+        assert _wait(lambda: (out / "session.json").exists(), 20.0)
+        meta = json.loads((out / "session.json").read_text())
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGKILL)
+        killed_after = time.time() - _epoch(meta["start_utc"])
+    finally:
+        proc.kill()
+        proc.wait()
+    rec = read_recording(out)  # readable as it is, before any recovery
+    assert rec.meta["partial"] is True
+    expected = killed_after * 100  # samples the brace had sent by then (100 Hz, real time)
+    assert rec.t.size >= expected - 100 - 5, (rec.t.size, expected)  # at most the last second missing
+    before = (out / "samples.csv").read_bytes()
+    summary = capture_simulated(out, simulator=make_sim(duration=2.0), live=False)
+    assert summary.recovered == [out] and summary.directory != out
+    after = read_recording(out)
+    assert after.meta["recovered"]["samples_on_disk"] == after.t.size
+    assert before.startswith((out / "samples.csv").read_bytes())  # only a torn line may go
+    assert read_recording(summary.directory).t.size == summary.samples
+
+
+def _wait(cond, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def _epoch(stamp):
+    from datetime import datetime
+
+    return datetime.strptime(stamp, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=__import__("datetime").timezone.utc).timestamp()
+
+
+def test_live_view_on_a_terminal_and_summary_only_otherwise(tmp_path):
+    term = StringIO()
+    view = LiveView(term, interactive=True, interval_s=0.05)
+    capture_simulated(tmp_path / "a", simulator=make_sim(duration=3.0, speed=10.0), live=view)
+    text = term.getvalue()
+    assert "\r" in text and "deg" in text and "frames/s" in text and "lost 0" in text
+    assert "session:" in text
+    plain = StringIO()
+    capture_simulated(tmp_path / "b", simulator=make_sim(duration=3.0, speed=10.0), live=LiveView(plain))
+    assert "\r" not in plain.getvalue() and plain.getvalue().startswith("session:")
+
+
+def test_cli_simulated_capture_with_duration(tmp_path):
+    from pipeline.cli import app
+
+    result = CliRunner().invoke(app, [
+        "capture", "--simulate", "--speed", "5", "--duration", "1", "--patient", "P001",
+        "--exercise", "exercise2", "--body", "mass_kg=70", "--out", str(tmp_path / "s"),
+    ])
+    assert result.exit_code == 0, result.output
+    assert "stopped: end of stream" in result.output and "\r" not in result.output
+    rec = read_recording(tmp_path / "s")
+    assert rec.meta["exercise"] == "exercise2" and rec.meta["body"] == {"mass_kg": 70.0}
+    assert rec.t.size == 400  # 3 s still pre-roll + 1 s of motion at 100 Hz
+
+
+def test_cli_bad_patient_id_exit_2(tmp_path):
+    from pipeline.cli import app
+
+    result = CliRunner().invoke(app, ["capture", "--simulate", "--patient", "Jane Doe", "--out", str(tmp_path / "s")])
+    assert result.exit_code == 2 and "never a name" in result.output
