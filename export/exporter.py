@@ -28,9 +28,9 @@ import numpy as np
 from capture.config import load_config
 from export.binfmt import tables_to_json, to_bytes
 from export.cgen import header_text, source_text
-from export.errors import InputError
+from export.errors import InputError, SafetyError
 from export.fitinput import load_fit, load_params
-from export.gate import GateFailure, GateReport, Verifier, run_gate
+from export.gate import GateFailure, GateReport, Verifier, model_diagnostics, run_gate
 from export.motion import MotionLimits, motion_limits
 from export.routine import Routine, build_routine
 from export.tables import Tables, quantisation_bound
@@ -71,13 +71,16 @@ def _estimate_bytes(routine: Routine) -> int:
 def plan(
     fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
     config: dict[str, Any] | None = None, verifier: Verifier | None = None,
-) -> tuple[Routine, GateReport, Tables | None]:
+) -> tuple[Routine | None, GateReport, Tables | None]:
     """Build the routine at the highest table rate within the memory budget, then gate it."""
     rates = candidate_rates(limits)
-    for rate in rates:
-        routine = build_routine(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s, rate_hz=rate)
-        if _estimate_bytes(routine) <= limits.memory_budget_bytes:
-            break
+    try:
+        for rate in rates:
+            routine = build_routine(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s, rate_hz=rate)
+            if _estimate_bytes(routine) <= limits.memory_budget_bytes:
+                break
+    except SafetyError as exc:  # a blend that cannot be made safe
+        return None, GateReport(passed=False, failures=[str(exc), *model_diagnostics(fit, limits)]), None
     report, tables = run_gate(routine, limits, config=config, verifier=verifier)
     return routine, report, tables
 
@@ -229,7 +232,7 @@ def export_routine(
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
                                    config=config, verifier=verifier)
-    if not report.passed or tables is None:
+    if not report.passed or tables is None or routine is None:
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)
     files, doc = build_files((routine, tables, bound, report), provenance, limits)

@@ -103,6 +103,22 @@ def _continuous_diagnostics(routine: Routine, limits: MotionLimits, rate_hz: int
     return out
 
 
+def model_diagnostics(params: dict[str, Any], limits: MotionLimits, duration_s: float = 60.0,
+                      rate_hz: int = 1000) -> list[str]:
+    """Limit checks of the bare model (times are model times), for a routine that cannot be built."""
+    from fitting.model import evaluate  # noqa: PLC0415
+
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    out = []
+    for joint, p in params.items():
+        if joint not in limits.joints:
+            continue
+        q, qd, qdd = evaluate(t, p.with_(t_shift=0.0))
+        jerk = np.diff(qdd) * rate_hz
+        out += [f"model: {m}" for m in _limit_failures(joint, t, q, qd, qdd, (jerk, t[:-1]), limits, {})]
+    return out
+
+
 def run_gate(
     routine: Routine,
     limits: MotionLimits,

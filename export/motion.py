@@ -16,7 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from capture.config import comfort_limits, load_config
-from export.errors import InputError
+from export.errors import InputError, SafetyError
 
 #: The actuated joints of the exoskeleton, in table order (the hip is not actuated).
 EXPORT_JOINTS = ("knee", "ankle")
@@ -183,22 +183,53 @@ def blend_duration(
     velocity, acceleration and jerk limits and inside its comfort range."""
     frac = limits.approach_fraction
     T = max(minimum, 1.0 / rate_hz)
-    for _ in range(200):
+    while True:
         T = math.ceil(T * rate_hz - 1e-9) / rate_hz
-        u = np.linspace(0.0, T, 2001)
-        ok = True
-        for joint, start in starts.items():
-            lim = limits.joints[joint]
-            piece = quintic(start, ends[joint], T)
-            q, qd, qdd = piece(u)
-            jerk = piece.jerk(u)  # type: ignore[attr-defined]
-            ok &= bool(np.max(np.abs(qd)) <= frac * lim.velocity)
-            ok &= bool(np.max(np.abs(qdd)) <= frac * lim.acceleration)
-            ok &= bool(np.max(np.abs(jerk)) <= frac * lim.jerk)
-            ok &= bool(q.min() >= lim.q_min and q.max() <= lim.q_max)
-        if ok:
+        if _blend_ok(starts, ends, limits, T, frac):
             return T
+        if T >= MAX_BLEND_S:
+            raise SafetyError(_blend_failure(starts, ends, limits, frac))
         T *= 1.05
-    raise InputError(
-        f"no smooth blend from {starts} to {ends} stays inside the limits within {T:.0f} s"
-    )
+
+
+def _blend_failure(starts: dict[str, State], ends: dict[str, State], limits: MotionLimits, frac: float) -> str:
+    problems = []
+    for joint, start in starts.items():
+        lim = limits.joints[joint]
+        for name, state in (("start", start), ("end", ends[joint])):
+            for k, label, key, limit, unit in (
+                    (1, "velocity", "max_velocity_deg_s", lim.velocity, "deg/s"),
+                    (2, "acceleration", "max_acceleration_deg_s2", lim.acceleration, "deg/s^2")):
+                if abs(state[k]) > frac * limit:
+                    problems.append(
+                        f"{joint} {label} {math.degrees(abs(state[k])):.1f} {unit} at the blend's {name} exceeds "
+                        f"{frac:g} x [motion.{joint}] {key} = {math.degrees(limit):g}"
+                    )
+    detail = "; ".join(problems) or "no duration up to the maximum keeps it inside the limits"
+    return f"blend: no smooth blend between the routine's states within {MAX_BLEND_S:.0f} s: {detail}"
+
+
+#: Longest approach, stop or rest blend (s).
+MAX_BLEND_S = 60.0
+
+
+def _blend_ok(starts: dict[str, State], ends: dict[str, State], limits: MotionLimits, T: float,
+              frac: float) -> bool:
+    """Whether every joint's quintic keeps within ``frac`` of its limits (those the end states
+    themselves respect: an end state beyond a limit is the gate's to report)."""
+    u = np.linspace(0.0, T, 2001)
+    for joint, start in starts.items():
+        lim = limits.joints[joint]
+        end = ends[joint]
+        piece = quintic(start, end, T)
+        q, qd, qdd = piece(u)
+        jerk = piece.jerk(u)  # type: ignore[attr-defined]
+        for values, limit, ends_value in ((qd, lim.velocity, max(abs(start[1]), abs(end[1]))),
+                                          (qdd, lim.acceleration, max(abs(start[2]), abs(end[2]))),
+                                          (jerk, lim.jerk, 0.0)):
+            if ends_value <= frac * limit and np.max(np.abs(values)) > frac * limit:
+                return False
+        inside = all(lim.q_min <= x <= lim.q_max for x in (start[0], end[0]))
+        if inside and (q.min() < lim.q_min or q.max() > lim.q_max):
+            return False
+    return True

@@ -208,9 +208,14 @@ def tick_indices(tables: Tables, ticks: np.ndarray) -> tuple[np.ndarray, np.ndar
     return sample, nxt, j
 
 
-def evaluate_ticks(tables: Tables, joint: int, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Integer q_d, qd_d, qdd_d of one joint at control ticks, as the firmware computes them."""
-    i0, i1, j = tick_indices(tables, ticks)
+def evaluate_ticks(tables: Tables, joint: int, ticks: np.ndarray,
+                   indices: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer q_d, qd_d, qdd_d of one joint at control ticks, as the firmware computes them.
+
+    ``indices`` may pass :func:`tick_indices` of the same ticks, computed once for all joints.
+    """
+    i0, i1, j = tick_indices(tables, ticks) if indices is None else indices
     q, qd, qdd = (tables.data[joint, k].astype(np.int64) for k in range(3))
     R, D = tables.table_rate_hz, tables.decimation
     sc = tables.scales
@@ -225,8 +230,9 @@ def reference(tables: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     ticks = np.arange(tables.total_ticks + 1, dtype=np.int64)
     t = ticks / float(tables.control_rate_hz)
     out = [np.empty((ticks.size, len(tables.joints))) for _ in range(3)]
+    indices = tick_indices(tables, ticks)
     for k in range(len(tables.joints)):
-        for level, (vals, lsb) in enumerate(zip(evaluate_ticks(tables, k, ticks), tables.scales.lsb)):
+        for level, (vals, lsb) in enumerate(zip(evaluate_ticks(tables, k, ticks, indices), tables.scales.lsb)):
             out[level][:, k] = vals * lsb
     return t, out[0], out[1], out[2]
 

@@ -1,0 +1,72 @@
+"""``elltio export``: firmware tables from a fit, written only when the safety gate passes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from export.errors import SafetyError
+from export.exporter import export_routine
+from pipeline.cliutil import handle_errors
+from pipeline.errors import EXIT_CHECK_FAILED
+
+
+def _report_failure(exc: SafetyError) -> typer.Exit:
+    report = getattr(exc, "report", None)
+    lines = report.failures if report is not None else [str(exc)]
+    typer.echo("elltio: export refused by the safety gate, nothing written:", err=True)
+    for line in lines:
+        typer.echo(f"  - {line}", err=True)
+    return typer.Exit(EXIT_CHECK_FAILED)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``export`` command to the ``elltio`` app."""
+
+    @app.command("export")
+    @handle_errors
+    def export_command(
+        fit_json: Optional[Path] = typer.Argument(None, help="Fit document (elltio fit --json)."),
+        out: Path = typer.Option(..., "--out", help="Directory to write the tables into."),
+        repetitions: int = typer.Option(10, "--repetitions", help="Repetitions (per set)."),
+        sets: int = typer.Option(1, "--sets", help="Sets of repetitions."),
+        rest: float = typer.Option(30.0, "--rest", help="Rest between sets (s)."),
+        session: Optional[str] = typer.Option(None, "--session", help="Session of a batch fit (index or ID)."),
+        config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
+        params: Optional[Path] = typer.Option(None, "--params", help="Therapist's parameters (TOML/JSON, degrees) instead of a fit."),
+        as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+    ) -> None:
+        """Build the routine, check it (range, velocity, acceleration, jerk, table range,
+        memory, closed-loop verification) and write trajectory.{h,c,bin,json}.
+
+        Exit 0 written, 1 the gate failed (nothing written), 2 bad input.
+        """
+        try:
+            result = export_routine(
+                fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
+                session=session, config_file=config, params_file=params,
+            )
+        except SafetyError as exc:
+            raise _report_failure(exc) from None
+        doc = result.document
+        summary = {
+            "out": str(result.out_dir),
+            "table_rate_hz": result.tables.table_rate_hz,
+            "duration_s": result.routine.duration_s,
+            "memory_bytes": doc["memory_bytes"],
+            "quantisation_bound": result.bound,
+            "gate": doc["gate"],
+        }
+        if as_json:
+            typer.echo(json.dumps(summary, indent=1, default=str))
+            return
+        mem = doc["memory_bytes"]
+        typer.echo(
+            f"wrote {result.out_dir}: {result.routine.duration_s:.1f} s routine, tables at "
+            f"{result.tables.table_rate_hz} Hz, {mem['total']} B of {mem['budget']} B"
+        )
+        for joint, b in result.bound.items():
+            typer.echo(f"  {joint}: quantisation bound q {b['q_deg']:.4f} deg, qd {b['qd_deg_s']:.4f} deg/s")

@@ -1,0 +1,156 @@
+"""Fixed-point tables: rounding, integer Hermite, overflow bound, quantisation bound, table range."""
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from export.binfmt import to_bytes
+from export.errors import InputError, SafetyError
+from export.motion import motion_limits
+from export.routine import build_routine
+from export.tables import (
+    LONG_MAX, SCALES, build_tables, check_no_overflow, evaluate_ticks, hermite, linear,
+    load_table_reference, quantise, rdiv, reference, sample_times,
+)
+from fitting.model import PAPER_EXERCISES
+
+LIMITS = motion_limits()
+
+
+@pytest.fixture(scope="module")
+def ex2():
+    routine = build_routine(PAPER_EXERCISES["exercise2"], LIMITS, repetitions=2, sets=2, rest_s=3.0)
+    tables, bound = build_tables(routine, 1000)
+    return routine, tables, bound
+
+
+def _round_half_away(fr: Fraction) -> int:
+    sign = 1 if fr >= 0 else -1
+    a = abs(fr)
+    floor = a.numerator // a.denominator
+    return sign * (floor + (1 if a - floor >= Fraction(1, 2) else 0))
+
+
+@given(st.integers(-2**40, 2**40), st.integers(1, 10**6))
+@settings(max_examples=300, deadline=None, derandomize=True)
+def test_rdiv_rounds_half_away_from_zero(n, d):
+    assert int(rdiv(np.array([n]), d)[0]) == _round_half_away(Fraction(n, d))
+
+
+def test_rdiv_ties():
+    assert rdiv(np.array([5, -5, 15, -15, 4, -4]), 10).tolist() == [1, -1, 2, -2, 0, 0]
+
+
+@given(st.lists(st.integers(-32768, 32767), min_size=4, max_size=4), st.sampled_from([(100, 10), (50, 20), (40, 25)]),
+       st.data())
+@settings(max_examples=300, deadline=None, derandomize=True)
+def test_integer_hermite_is_the_cubic_hermite_rounded(values, rates, data):
+    p0, p1, m0, m1 = values
+    R, D = rates
+    j = data.draw(st.integers(0, D - 1))
+    G = 2
+    s = Fraction(j, D)
+    exact = (p0 * (2 * s**3 - 3 * s**2 + 1) + p1 * (-2 * s**3 + 3 * s**2)
+             + Fraction(m0 * G, R) * (s**3 - 2 * s**2 + s) + Fraction(m1 * G, R) * (s**3 - s**2))
+    got = int(hermite(p0, p1, m0, m1, j, D, R, G))
+    assert abs(got - exact) <= Fraction(1, 2) + Fraction(1, R)  # one final and two inner roundings
+    assert int(hermite(p0, p1, m0, m1, 0, D, R, G)) == p0
+
+
+def test_linear_interpolation_endpoints_and_midpoint():
+    assert linear(100, 200, 0, 10) == 100
+    assert linear(100, 200, 5, 10) == 150
+    assert linear(-100, -201, 5, 10) == -151  # -150.5 rounds away from zero
+
+
+@pytest.mark.parametrize("R,D", [(100, 10), (50, 20), (40, 25), (25, 40)])
+def test_no_intermediate_reaches_2_31_for_any_int16_table(R, D):
+    bound = check_no_overflow(R, R * D)
+    assert bound < LONG_MAX
+    worst = 0
+    G = 2 ** (SCALES.q_shift - SCALES.qd_shift)
+    for p0, p1 in ((-32768, 32767), (32767, -32768)):
+        for m0 in (-32768, 32767):
+            for m1 in (-32768, 32767):
+                a, b, d = m0 * G, m1 * G, p1 - p0
+                c2, c3 = 3 * R * d - 2 * a - b, -2 * R * d + a + b
+                for j in range(D):
+                    u3 = int(rdiv(np.array([j * c3]), D)[0])
+                    u2 = int(rdiv(np.array([j * (c2 + u3)]), D)[0])
+                    worst = max(worst, abs(j * c3), abs(j * (c2 + u3)), abs(j * (a + u2)))
+    assert worst <= bound
+
+
+def test_overflowing_rates_are_refused():
+    with pytest.raises(InputError, match="overflow"):
+        check_no_overflow(1, 100000)
+    with pytest.raises(InputError, match="multiple"):
+        check_no_overflow(30, 1000)
+
+
+def test_firmware_reference_is_within_the_stated_bound(ex2):
+    routine, tables, bound = ex2
+    t, q, qd, qdd = reference(tables)
+    cont = routine.continuous(t)
+    for k, joint in enumerate(tables.joints):
+        for got, want, key in zip((q, qd, qdd), cont[joint], ("q_rad", "qd_rad_s", "qdd_rad_s2")):
+            err = np.max(np.abs(got[:, k] - want))
+            assert err <= bound[joint][key], (joint, key, err, bound[joint][key])
+    # the bound is a few table units: stated, and tight enough to mean something
+    assert bound["knee"]["q_deg"] < 0.01
+    assert np.max(np.abs(q[:, 0] - cont["knee"][0])) > 0.3 * SCALES.lsb[0]
+
+
+def test_exercise1_at_a_lower_rate_is_within_its_bound():
+    routine = build_routine(PAPER_EXERCISES["exercise1"], LIMITS, repetitions=1, rate_hz=50)
+    tables, bound = build_tables(routine, 1000)
+    t, q, qd, qdd = reference(tables)
+    cont = routine.continuous(t)
+    for k, joint in enumerate(tables.joints):
+        assert np.max(np.abs(q[:, k] - cont[joint][0])) <= bound[joint]["q_rad"]
+        assert np.max(np.abs(qd[:, k] - cont[joint][1])) <= bound[joint]["qd_rad_s"]
+
+
+def test_every_table_sample_is_reproduced_at_its_tick(ex2):
+    routine, tables, _ = ex2
+    ticks = np.round(sample_times(routine) * tables.control_rate_hz).astype(np.int64)
+    for k in range(len(tables.joints)):
+        q, qd, qdd = evaluate_ticks(tables, k, ticks)
+        assert np.array_equal(q, tables.data[k, 0]) and np.array_equal(qdd, tables.data[k, 2])
+
+
+def test_routine_ends_exactly_at_the_rest_pose_and_holds_it(ex2):
+    _, tables, _ = ex2
+    for k in range(2):
+        q, qd, qdd = evaluate_ticks(tables, k, np.array([tables.total_ticks, tables.total_ticks + 10**6]))
+        assert q.tolist() == [0, 0] and qd.tolist() == [0, 0] and qdd.tolist() == [0, 0]
+
+
+def test_a_value_out_of_int16_names_joint_time_and_value():
+    routine = build_routine(PAPER_EXERCISES["exercise2"], LIMITS, repetitions=1)
+    routine.samples["ankle"][300, 1] = 5.0  # rad/s: beyond +-4 rad/s at 2^-13
+    with pytest.raises(SafetyError, match=r"ankle qd_d = 5 rad/s at t = 3\.000 s"):
+        quantise(routine, 1000)
+
+
+def test_memory_counts_every_table_and_run(ex2):
+    _, tables, _ = ex2
+    mem = tables.memory_bytes()
+    assert mem["tables"] == 2 * 3 * tables.n_samples * 2
+    assert mem["program"] == len(tables.segments) * 16
+    assert mem["total"] < LIMITS.memory_budget_bytes
+
+
+def test_load_table_reference_reads_the_bin_as_the_firmware(ex2, tmp_path):
+    _, tables, _ = ex2
+    (tmp_path / "trajectory.bin").write_bytes(to_bytes(tables))
+    t, q, qd, qdd = load_table_reference(tmp_path)
+    t2, q2, qd2, qdd2 = reference(tables)
+    assert q.shape == (tables.total_ticks + 1, 2)
+    assert np.array_equal(q, q2) and np.array_equal(qd, qd2) and np.array_equal(qdd, qdd2)
+    assert t[1] - t[0] == pytest.approx(1e-3)
+    with pytest.raises(InputError, match="1000 Hz controller"):
+        load_table_reference(tmp_path, control_rate_hz=500.0)
