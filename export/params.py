@@ -1,0 +1,163 @@
+"""Patient body parameters plus exoskeleton links -> :class:`LegParameters` and torque limits.
+
+Body parameters are the paper's Table 1 fields (metres and kilograms):
+``height_m, mass_kg, knee_height_m, foot_length_m`` (and, unused by the model,
+``waist_diameter_m, hip_height_m, foot_width_m``). Missing fields take the
+Table 1 values (the paper's 14-year-old volunteer).
+
+Segment model (Winter, *Biomechanics and Motor Control of Human Movement*, table 4.1):
+
+- shank mass 4.6 % and foot mass 1.4 % of the body mass (the paper's ref. [9]);
+- shank length ``l1 = knee_height - ankle_height`` with the ankle height 0.039 of
+  the body height (Winter's figure 4.1); for Table 1 that is 0.490 - 0.062 = 0.428 m;
+- shank centre of mass 0.433 of its length from the knee, radius of gyration
+  0.302 of its length about the centre of mass;
+- foot: the paper's foot link of length ``foot_length``; centre of mass 0.50 of it
+  from the ankle, radius of gyration 0.475 about the centre of mass.
+
+Each model link combines the body segment and the exoskeleton link
+(``data/exoskeleton.toml``): masses add, the centre of mass is the mass-weighted
+mean, and the inertia about the combined centre of mass follows from the
+parallel-axis theorem.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+from capture.config import load_config
+from export.dynamics import GRAVITY, LegParameters
+from export.errors import InputError
+
+TABLE1_BODY: dict[str, float] = {
+    "height_m": 1.600,
+    "mass_kg": 38.0,
+    "waist_diameter_m": 0.650,
+    "hip_height_m": 0.910,
+    "knee_height_m": 0.490,
+    "foot_length_m": 0.262,
+    "foot_width_m": 0.098,
+}
+WINTER = {
+    "shank_mass_fraction": 0.046,
+    "foot_mass_fraction": 0.014,
+    "ankle_height_fraction": 0.039,
+    "shank_com_fraction": 0.433,
+    "shank_gyration_fraction": 0.302,
+    "foot_com_fraction": 0.50,
+    "foot_gyration_fraction": 0.475,
+}
+_BODY_RANGES = {  # plausible ranges, to catch unit mistakes (mm for m, g for kg)
+    "height_m": (0.8, 2.3),
+    "mass_kg": (10.0, 250.0),
+    "knee_height_m": (0.2, 0.8),
+    "foot_length_m": (0.1, 0.4),
+}
+
+
+def body_parameters(body: Mapping[str, Any] | None = None, source: str = "body") -> dict[str, float]:
+    """Table 1 values overridden by ``body``, checked for plausibility.
+
+    Raises
+    ------
+    InputError
+        A field that is not a number or lies outside its plausible range.
+    """
+    out = dict(TABLE1_BODY)
+    for key, value in (body or {}).items():
+        if key not in TABLE1_BODY:
+            continue
+        try:
+            out[key] = float(value)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{source}: field {key!r} must be a number, got {value!r}") from exc
+    for key, (lo, hi) in _BODY_RANGES.items():
+        if not lo <= out[key] <= hi:
+            raise InputError(
+                f"{source}: field {key!r} = {out[key]!r} is outside the plausible range [{lo}, {hi}]"
+            )
+    ankle = WINTER["ankle_height_fraction"] * out["height_m"]
+    if out["knee_height_m"] <= ankle + 0.1:
+        raise InputError(f"{source}: knee_height_m = {out['knee_height_m']} is too small for the height")
+    return out
+
+
+def _number(table: Mapping[str, Any], key: str, where: str) -> float:
+    try:
+        value = float(table[key])
+    except KeyError as exc:
+        raise InputError(f"exoskeleton: [{where}] needs {key!r}") from exc
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"exoskeleton: [{where}].{key} must be a number, got {table[key]!r}") from exc
+    if not math.isfinite(value) or value < 0:
+        raise InputError(f"exoskeleton: [{where}].{key} must be >= 0, got {value!r}")
+    return value
+
+
+def _combine(m_a: float, c_a: float, i_a: float, m_b: float, c_b: float, i_b: float):
+    m = m_a + m_b
+    c = (m_a * c_a + m_b * c_b) / m
+    inertia = i_a + m_a * (c_a - c) ** 2 + i_b + m_b * (c_b - c) ** 2
+    return m, c, inertia
+
+
+def leg_parameters(
+    body: Mapping[str, Any] | None = None,
+    exoskeleton: Mapping[str, Any] | None = None,
+    g: float = GRAVITY,
+) -> LegParameters:
+    """The model's two links for one patient wearing the exoskeleton.
+
+    Parameters
+    ----------
+    body
+        Table 1 fields (defaults: Table 1).
+    exoskeleton
+        The ``exoskeleton`` configuration section (default: ``data/exoskeleton.toml``).
+    """
+    if exoskeleton is None:
+        exoskeleton = load_config()["exoskeleton"]
+    b = body_parameters(body)
+    links = exoskeleton.get("links", {})
+    shank, foot = links.get("shank", {}), links.get("foot", {})
+    l1 = b["knee_height_m"] - WINTER["ankle_height_fraction"] * b["height_m"]
+    lf = b["foot_length_m"]
+    ms_b = WINTER["shank_mass_fraction"] * b["mass_kg"]
+    mf_b = WINTER["foot_mass_fraction"] * b["mass_kg"]
+    shank_body = (ms_b, WINTER["shank_com_fraction"] * l1, ms_b * (WINTER["shank_gyration_fraction"] * l1) ** 2)
+    foot_body = (mf_b, WINTER["foot_com_fraction"] * lf, mf_b * (WINTER["foot_gyration_fraction"] * lf) ** 2)
+    ms_e = _number(shank, "mass_kg", "links.shank")
+    mf_e = _number(foot, "mass_kg", "links.foot")
+    shank_exo = (
+        ms_e,
+        _number(shank, "com_fraction", "links.shank") * l1,
+        ms_e * (_number(shank, "gyration_fraction", "links.shank") * l1) ** 2,
+    )
+    foot_exo = (
+        mf_e,
+        _number(foot, "com_fraction", "links.foot") * lf,
+        mf_e * (_number(foot, "gyration_fraction", "links.foot") * lf) ** 2,
+    )
+    m1, lc1, i1 = _combine(*shank_body, *shank_exo)
+    m2, lc2, i2 = _combine(*foot_body, *foot_exo)
+    return LegParameters(m1=m1, m2=m2, l1=l1, lc1=lc1, lc2=lc2, I1=i1, I2=i2, g=g)
+
+
+def torque_limits(leg: LegParameters, exoskeleton: Mapping[str, Any] | None = None) -> tuple[float, float]:
+    """Peak joint torques (knee, ankle) in N m from the SEA reduced model (eqs. 12-13).
+
+    ``fa = fm ml / (ml + mn)`` with ``ml`` the link's mass (the paper: ml1 = m1,
+    ml2 = m2), ``tau1 = fa OA cos(beta)``, ``tau2 = fa d1``.
+    """
+    if exoskeleton is None:
+        exoskeleton = load_config()["exoskeleton"]
+    sea = exoskeleton.get("sea", {})
+    knee, ankle = sea.get("knee", {}), sea.get("ankle", {})
+    fa1 = _number(knee, "max_motor_force_n", "sea.knee") * leg.m1 / (leg.m1 + _number(knee, "nut_mass_kg", "sea.knee"))
+    fa2 = _number(ankle, "max_motor_force_n", "sea.ankle") * leg.m2 / (leg.m2 + _number(ankle, "nut_mass_kg", "sea.ankle"))
+    beta = math.radians(_number(knee, "beta_deg", "sea.knee"))
+    return (
+        fa1 * _number(knee, "lever_oa_m", "sea.knee") * math.cos(beta),
+        fa2 * _number(ankle, "lever_d1_m", "sea.ankle"),
+    )
