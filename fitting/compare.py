@@ -32,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from fitting.cycles import CycleAnalysis, analyse_cycles, noise_floor
-from fitting.model import TrajectoryParams, clipped, model_time
+from fitting.cpm import settled_center, settled_range
+from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, noise_floor
+from fitting.model import TrajectoryParams, clipped, model_time, paper_trajectory
 
 MAX_HARMONICS = 10
 TEMPLATE_NODES = (8, 16, 32, 64, 128)
@@ -236,6 +237,24 @@ def template_score(
     return best
 
 
+def cycle_center(t: np.ndarray, p: TrajectoryParams) -> np.ndarray:
+    """Centre line for cutting cycles: the fitted offset ramp, moved to the middle of the
+    clipped excursion (a line at B would never be crossed by a joint clipped below B)."""
+    offset = paper_trajectory(t, p.B, 0.0, p.Ci, p.omega, p.t_shift, p.ramp_a, p.ramp_b, p.form)
+    lo, hi = settled_range(p)
+    return offset + (0.5 * (lo + hi) - settled_center(p))
+
+
+def fitted_cycles(
+    t: np.ndarray, q: np.ndarray, p: TrajectoryParams, lsb_rad: float = DEFAULT_LSB_RAD
+) -> CycleAnalysis:
+    """The cycles of a fitted joint: centre from the fit, holds at the fitted levels."""
+    return analyse_cycles(
+        t, q, center=cycle_center(t, p), period_hint_s=2 * math.pi / abs(p.omega),
+        sat_low=p.sat_low, sat_high=p.sat_high, lsb_rad=lsb_rad,
+    )
+
+
 def compare_models(
     t: np.ndarray,
     q: np.ndarray,
@@ -252,7 +271,7 @@ def compare_models(
     params
         The paper model's fitted parameters.
     cycles
-        The joint's cycle analysis (computed with default settings when not given).
+        The joint's cycle analysis (default: :func:`fitted_cycles`).
 
     Returns
     -------
@@ -263,7 +282,7 @@ def compare_models(
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if cycles is None:
-        cycles = analyse_cycles(t, q, sat_low=params.sat_low, sat_high=params.sat_high)
+        cycles = fitted_cycles(t, q, params)
     crossings = np.asarray(cycles.crossings_s, dtype=float)
     if crossings.size >= 3:
         sel = (t >= crossings[0]) & (t <= crossings[-1])

@@ -22,12 +22,12 @@ from scipy.ndimage import uniform_filter1d
 
 from capture.config import comfort_limits
 from capture.session import JOINTS, Recording
-from fitting.compare import Comparison, compare_models
-from fitting.cpm import cpm_summary, settled_center, settled_range
-from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles
+from fitting.compare import Comparison, compare_models, fitted_cycles
+from fitting.cpm import cpm_summary
+from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
 from fitting.errors import InputError
 from fitting.fit import JointFit, fit_joint
-from fitting.model import Form, TrajectoryParams, paper_trajectory
+from fitting.model import Form
 
 #: A joint whose smoothed peak-to-peak stays below this many quantisation steps does not move.
 STATIC_LSB_STEPS = 4
@@ -135,22 +135,12 @@ def _smoothed_ptp(t: np.ndarray, q: np.ndarray) -> float:
     return float(np.ptp(s)) if s.size else 0.0
 
 
-def _cycle_center(t: np.ndarray, p: TrajectoryParams) -> np.ndarray:
-    """The fitted offset ramp, shifted to the middle of the (clipped) excursion."""
-    offset = paper_trajectory(t, p.B, 0.0, p.Ci, p.omega, p.t_shift, p.ramp_a, p.ramp_b, p.form)
-    lo, hi = settled_range(p)
-    return offset + (0.5 * (lo + hi) - settled_center(p))
-
-
 def analyse_joint(
     t: np.ndarray, q: np.ndarray, fit: JointFit, lsb_rad: float = DEFAULT_LSB_RAD
 ) -> JointResult:
     """Cycles, CPM terms and model comparison of one fitted joint."""
     p = fit.params
-    cycles = analyse_cycles(
-        t, q, center=_cycle_center(t, p), period_hint_s=2 * math.pi / abs(p.omega),
-        sat_low=p.sat_low, sat_high=p.sat_high, lsb_rad=lsb_rad,
-    )
+    cycles = fitted_cycles(t, q, p, lsb_rad)
     return JointResult(fit.joint, fit, cycles, cpm_summary(p, cycles, lsb_rad), compare_models(t, q, p, cycles=cycles))
 
 
