@@ -40,6 +40,9 @@ BAD_REASONS = ("checksum", "escape", "truncated", "too_long", "junk", "short")
 _RX90 = struct.Struct(">QHB")
 _RX80 = struct.Struct(">QBB")
 _RX81 = struct.Struct(">HBB")
+#: API frame types a radio sends to the PC (a false frame in mode 1 hides one of these).
+_KNOWN_TYPES = frozenset((0x80, 0x81, 0x82, 0x83, 0x88, 0x89, 0x8A, 0x8B, 0x8D, 0x8E, 0x8F,
+                          0x90, 0x91, 0x92, 0x94, 0x95, 0x97, 0xA0, 0xA1, 0xA2, 0xA3, 0xA4, 0xA5))
 
 
 @dataclass(frozen=True, slots=True)
@@ -491,16 +494,47 @@ class FrameDecoder:
                 if fe <= n:
                     fd = buf[i + 3 : fe - 1]
                     if (sum(fd) + buf[fe - 1]) & 0xFF == 0xFF:
-                        append(_frame_event(fd))
-                        pos = fe
+                        inner = None if fe < n and buf[fe] == 0x7E else self._overlap1(buf, i, fe, final)
+                        if inner is None:
+                            append(_frame_event(fd))
+                            pos = fe
+                        elif inner < 0:
+                            break  # wait for the bytes that decide
+                        else:
+                            append(BadFrame("truncated", inner - i))
+                            covered = max(covered, inner)
+                            pos = inner
                     else:
                         append(BadFrame("checksum", fe - i))
                         covered = max(covered, fe)
                         pos = i + 1
                     continue
             if not final:
-                self._covered = self._base + covered
-                return i  # wait for more bytes
+                break  # wait for more bytes
             append(BadFrame("truncated", n - i))
             covered = n
             pos = i + 1
+        self._covered = self._base + covered
+        return i
+
+    def _overlap1(self, buf: bytes, i: int, fe: int, final: bool) -> int | None:
+        """Mode 1: is the valid frame ``buf[i:fe]``, not followed by a start byte, a false one?
+
+        A frame cut short and followed by the next frame passes its checksum by
+        chance (1 in 256) with the next frame's bytes. Such a false frame holds
+        the next frame's header (0x7E, a plausible length running past its end,
+        a known frame type) and is not followed by a start byte: then resume at
+        that inner header. Returns its start, ``None`` to accept ``buf[i:fe]``,
+        or -1 when the byte after the frame is needed to decide.
+        """
+        n = len(buf)
+        p = buf.find(b"\x7e", i + 1, fe)
+        while p >= 0:
+            length = (buf[p + 1] << 8) | buf[p + 2] if p + 3 <= fe else -1
+            type_ok = p + 3 >= fe or buf[p + 3] in _KNOWN_TYPES
+            if (length < 0 or 0 < length <= self.max_length) and p + 4 + length > fe and type_ok:
+                if fe == n:
+                    return None if final else -1
+                return p
+            p = buf.find(b"\x7e", p + 1, fe)
+        return None

@@ -119,7 +119,7 @@ def test_encode_frame_matches_python_xbee(frame_data, api_mode):
 @given(st.binary(min_size=1, max_size=256), st.sampled_from([1, 2]))
 def test_decoder_reads_python_xbee_frames(frame_data, api_mode):
     raw = APIFrame(frame_data, escaped=api_mode == 2).output()
-    events = FrameDecoder(api_mode=api_mode).feed(raw)
+    events, _ = _decode_all(raw, api_mode)
     assert len(events) == 1
     ev = events[0]
     if isinstance(ev, BadFrame):  # a receive frame too short for its header
@@ -137,7 +137,7 @@ def test_rx_frame_round_trip(api_mode, frame_type, n):
     counts = [(k * 1000 - 2**31 + 1, 2**31 - 1 - k, 0x7E7D1113) for k in range(n)]
     payload = encode_samples_payload(0xFFFF, 0xFFFFFFFF, 10_000, 0x81, counts)
     raw = encode_rx_frame(payload, frame_type, 0x1122334455667788, 0x7E7D, 0x13, -55, api_mode)
-    (ev,) = FrameDecoder(api_mode=api_mode).feed(raw)
+    (ev,) = _decode_all(raw, api_mode)[0]
     expect = {
         0x90: RxFrame(0x90, 0x1122334455667788, 0x7E7D, None, 0x13, payload),
         0x80: RxFrame(0x80, 0x1122334455667788, None, 55, 0x13, payload),
@@ -352,3 +352,25 @@ def test_bad_constructor_arguments():
         FrameDecoder(max_length=0)
     with pytest.raises(ProtocolError, match="frame_type"):
         encode_rx_frame(b"x", frame_type=0x10)
+
+
+def _false_frame_case():
+    """A frame cut short whose checksum the next frame's bytes happen to satisfy (mode 1)."""
+    for seq in range(5000):
+        a, _ = _good(seq=seq, api_mode=1, n=5)
+        b, payload_b = _good(seq=seq + 1, api_mode=1, n=5)
+        length = (a[1] << 8) | a[2]
+        for cut in range(16, len(a) - 1):
+            false = (a[:cut] + b)[: 4 + length]
+            if (sum(false[3:]) & 0xFF) == 0xFF:
+                return a[:cut], b, payload_b
+    raise AssertionError("no case found")
+
+
+def test_mode1_false_frame_from_a_truncated_frame_is_refused():
+    cut, b, payload_b = _false_frame_case()
+    c, payload_c = _good(seq=99, api_mode=1)
+    for stream in (cut + b + c, cut + b):
+        events, stats = _decode_all(stream, 1)
+        assert [e.payload for e in _frames(events)] == [payload_b, payload_c][: 1 + (c in stream)]
+        assert stats.truncated == 1
