@@ -26,6 +26,34 @@ RECORDED = dict(color="tab:blue", linestyle="--", linewidth=0.8)
 FITTED = dict(color="tab:red", linewidth=1.2)
 
 
+#: Most points a line is drawn with (a figure is about 800 pixels wide).
+MAX_POINTS = 4000
+
+
+def thin(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """At most ``n`` points of a long series for drawing, keeping each bin's min and max
+    (the envelope stays where it is: noise, peaks and spikes remain visible)."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    if t.size <= n:
+        return t, y
+    bins = n // 2
+    edges = np.linspace(0, t.size, bins + 1).astype(int)
+    idx = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        seg = y[a:b]
+        if seg.size == 0 or not np.isfinite(seg).any():
+            idx.extend([a] if seg.size else [])
+            continue
+        lo, hi = a + int(np.nanargmin(seg)), a + int(np.nanargmax(seg))
+        idx.extend(sorted({lo, hi}))
+    idx = np.asarray(idx, dtype=int)
+    return t[idx], y[idx]
+
+
+def _line(ax: Any, t: Any, y: Any, *args: Any, **kwargs: Any) -> None:
+    ax.plot(*thin(t, y), *args, **kwargs)
+
+
 def png_bytes(fig: Figure, dpi: int = 90) -> bytes:
     """Render a figure to PNG bytes."""
     FigureCanvasAgg(fig)
@@ -75,8 +103,8 @@ def demonstration_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | Non
         return None
     fig, axes = _figure(len(joints), "Demonstration (recorded) and fitted trajectory")
     for ax, joint in zip(axes, joints):
-        ax.plot(rec.t, np.degrees(rec.angles[joint]), label="recorded", **RECORDED)
-        ax.plot(rec.t, np.degrees(fitted_curve(rec, fit, joint)), label="fitted (paper's model)", **FITTED)
+        _line(ax, rec.t, np.degrees(rec.angles[joint]), label="recorded", **RECORDED)
+        _line(ax, rec.t, np.degrees(fitted_curve(rec, fit, joint)), label="fitted (paper's model)", **FITTED)
         ax.set_ylabel(f"{JOINT_LABEL[joint]} (deg)")
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
@@ -92,7 +120,7 @@ def residuals_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | None:
     for ax, joint in zip(axes, joints):
         res = np.degrees(rec.angles[joint] - fitted_curve(rec, fit, joint))
         rms = float(np.sqrt(np.nanmean(res**2)))
-        ax.plot(rec.t, res, color="tab:gray", linewidth=0.6)
+        _line(ax, rec.t, res, color="tab:gray", linewidth=0.6)
         ax.axhline(0.0, color="black", linewidth=0.5)
         ax.set_ylabel(f"{JOINT_LABEL[joint]} residual (deg)")
         ax.set_title(f"RMS {rms:.2f} deg", fontsize=9, loc="right")
@@ -184,15 +212,23 @@ def gap_times(meta: Mapping[str, Any]) -> list[float]:
 
 
 def link_figure(rec: Recording) -> Figure:
-    """Link quality: the interval between consecutive samples, gaps from session.json marked."""
-    fig, (ax,) = _figure(1, "Link: sample spacing and gaps", height=2.4)
-    dt_ms = np.diff(rec.t) * 1e3
-    ax.plot(rec.t[1:], dt_ms, color="tab:blue", linewidth=0.6)
+    """Link quality: samples received per second and the spacing of samples, gaps marked."""
+    fig, (ax1, ax2) = _figure(2, "Link: sample rate and spacing (gaps in red)", height=2.0)
+    t = rec.t
+    edges = np.arange(math.floor(t[0]), math.ceil(t[-1]) + 1.0)
+    if edges.size >= 2:
+        counts, _ = np.histogram(t, bins=edges)
+        ax1.step(edges[:-1], counts, where="post", color="tab:blue", linewidth=0.8)
+    ax1.set_ylabel("samples per second")
+    ax1.set_ylim(bottom=0)
+    dt_ms = np.round(np.diff(t) * 1e3, 2)
+    _line(ax2, t[1:], dt_ms, color="tab:blue", linewidth=0.6)
+    ax2.set_ylim(0, max(2.0 * float(np.median(dt_ms)), float(dt_ms.max()) * 1.1))
+    ax2.set_ylabel("sample spacing (ms)")
+    ax2.set_xlabel("time (s)")
     for when in gap_times(rec.meta):
-        ax.axvline(when, color="tab:red", linewidth=0.8, alpha=0.7)
-    ax.set_yscale("log")
-    ax.set_ylabel("sample spacing (ms)")
-    ax.set_xlabel("time (s)")
+        for ax in (ax1, ax2):
+            ax.axvline(when, color="tab:red", linewidth=0.6, alpha=0.35)
     return fig
 
 
@@ -204,7 +240,7 @@ def routine_figure(routine: Mapping[str, Mapping[str, np.ndarray]],
         return None
     fig, axes = _figure(len(joints), "Exported routine and the limits it was checked against")
     for ax, joint in zip(axes, joints):
-        ax.plot(routine[joint]["t"], np.degrees(routine[joint]["q"]), color="tab:red", linewidth=1.0)
+        _line(ax, routine[joint]["t"], np.degrees(routine[joint]["q"]), color="tab:red", linewidth=1.0)
         lim = limits.get(joint)
         if lim is not None:
             for value in lim:
@@ -242,8 +278,8 @@ def tracking_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee",
     pairs = _signal_joints(signals, joints)
     fig, axes = _figure(len(pairs), "Closed-loop tracking (simulated exoskeleton)")
     for ax, (i, joint) in zip(axes, pairs):
-        ax.plot(t, np.degrees(joint_series(signals, "q_d", i, joint)), color="tab:blue", linestyle=":", label="q_d routine")
-        ax.plot(t, np.degrees(joint_series(signals, "q", i, joint)), color="tab:red", linewidth=0.9, label="q simulated")
+        _line(ax, t, np.degrees(joint_series(signals, "q_d", i, joint)), color="tab:blue", linestyle=":", label="q_d routine")
+        _line(ax, t, np.degrees(joint_series(signals, "q", i, joint)), color="tab:red", linewidth=0.9, label="q simulated")
         ax.set_ylabel(f"{JOINT_LABEL[joint]} (deg)")
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
@@ -263,8 +299,8 @@ def error_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "a
             err = joint_series(signals, "q_d", i, joint) - joint_series(signals, "q", i, joint)
         err_deg = np.degrees(err)
         running = np.sqrt(np.cumsum(err_deg**2) / np.arange(1, err_deg.size + 1))
-        ax.plot(t, err_deg, color="tab:gray", linewidth=0.6, label="error")
-        ax.plot(t, running, color="tab:red", linewidth=1.0, label="RMS so far")
+        _line(ax, t, err_deg, color="tab:gray", linewidth=0.6, label="error")
+        _line(ax, t, running, color="tab:red", linewidth=1.0, label="RMS so far")
         ax.set_ylabel(f"{joint} error (deg)")
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
@@ -281,10 +317,17 @@ def estimates_figure(signals: Mapping[str, Any]) -> Figure | None:
         theta = theta.T
     has_v = "V" in signals and signals["V"] is not None
     fig, axes = _figure(2 if has_v else 1, "Parameter estimates and Lyapunov function", height=2.2)
-    axes[0].plot(t, theta.reshape(t.size, -1), linewidth=0.9)
-    axes[0].set_ylabel("theta_hat (SI)")
+    theta = theta.reshape(t.size, -1)
+    true = np.asarray(signals.get("theta_true_base", []), dtype=float).ravel()
+    relative = true.size == theta.shape[1] and np.all(np.abs(true) > 0)
+    for k, column in enumerate(theta.T):
+        _line(axes[0], t, column / true[k] if relative else column, linewidth=0.9, label=f"theta_hat[{k}]")
+    axes[0].legend(fontsize=7, loc="upper right")
+    if relative:
+        axes[0].axhline(1.0, color="black", linewidth=0.5, linestyle=":")
+    axes[0].set_ylabel("estimate / true value" if relative else "theta_hat (SI)")
     if has_v:
-        axes[1].plot(t, np.asarray(signals["V"], dtype=float), color="tab:green")
+        _line(axes[1], t, np.asarray(signals["V"], dtype=float), color="tab:green")
         axes[1].set_ylabel("V")
     axes[-1].set_xlabel("time (s)")
     return fig

@@ -14,6 +14,7 @@ stage is being built.
 from __future__ import annotations
 
 import json
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -32,6 +33,9 @@ from pipeline.report import SessionReport, write_index, write_session_report
 DEMO_PLAN = (("exercise1", 50.0, None), ("exercise2", 10.0, None))
 #: The test suite's fast mode: shorter sessions, still several cycles of each exercise.
 FAST_PLAN = (("exercise1", 50.0, 180.0), ("exercise2", 10.0, 40.0))
+#: A radio link as it is in a clinic: a few packets lost, corrupted or preceded by noise
+#: (per-packet probabilities), so that the report's link section has something to show.
+DEMO_FAULTS = {"drop": 0.002, "corrupt": 0.002, "garbage": 0.002}
 
 
 @dataclass
@@ -120,16 +124,57 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
     return fit_recording(rec, joints=joints, form=form).to_dict()
 
 
-def export_session(fit_json: dict[str, Any], out_dir: Path, config: dict[str, Any]) -> tuple[Path | None, str | None]:
-    """Export the firmware tables through the safety gate: (directory, None) or (None, why refused)."""
+@dataclass
+class Checked:
+    """Outcome of :func:`export_and_verify`."""
+
+    export_dir: Path | None
+    gate: dict[str, Any] | None
+    verification: Any  # export.verify.VerificationResult, or None
+    reasons: list[str]
+    verified_on: str
+
+    @property
+    def passed(self) -> bool:
+        """Exported (the gate passed, verification included) and nothing else failed."""
+        return self.export_dir is not None and not self.reasons
+
+
+def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
+                      config_file: str | Path | None) -> Checked:
+    """Export the fit through the safety gate, keeping the gate's closed-loop verification.
+
+    The gate verifies the table itself, evaluated as the firmware will; that result
+    (with its signals, for the paper's Figures 8 and 9) is the session's verification.
+    When an earlier check of the gate fails, the verification is not reached there, so
+    the fit's smooth reference is verified instead (:func:`export.verify.verify_fit`),
+    for the report.
+    """
     from export.errors import SafetyError
-    from export.exporter import export_fit
+    from export.exporter import export_routine
+    from export.verify import verify_fit, verify_reference
+
+    seen: list[Any] = []
+
+    def verifier(*args: Any, **kwargs: Any) -> Any:
+        seen.append(verify_reference(*args, **kwargs))
+        return seen[-1]
 
     try:
-        export_fit(fit_json, out_dir, config=config)
+        result = export_routine(fit_file, export_dir, config_file=config_file, verifier=verifier)
+        gate, reasons, exported = result.report.to_json(), [], Path(result.out_dir)
     except SafetyError as exc:
-        return None, f"export refused by the safety gate: {exc}"
-    return out_dir, None
+        report = getattr(exc, "report", None)
+        gate = report.to_json() if report is not None else None
+        reasons = list(report.failures) if report is not None else [str(exc)]
+        reasons = [f"safety gate: {r}" for r in reasons]
+        exported = None
+    if seen:
+        return Checked(exported, gate, seen[-1], reasons, "the exported table")
+    fit_json = json.loads(Path(fit_file).read_text(encoding="utf-8"))
+    res = verify_fit(fit_json, session_index=0, config=config)
+    reasons += [f"closed-loop verification (fitted reference): {r}" for r in res.reasons]
+    return Checked(exported, gate, res, reasons, "the fitted reference (the gate stopped before it)")
 
 
 def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
@@ -150,64 +195,73 @@ def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
 
 
 def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
-    """Closed-loop verification of the fit: (JSON, signals, passed, reasons)."""
+    """Closed-loop verification of a fit's smooth reference: (JSON, signals, passed, reasons)."""
     from export.verify import verify_fit
 
     res = verify_fit(fit_json, session_index=0, config=config)
-    data = res.to_json()
-    data = json.loads(data) if isinstance(data, str) else dict(data)
-    return data, dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
+    return res.to_json(), dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
 
 
-def process_session(session: str | Path, out_dir: str | Path, *, config: dict[str, Any] | None = None,
-                    config_file: str | Path | None = None, form: str = "intended") -> SessionResult:
-    """Fit, export, verify and report one recorded session.
+def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
+                    form: str = "intended") -> SessionResult:
+    """Fit, export (through the safety gate), verify and report one recorded session.
 
     Parameters
     ----------
     session
         A session directory or a samples CSV.
     out_dir
-        Output folder: ``fit.json``, ``export/`` (trajectory.h/.c/.bin/.json),
-        ``verification.json``, ``report.html`` and ``figures/*.png``.
-    config, config_file
-        The configuration in force, or a clinic TOML file over the defaults.
+        Output folder: ``fit.json``, ``export/`` (trajectory.h/.c/.bin/.json, only when
+        the gate passes), ``verification.json``, ``report.html`` and ``figures/*.png``.
+    config_file
+        A clinic TOML file over the defaults in ``data/``.
     form
         The trajectory reading fitted (``"intended"`` by default).
 
     Raises
     ------
-    capture.errors.SessionError, fitting.errors.InputError
+    capture.errors.SessionError, fitting.errors.InputError, export.errors.InputError
         Bad input (exit 2 at the command line); a failed check is a result, not an error.
     """
-    cfg = config if config is not None else load_config(config_file)
+    cfg = load_config(config_file)
     out = Path(out_dir)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     rec = read_recording(session)
     fit = fit_session(rec, form=form)
-    fit_json = {"sessions": [fit]}
-    write_json(out / "fit.json", fit_json)
+    write_json(out / "fit.json", {"sessions": [fit]})
     timings["fit"] = time.perf_counter() - t0
-    reasons: list[str] = []
     t0 = time.perf_counter()
-    export_dir, refused = export_session(fit_json, out / "export", cfg)
-    if refused:
-        reasons.append(refused)
-    timings["export"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    verification, signals, passed, why = verify_session(fit_json, cfg)
+    checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file)
+    verification = checked.verification.to_json()
+    verification["verified_on"] = checked.verified_on
+    verification["gate"] = checked.gate
     write_json(out / "verification.json", verification)
-    reasons.extend(why if not passed else [])
-    timings["verify"] = time.perf_counter() - t0
+    timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    export_info = {"dir": export_dir, "error": refused, "limits": comfort_limits(cfg["limits"]),
+    export_dir = checked.export_dir
+    export_info = {"dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
+                   "limits": comfort_limits(cfg["limits"]),
                    "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
-                   "routine": routine_of(export_dir), "motion_limits": cfg["limits"].get("motion")}
-    ok = passed and refused is None
-    report = write_session_report(out, SessionReport(rec, fit, verification, signals, export_info, ok, reasons))
+                   "routine": routine_of(export_dir, _control_rate(export_dir)),
+                   "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
+                   "summary": (checked.gate or {}).get("checks")}
+    report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
+                                                     export_info, checked.passed, checked.reasons))
     timings["report"] = time.perf_counter() - t0
-    return SessionResult(Path(session), out, report, ok, reasons, fit, verification, export_dir, timings)
+    return SessionResult(Path(session), out, report, checked.passed, checked.reasons, fit, verification,
+                         export_dir, timings)
+
+
+def _control_rate(export_dir: Path | None) -> float:
+    if export_dir is None:
+        return 1000.0
+    doc = json.loads((export_dir / "trajectory.json").read_text(encoding="utf-8"))
+    for key in ("control_rate_hz",):
+        for table in (doc, doc.get("header", {}), doc.get("tables", {}), doc.get("rates", {})):
+            if isinstance(table, dict) and isinstance(table.get(key), (int, float)):
+                return float(table[key])
+    return 1000.0
 
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
@@ -240,7 +294,7 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     if exercise is not None:
         options["exercise"] = exercise
     summary = capture_session(port, out / "session", config=cfg, **options)
-    return process_session(summary.directory, out, config=cfg)
+    return process_session(summary.directory, out, config_file=config_file)
 
 
 #: The simulated line's baud rate in the demo: at 50x real time the brace's 100 Hz x 3
@@ -258,14 +312,32 @@ def _capture_one(out: Path, exercise: str, speed: float, duration: float | None,
 
     session_dir = out / exercise / "session"
     summary = capture_simulated(session_dir, exercise=exercise, speed=speed, duration_s=duration, seed=seed,
-                                sim_options={"baud": DEMO_BAUD}, patient_id="DEMO-01", config=config,
+                                sim_options={"baud": DEMO_BAUD}, faults=dict(DEMO_FAULTS),
+                                patient_id="DEMO-01", config=config,
                                 live=LiveView(out=io.StringIO(), interactive=False))
     return Path(summary.directory), summary.text()
 
 
+def _process_all(sessions: list[Path], config_file: str | Path | None, workers: int) -> list[SessionResult]:
+    """Process sessions, in parallel processes when ``workers > 1`` (one per session at most)."""
+    if workers <= 1 or len(sessions) <= 1:
+        return [process_session(d, d.parent, config_file=config_file) for d in sessions]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    import export.verify  # noqa: F401  (imported once here, inherited by the forked workers)
+    import fitting.session_fit  # noqa: F401
+    import pipeline.figures  # noqa: F401
+
+    method = "fork" if "fork" in mp.get_all_start_methods() else None
+    with ProcessPoolExecutor(max_workers=min(workers, len(sessions)), mp_context=mp.get_context(method)) as pool:
+        futures = [pool.submit(process_session, d, d.parent, config_file=config_file) for d in sessions]
+        return [f.result() for f in futures]
+
+
 def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path | None = None,
              plan: tuple[tuple[str, float, float | None], ...] | None = None, seed: int = 0,
-             progress: Callable[[str], None] | None = None) -> DemoResult:
+             workers: int | None = None, progress: Callable[[str], None] | None = None) -> DemoResult:
     """The main job: the simulated brace streams the paper's exercises 1 and 2 through a real
     pseudo-terminal, the capture stage records them (concurrently), then each is fitted,
     exported, verified and reported.
@@ -278,6 +350,9 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
         Shorter sessions for the test suite (:data:`FAST_PLAN`).
     plan
         ``(exercise, speed factor, motion seconds or None)`` per session, overriding the default.
+    workers
+        Processes for fitting, exporting, verifying and reporting the sessions
+        (default: one per session, at most the CPU count).
     progress
         Called with a line of text after each step (the command line prints it on a terminal).
 
@@ -290,6 +365,7 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
     if (out / "report.html").exists():
         raise PipelineError(f"{out}: already holds a demo report; choose another --out (nothing is overwritten)")
     steps = plan or (FAST_PLAN if fast else DEMO_PLAN)
+    workers = workers if workers is not None else min(len(steps), os.cpu_count() or 1)
     say = progress or (lambda _msg: None)
     cfg = load_config(config_file)
     start = time.perf_counter()
@@ -299,13 +375,12 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
         captured = [f.result() for f in futures]
     capture_s = time.perf_counter() - start
     say(f"captured {len(captured)} sessions through a pseudo-terminal in {capture_s:.1f} s")
-    results = []
-    for session_dir, text in captured:
+    for _session_dir, text in captured:
         say(text)
-        res = process_session(session_dir, session_dir.parent, config=cfg)
-        say(f"{session_dir.parent.name}: {'PASS' if res.passed else 'FAIL'} "
+    results = _process_all([d for d, _text in captured], config_file, workers)
+    for res in results:
+        say(f"{res.out_dir.name}: {'PASS' if res.passed else 'FAIL'} "
             + " ".join(f"{k} {v:.1f}s" for k, v in res.timings_s.items()))
-        results.append(res)
     wall = time.perf_counter() - start
     notes = [f"Simulated brace over a real pseudo-terminal; wall time {wall:.1f} s "
              f"(capture {capture_s:.1f} s).", "Every session is synthetic (the built-in simulated therapist)."]
