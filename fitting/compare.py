@@ -9,6 +9,8 @@
   :mod:`fitting.cycles`) is time-warped to its own period, phase 0..1; the
   template is the average cycle over that phase (piecewise linear on M nodes,
   M chosen by BIC). It captures the therapist's period drift, cycle by cycle.
+- ``template_scaled``: the same template with each cycle's own offset and
+  gain, which also captures the amplitude drift (:mod:`fitting.template`).
 
 Fourier and template also get the paper's offset ramp ``exp(-ramp_a tau^2)``
 as a free regressor when the ramp is still visible in the window, so that the
@@ -27,7 +29,7 @@ is from what the therapist did.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -35,26 +37,10 @@ import numpy as np
 from fitting.cpm import settled_center, settled_range
 from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, noise_floor
 from fitting.model import TrajectoryParams, clipped, model_time, paper_trajectory
+from fitting.template import ModelScore, scaled_template_score, score_normal, score_residual, template_score
 
 MAX_HARMONICS = 10
-TEMPLATE_NODES = (8, 16, 32, 64, 128)
 DEFAULT_MODEL = "paper"
-
-
-@dataclass
-class ModelScore:
-    """One model's score on the comparison window."""
-
-    name: str
-    k: int
-    rmse: float
-    bic: float
-    detail: dict[str, Any] = field(default_factory=dict)
-
-    def to_dict(self, paper_bic: float) -> dict[str, Any]:
-        """JSON-ready, with ``delta_bic`` = this BIC minus the paper model's."""
-        return {"k": self.k, "rmse": self.rmse, "bic": self.bic,
-                "delta_bic": self.bic - paper_bic, **self.detail}
 
 
 @dataclass
@@ -89,7 +75,13 @@ class Comparison:
             share = 1.0 - (template.rmse / paper.rmse) ** 2 if paper.rmse > 0 else 0.0
             text += (f" Time-warping each cycle to its own period (template) leaves "
                      f"{template.rmse:.3g} rad: {100 * share:.0f} % of the paper model's residual "
-                     "variance is the therapist's cycle-to-cycle drift, not noise.")
+                     "variance is the therapist's drift in period (phase), not noise.")
+        scaled = self.scores.get("template_scaled")
+        if scaled is not None and template is not None and paper.rmse > 0:
+            share = (template.rmse**2 - scaled.rmse**2) / paper.rmse**2
+            text += (f" Fitting each cycle's own amplitude too leaves {scaled.rmse:.3g} rad "
+                     f"(another {100 * share:.0f} %: amplitude drift, cycle-to-cycle CV "
+                     f"{100 * (scaled.detail.get('gain_cv') or 0.0):.1f} %).")
         if self.best != "paper":
             text += (f" Best by BIC: {self.best} (delta BIC {best.bic - paper.bic:.4g} vs the paper's model).")
         else:
@@ -114,34 +106,9 @@ class Comparison:
         }
 
 
-def _bic(rss: float, n: int, k: int) -> float:
-    return n * math.log(max(rss, 1e-300) / n) + k * math.log(n)
-
-
-def _score(name: str, resid: np.ndarray, k: int, **detail: Any) -> ModelScore:
-    n = resid.size
-    rss = float(resid @ resid)
-    return ModelScore(name, k, math.sqrt(rss / n), _bic(rss, n, k), detail)
-
-
 def _transient(t: np.ndarray, params: TrajectoryParams) -> np.ndarray | None:
     e = np.exp(-params.ramp_a * model_time(t, params.t_shift) ** 2)
     return e if float(e.max()) > 1e-3 else None
-
-
-def _solve_normal(G: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Least-squares coefficients from the normal equations (small, well-posed systems)."""
-    try:
-        return np.linalg.solve(G, b)
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(G, b, rcond=None)[0]
-
-
-def _score_normal(name: str, G: np.ndarray, b: np.ndarray, yy: float, n: int, k: int,
-                  **detail: Any) -> ModelScore:
-    coef = _solve_normal(G, b)
-    rss = max(yy - float(b @ coef), 0.0)
-    return ModelScore(name, k, math.sqrt(rss / n), _bic(rss, n, k), detail)
 
 
 def fourier_score(
@@ -165,75 +132,12 @@ def fourier_score(
     bics = []
     for k in range(1, max_k + 1):
         m = base + 2 * k
-        score = _score_normal("fourier", G[:m, :m], b[:m], yy, t.size, m, K=k)
+        score = score_normal("fourier", G[:m, :m], b[:m], yy, t.size, m, K=k)
         bics.append(score.bic)
         if best is None or score.bic < best.bic:
             best = score
     assert best is not None
     best.detail["bic_by_K"] = bics
-    return best
-
-
-def _warped_phase(t: np.ndarray, crossings: np.ndarray) -> np.ndarray:
-    idx = np.clip(np.searchsorted(crossings, t, side="right") - 1, 0, crossings.size - 2)
-    return (t - crossings[idx]) / (crossings[idx + 1] - crossings[idx])
-
-
-def _hat_normal(
-    phi: np.ndarray, q: np.ndarray, m: int, trans: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Normal equations of a periodic piecewise-linear template on ``m`` nodes (+ transient).
-
-    Each sample weighs its two neighbouring nodes by ``1 - w`` and ``w``; the
-    Gram matrix is accumulated with ``bincount`` instead of forming the n x m design.
-    """
-    pos = phi * m
-    fl = np.floor(pos)
-    w = pos - fl
-    m0 = fl.astype(int) % m
-    m1 = (m0 + 1) % m
-    u = 1.0 - w
-    size = m + (trans is not None)
-    G = np.zeros((size, size))
-    diag = np.bincount(m0, u * u, m) + np.bincount(m1, w * w, m)
-    G[np.arange(m), np.arange(m)] = diag
-    off = np.bincount(m0, u * w, m)  # between node m0 and m0 + 1
-    G[np.arange(m), (np.arange(m) + 1) % m] += off
-    G[(np.arange(m) + 1) % m, np.arange(m)] += off
-    b = np.zeros(size)
-    b[:m] = np.bincount(m0, u * q, m) + np.bincount(m1, w * q, m)
-    if trans is not None:
-        cross = np.bincount(m0, u * trans, m) + np.bincount(m1, w * trans, m)
-        G[:m, m] = G[m, :m] = cross
-        G[m, m] = float(trans @ trans)
-        b[m] = float(trans @ q)
-    return G, b
-
-
-def template_score(
-    t: np.ndarray, q: np.ndarray, params: TrajectoryParams, crossings: np.ndarray
-) -> ModelScore | None:
-    """Average cycle over normalised phase, each cycle warped to its own period.
-
-    ``t`` must lie inside ``[crossings[0], crossings[-1]]``. Returns ``None``
-    with fewer than two complete cycles.
-    """
-    n_cycles = crossings.size - 1
-    if n_cycles < 2:
-        return None
-    phi = _warped_phase(t, crossings)
-    trans = _transient(t, params)
-    per_cycle = t.size / n_cycles
-    yy = float(q @ q)
-    best: ModelScore | None = None
-    for m in TEMPLATE_NODES:
-        if m > per_cycle / 2:
-            break
-        G, b = _hat_normal(phi, q, m, trans)
-        score = _score_normal("template", G, b, yy, t.size, G.shape[0] + n_cycles + 1,
-                              nodes=m, n_cycles=n_cycles)
-        if best is None or score.bic < best.bic:
-            best = score
     return best
 
 
@@ -291,10 +195,15 @@ def compare_models(
     tw, qw = t[sel], q[sel]
     paper_k = 5 + (params.sat_low is not None) + (params.sat_high is not None)
     scores = {
-        "paper": _score("paper", qw - clipped(tw, params), paper_k),
+        "paper": score_residual("paper", qw - clipped(tw, params), paper_k),
         "fourier": fourier_score(tw, qw, params),
     }
-    template = template_score(tw, qw, params, crossings) if crossings.size >= 3 else None
-    if template is not None:
-        scores["template"] = template
+    if crossings.size >= 3:
+        trans = _transient(tw, params)
+        template = template_score(tw, qw, crossings, trans)
+        if template is not None:
+            scores["template"] = template
+            scaled = scaled_template_score(tw, qw, crossings, template.detail["nodes"], trans)
+            if scaled is not None:
+                scores["template_scaled"] = scaled
     return Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise_floor(tw, qw), scores)
