@@ -2,6 +2,7 @@
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -108,3 +109,76 @@ def test_stream_refuses_when_the_leg_moves_in_the_window():
     s = SampleStream()
     with pytest.raises(CalibrationError, match="ankle by"):
         s.feed(_frames(counts))
+
+
+def start_when_opened(sim, timeout=60.0):
+    """Start the simulator once a reader has opened its port (pyserial sets 115200 baud on open)."""
+    import termios
+    import threading
+
+    def wait():
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and termios.tcgetattr(sim._slave)[4] != termios.B115200:
+            time.sleep(0.005)
+        sim.start()
+
+    threading.Thread(target=wait, daemon=True).start()
+
+
+def _sim(**kw):
+    from capture.simulator import BraceSimulator
+
+    return BraceSimulator.from_exercise("exercise1", 5.0, seed=21, speed=20.0, baud=0, **kw)
+
+
+def test_cli_calibrate_through_a_pty_then_capture_with_the_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from capture.session import read_recording
+    from pipeline.cli import app
+
+    sim = _sim()
+    start_when_opened(sim)
+    result = CliRunner().invoke(app, ["calibrate", "--port", sim.port, "--out", str(tmp_path / "cal.json"), "--still", "1.5"])
+    sim.stop()
+    assert result.exit_code == 0, result.output
+    cal = load_calibration(tmp_path / "cal.json")
+    assert cal.zero_count == {j: sim.encoders[j].zero_count for j in ("hip", "knee", "ankle")}
+    assert cal.still_s == pytest.approx(1.49) and "zero counts" in result.output
+
+    from capture.capture import capture_simulated
+
+    sim = _sim(preroll_s=0.0)  # no still pre-roll needed: the brace was calibrated
+    capture_simulated(tmp_path / "s", simulator=sim, live=False, calibration=tmp_path / "cal.json")
+    rec = read_recording(tmp_path / "s")
+    assert rec.t.size == len(sim.counts)
+    assert rec.meta["calibration"]["zero_count"] == cal.zero_count
+    np.testing.assert_array_equal(
+        np.rint(rec.angles["knee"] / (2 * math.pi / 512)).astype(int) + sim.encoders["knee"].zero_count,
+        sim.counts[:, 1],
+    )
+
+
+def test_cli_calibrate_refuses_when_the_leg_moves(tmp_path):
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    sim = _sim(preroll_s=0.0)
+    start_when_opened(sim)
+    result = CliRunner().invoke(app, ["calibrate", "--port", sim.port, "--out", str(tmp_path / "cal.json")])
+    sim.stop()
+    assert result.exit_code == 2, result.output
+    assert "the leg moved" in result.output and "knee by" in result.output
+    assert not (tmp_path / "cal.json").exists()
+
+
+def test_cli_calibrate_says_when_nothing_answers(tmp_path):
+    from capture.calibrate_port import calibrate_port
+    from capture.errors import LinkError
+    from capture.simulator import BraceSimulator
+
+    sim = BraceSimulator.idle().start()
+    with pytest.raises(LinkError, match="0 samples from the brace"):
+        calibrate_port(sim.port, tmp_path / "c.json", timeout_s=0.5)
+    sim.stop()

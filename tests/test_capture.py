@@ -31,6 +31,20 @@ def make_sim(duration=10.0, seed=1, **kw):
     return BraceSimulator.from_exercise("exercise1", duration, seed=seed, **kw)
 
 
+def start_when_opened(sim, timeout=60.0):
+    """Start the simulator once a reader has opened its port (pyserial sets 115200 baud on open)."""
+    import termios
+    import threading
+
+    def wait():
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and termios.tcgetattr(sim._slave)[4] != termios.B115200:
+            time.sleep(0.005)
+        sim.start()
+
+    threading.Thread(target=wait, daemon=True).start()
+
+
 def check_against_truth(directory, sim):
     """Every sample on disk equals the simulator's counts; exactly the lost packets' samples are missing."""
     rec = read_recording(directory)
@@ -126,7 +140,7 @@ def test_cli_exit_3_when_the_port_vanishes(tmp_path):
     from pipeline.cli import app
 
     sim = make_sim(duration=30.0, speed=10.0, faults=Faults(disconnect_after_s=6.0))
-    threading.Timer(0.3, sim.start).start()
+    start_when_opened(sim)
     result = CliRunner().invoke(app, ["capture", "--port", sim.port, "--out", str(tmp_path / "s")])
     sim.stop()
     assert result.exit_code == 3, result.output
@@ -180,7 +194,7 @@ def test_sigkill_mid_capture_then_recovery_never_overwrites(tmp_path):
     try:
         assert _wait(lambda: (out / "session.json").exists(), 20.0)
         meta = json.loads((out / "session.json").read_text())
-        time.sleep(4.0)
+        time.sleep(3.0)
         proc.send_signal(signal.SIGKILL)
         killed_after = time.time() - _epoch(meta["start_utc"])
     finally:
