@@ -275,6 +275,8 @@ def _moving_row(j: dict[str, Any]) -> dict[str, Any]:
         "delta_bic_best": cmp_["delta_bic_best"], "paper_window_rmse_rad": models["paper"]["rmse"],
         "fourier_K": models["fourier"]["K"], "fourier_rmse_rad": models["fourier"]["rmse"],
         "template_rmse_rad": models.get("template", {}).get("rmse"),
+        "template_scaled_rmse_rad": models.get("template_scaled", {}).get("rmse"),
+        "cycle_gain_cv": models.get("template_scaled", {}).get("gain_cv"),
     })
     return row
 

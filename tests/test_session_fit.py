@@ -110,4 +110,5 @@ def test_metadata_helpers_and_flat_rows(steady_session):
     assert rows[0]["static"] and rows[0]["mean_rad"] == d["joints"]["hip"]["mean"]
     knee = rows[1]
     assert knee["form"] == "paper" and knee["omega_rad_s"] == d["joints"]["knee"]["omega"]
-    assert {"B_rad", "stderr_omega_rad_s", "period_cv", "cpm_rom_span_deg", "noise_floor_rad"} <= set(knee)
+    assert {"B_rad", "stderr_omega_rad_s", "period_cv", "cpm_rom_span_deg", "noise_floor_rad",
+            "template_scaled_rmse_rad"} <= set(knee)
