@@ -437,29 +437,33 @@ def run_continuous(r, rd, rdd, dt, kind, Kp, Kv, Lam, gamma, pp, theta_true, the
     k4 = np.zeros(dim)
     tmp = np.zeros(dim)
     for k in range(n + 1):
-        X[k] = x
+        X[k, :] = x
         if k == n:
             break
         j = 2 * k
         _cl_rhs(x, r[j], rd[j], rdd[j], kind, Kp, Kv, Lam, gamma, pp, Y, k1)
-        tmp[:] = x + 0.5 * dt * k1
+        for i in range(dim):
+            tmp[i] = x[i] + 0.5 * dt * k1[i]
         _cl_rhs(tmp, r[j + 1], rd[j + 1], rdd[j + 1], kind, Kp, Kv, Lam, gamma, pp, Y, k2)
-        tmp[:] = x + 0.5 * dt * k2
+        for i in range(dim):
+            tmp[i] = x[i] + 0.5 * dt * k2[i]
         _cl_rhs(tmp, r[j + 1], rd[j + 1], rdd[j + 1], kind, Kp, Kv, Lam, gamma, pp, Y, k3)
-        tmp[:] = x + dt * k3
+        for i in range(dim):
+            tmp[i] = x[i] + dt * k3[i]
         _cl_rhs(tmp, r[j + 2], rd[j + 2], rdd[j + 2], kind, Kp, Kv, Lam, gamma, pp, Y, k4)
-        x += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        for i in range(dim):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     V = np.zeros(n + 1)
     Vdot = np.zeros(n + 1)
     a, b, c, gk1, gk2 = _coeffs(pp)
-    KvL = Kv @ Lam
-    LKL = Lam.T @ KvL
     ginv = 1.0 / gamma
     for k in range(n + 1):
-        x = X[k]
-        e = r[2 * k] - x[:2]
-        ed = rd[2 * k] - x[2:4]
-        s = ed + Lam @ e
-        V[k] = _lyapunov(e[0], e[1], s[0], s[1], math.cos(x[1]), a, b, c, Kp, x[4:], theta_true, ginv)
-        Vdot[k] = -(ed @ (Kv @ ed)) - e @ (LKL @ e)
+        e1, e2 = r[2 * k, 0] - X[k, 0], r[2 * k, 1] - X[k, 1]
+        ed1, ed2 = rd[2 * k, 0] - X[k, 2], rd[2 * k, 1] - X[k, 3]
+        l1e = Lam[0, 0] * e1 + Lam[0, 1] * e2
+        l2e = Lam[1, 0] * e1 + Lam[1, 1] * e2
+        V[k] = _lyapunov(e1, e2, ed1 + l1e, ed2 + l2e, math.cos(X[k, 1]), a, b, c, Kp, X[k, 4:], theta_true, ginv)
+        # Vdot = -ed^T Kv ed - (Lam e)^T Kv (Lam e)
+        Vdot[k] = -(ed1 * (Kv[0, 0] * ed1 + Kv[0, 1] * ed2) + ed2 * (Kv[1, 0] * ed1 + Kv[1, 1] * ed2))
+        Vdot[k] -= l1e * (Kv[0, 0] * l1e + Kv[0, 1] * l2e) + l2e * (Kv[1, 0] * l1e + Kv[1, 1] * l2e)
     return V, Vdot, X

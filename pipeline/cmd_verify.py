@@ -1,0 +1,107 @@
+"""``elltio verify``: closed-loop verification of a fit or an exported table directory."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+from capture.config import load_config
+from pipeline.cliutil import handle_errors
+from pipeline.errors import PipelineError
+
+HELP = (
+    "Simulate the paper's adaptive PD controller on the 2-DOF knee/ankle model tracking a "
+    "reference, and check it against the thresholds of [verification]. PATH is a fit "
+    "document (the JSON of `elltio fit`) or an exported table directory (`elltio export`). "
+    "Scenarios: the nominal patient, the lower leg's mass changed mid-run by +/-1 kg, and a "
+    "seeded Monte-Carlo over patients.\n\nExit status: 0 pass; 1 a check failed; 2 bad input."
+)
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
+    """Verify a fit JSON file or an exported table directory (plain function under the command)."""
+    from export.verify import verify_fit, verify_reference
+
+    if path.is_dir():
+        try:
+            from export.tables import load_table_reference
+        except ModuleNotFoundError as exc:
+            raise PipelineError(f"{path}: table directories need export.tables ({exc})") from None
+        rate = float(config["controller"].get("rate_hz", 1000.0))
+        t, q_d, qd_d, qdd_d = load_table_reference(path, rate)
+        return verify_reference(t, q_d, qd_d, qdd_d, config=config)
+    if not path.is_file():
+        raise PipelineError(f"{path}: no such file or directory (expected a fit JSON or a table directory)")
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PipelineError(f"{path}: not a JSON fit document ({exc})") from None
+    return verify_fit(document, session_index=session, config=config)
+
+
+def short_json(result: Any) -> dict[str, Any]:
+    """The command's ``--json`` document."""
+    data = result.to_json()
+    keep = ("rms_deg", "max_deg", "peak_torque_nm", "torque_limit_nm", "torque_margin_nm", "limit_violations")
+    data["joints"] = {n: {k: j[k] for k in keep} for n, j in data["joints"].items()}
+    return _clean({k: data[k] for k in ("pass", "joints", "scenarios", "reasons", "parameters", "lyapunov")})
+
+
+def _print_table(result: Any) -> None:
+    typer.echo(f"{'joint':6} {'rms_deg':>10} {'max_deg':>10} {'peak_Nm':>9} {'limit_Nm':>9} {'viol':>5}")
+    for name, j in result.joints.items():
+        typer.echo(
+            f"{name:6} {j['rms_deg']:10.4g} {j['max_deg']:10.4g} {j['peak_torque_nm']:9.3f} "
+            f"{j['torque_limit_nm']:9.3f} {j['limit_violations']:5d}"
+        )
+    for name, s in result.scenarios.get("mass_change", {}).items():
+        rc = "not re-converged" if s["reconverge_s"] is None else f"re-converged in {s['reconverge_s']:.3g} s"
+        typer.echo(f"mass change {name} at {s['at_s']:.0f} s: {rc}")
+    mc = result.scenarios.get("monte_carlo")
+    if mc and mc.get("patients"):
+        w = mc["worst"]
+        typer.echo(
+            f"Monte-Carlo {mc['patients']} patients: {mc['failed_patients']} failed; worst max error "
+            f"knee {w['knee']['max_deg']:.3g} deg, ankle {w['ankle']['max_deg']:.3g} deg"
+        )
+    typer.echo("PASS" if result.passed else "FAIL: " + "; ".join(result.reasons))
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``elltio verify`` to the application."""
+
+    @app.command("verify", help=HELP)
+    @handle_errors
+    def verify_cmd(
+        path: Path = typer.Argument(..., help="Fit JSON file or exported table directory."),
+        as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+        config_file: Optional[Path] = typer.Option(None, "--config", help="Clinic TOML file over the defaults."),
+        session: int = typer.Option(0, "--session", help="Session index in the fit document."),
+        figures: Optional[Path] = typer.Option(None, "--figures", help="Write PNG figures into DIR."),
+    ) -> None:
+        config = load_config(config_file)
+        result = run_verify(path, config, session)
+        if figures is not None:
+            from export.figures import write_figures
+
+            write_figures(result, figures)
+        if as_json:
+            typer.echo(json.dumps(short_json(result), indent=2))
+        else:
+            _print_table(result)
+        if not result.passed:
+            raise typer.Exit(1)
