@@ -33,6 +33,8 @@ from fitting.model import Form
 RAW = ("B", "C", "Ci", "omega", "t_shift")
 NAMES = RAW + ("sat_high", "sat_low")
 _EXP_CUT = 40.0
+STEP_TOL = 0.01  # Gauss-Newton stops when every step is below this fraction of its standard error
+COST_TOL = 1e-3  # ... or when the cost changes by less than this many noise variances
 
 
 class ClippedModel:
@@ -55,6 +57,32 @@ class ClippedModel:
         self.cut2 = (_EXP_CUT / ramp_b) ** (1.0 / 3.0)
         self._key: tuple | None = None
         self.nfev = 0
+        n = len(t)
+        self.dt = float(t[-1] - t[0]) / (n - 1)
+        grid = t[0] + self.dt * np.arange(n)
+        self.uniform = bool(np.max(np.abs(t - grid)) <= 1e-9 * self.dt)
+
+    def _sincos(self, w: float, ts: float, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """sin and cos of ``w tau``; on a uniform grid by angle addition over blocks.
+
+        ``w (t0 + ts) + w dt (L j + l)``: trig of ~n/L block starts and L offsets,
+        combined as ``sin(a + b) = sin a cos b + cos a sin b`` (4 times fewer
+        transcendental calls than np.sin + np.cos; exact to rounding).
+        """
+        if not self.uniform:
+            ph = w * tau
+            return np.sin(ph), np.cos(ph)
+        n, L = len(self.t), 256
+        nb = -(-n // L)
+        a = w * (self.t[0] + ts) + (w * self.dt * L) * np.arange(nb)
+        b = (w * self.dt) * np.arange(L)
+        sa, ca, sb, cb = np.sin(a)[:, None], np.cos(a)[:, None], np.sin(b), np.cos(b)
+        s = (sa * cb + ca * sb).ravel()[:n]
+        c = (ca * cb - sa * sb).ravel()[:n]
+        i0 = int(np.searchsorted(self.t, -ts, side="right"))  # before the onset: tau = 0
+        if i0:
+            s[:i0], c[:i0] = 0.0, 1.0
+        return s, c
 
     def _core(self, v: dict[str, float | None]) -> None:
         key = tuple(v.get(k) for k in NAMES)
@@ -67,7 +95,7 @@ class ClippedModel:
         tau = np.maximum(t + ts, 0.0)
         i1 = int(np.searchsorted(t, self.cut1 - ts))
         i2 = int(np.searchsorted(t, self.cut2 - ts))
-        s, c = np.sin(w * tau), np.cos(w * tau)
+        s, c = self._sincos(w, ts, tau)
         e1 = np.exp(-a * tau[:i1] ** 2)
         e2 = np.exp(-b * tau[:i2] ** 3)
         A = B - Ci
@@ -132,3 +160,57 @@ class ClippedModel:
             elif name == "sat_low":
                 J[r] = held_lo
         return J
+
+    def gauss_newton(
+        self, v: dict[str, float | None], names: list[str], max_iter: int = 20
+    ) -> tuple[dict[str, float | None], bool]:
+        """Damped Gauss-Newton (Levenberg-Marquardt on the normal equations).
+
+        Cheap iterations (``J J^T`` is p x p) that bring the start to the
+        optimum, so that the final lmfit pass needs a single step. Stops when
+        every step is below :data:`STEP_TOL` of its parameter's standard error (taken
+        from the diagonal of ``J J^T``, i.e. ignoring correlations) or the cost
+        changes by less than :data:`COST_TOL` noise variances (the hard clip makes the
+        cost piecewise smooth, so Gauss-Newton can wobble at that level).
+
+        Returns
+        -------
+        values, converged
+        """
+        v = dict(v)
+        r = self.residual(v)
+        cost = float(r @ r)
+        dof = max(len(r) - len(names), 1)
+        lam = 1e-3
+        for _ in range(max_iter):
+            J = self.jacobian(v, names)
+            H = J @ J.T
+            g = J @ r
+            dd = np.maximum(np.diag(H), 1e-300)
+            tol = STEP_TOL * np.sqrt(cost / dof / dd)  # a fraction of each (uncorrelated) standard error
+            while True:
+                try:
+                    step = -np.linalg.solve(H + lam * np.diag(dd), g)
+                except np.linalg.LinAlgError:
+                    return v, False
+                if np.all(np.abs(step) < tol):
+                    return v, True
+                trial = dict(v)
+                for k, name in enumerate(names):
+                    trial[name] = float(v[name]) + float(step[k])  # type: ignore[arg-type]
+                rt = self.residual(trial)
+                ct = float(rt @ rt)
+                if ct - cost < COST_TOL * cost / dof:
+                    break
+                lam *= 10.0
+                if lam > 1e8:
+                    self.residual(v)
+                    return v, False
+            if ct > cost:  # a rise below the tolerance: v is the optimum
+                self.residual(v)
+                return v, True
+            done = cost - ct < COST_TOL * cost / dof
+            v, r, cost, lam = trial, rt, ct, max(lam * 0.1, 1e-9)
+            if done:
+                return v, True
+        return v, False

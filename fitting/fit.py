@@ -28,11 +28,12 @@ import numpy as np
 from fitting.clipmodel import NAMES, ClippedModel
 from fitting.errors import InputError
 from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
-from fitting.spectral import refine_omega, spectral_peak
+from fitting.spectral import refine_omega, spectral_omega
 from fitting.start import Start, start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
+GN_DECIMATED_LEN = 8000  # samples of the coarse Gauss-Newton stage
 
 
 @dataclass
@@ -120,8 +121,27 @@ def _values(p: lmfit.Parameters) -> dict[str, float | None]:
 
 
 def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer.MinimizerResult:
+    """Gauss-Newton on a decimated copy, then on all samples, then lmfit for the last word.
+
+    The lmfit pass (MINPACK ``lmder``, analytic Jacobian) starts at the optimum;
+    its gradient test (``gtol``: every Jacobian column's cosine with the
+    residual below ``0.01 / sqrt(n)``, i.e. a remaining step of about 1 % of a
+    standard error) lets it stop after one Jacobian. If the test fails it
+    simply iterates on. Its covariance, scaled by the reduced chi-square, gives
+    the standard errors.
+    """
     params = _params(s, form)
     names = [k for k in params if params[k].vary]
+    v = _values(params)
+    n = len(model.t)
+    stride = n // GN_DECIMATED_LEN
+    if stride >= 2:
+        coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
+        v, _ = coarse.gauss_newton(v, names)
+        model.nfev += coarse.nfev
+    v, _ = model.gauss_newton(v, names, max_iter=1)  # one step from the coarse optimum; lmfit checks
+    for name in names:
+        params[name].value = v[name]
 
     def resid(p: lmfit.Parameters) -> np.ndarray:
         return model.residual(_values(p))
@@ -129,13 +149,16 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
     def jac(p: lmfit.Parameters) -> np.ndarray:
         return model.jacobian(_values(p), names)
 
-    return lmfit.minimize(resid, params, method="leastsq", Dfun=jac, col_deriv=1)
+    res = lmfit.minimize(resid, params, method="leastsq", Dfun=jac, col_deriv=1, gtol=0.01 / np.sqrt(n))
+    if res.ier == 4:
+        res.message = "Fit succeeded (gradient orthogonality test)."
+    return res
 
 
 def _acf(r: np.ndarray, t: np.ndarray, omega: float) -> dict[str, float]:
     r = r - r.mean()
     den = float(r @ r) or 1.0
-    dt = float(np.median(np.diff(t)))
+    dt = float(t[-1] - t[0]) / (len(t) - 1)
     k10 = int(max(1, round(0.1 * 2.0 * np.pi / omega / dt)))
     k10 = min(k10, len(r) - 1)
     return {
@@ -195,8 +218,7 @@ def fit_joint(
     if form not in ("intended", "paper"):
         raise InputError(f"form: expected 'intended' or 'paper', got {form!r}")
     t, q = _check(t, q)
-    peak = spectral_peak(t, q)
-    omega = refine_omega(t, q, peak.omega, RAMP_A)
+    omega = refine_omega(t, q, spectral_omega(t, q), RAMP_A)
     duration = float(t[-1] - t[0])
     cycles = omega * duration / (2.0 * np.pi)
     if cycles < MIN_CYCLES:

@@ -26,7 +26,7 @@ from scipy.signal import lombscargle
 
 FFT_TARGET_LEN = 4096  # evenly sampled data are block-averaged to about this many samples
 LS_TARGET_LEN = 1500  # uneven data: Lomb-Scargle on about this many samples
-SEARCH_TARGET_LEN = 2500  # samples kept for the 1-D omega search
+SEARCH_TARGET_LEN = 1200  # samples kept for the 1-D omega search
 MIN_DECIMATED_RATE_HZ = 5.0  # decimation never goes below this rate
 SEARCH_HALF_WIDTH_BINS = 2.0
 SEARCH_STEP_BINS = 0.1
@@ -56,8 +56,8 @@ class SpectralPeak:
 def is_uniform(t: np.ndarray, tol: float = 0.05) -> bool:
     """True when every sample step is within ``tol`` (relative) of the median step."""
     dt = np.diff(t)
-    med = float(np.median(dt))
-    return bool(np.max(np.abs(dt - med)) <= tol * med)
+    mean = float(t[-1] - t[0]) / (len(t) - 1)
+    return bool(np.max(np.abs(dt - mean)) <= tol * mean)
 
 
 def decimation_stride(t: np.ndarray, target: int) -> int:
@@ -103,7 +103,7 @@ def _lomb_peak(t: np.ndarray, q: np.ndarray) -> float:
     td, qd = t[::stride], q[::stride]
     T = float(td[-1] - td[0])
     bin_w = 2.0 * np.pi / T
-    w_max = np.pi / float(np.median(np.diff(td)))
+    w_max = np.pi / float(np.median(np.diff(td)))  # decimated: a short median
     n_grid = int(min(6000, max(64, (w_max - bin_w) / (0.25 * bin_w))))
     grid = np.linspace(bin_w, w_max, n_grid)
     x = qd - np.polyval(np.polyfit(td - td[0], qd, 1), td - td[0])
@@ -113,8 +113,8 @@ def _lomb_peak(t: np.ndarray, q: np.ndarray) -> float:
     return float(grid[k] + _parabolic(np.log(power + 1e-300), k) * step)
 
 
-def spectral_peak(t: np.ndarray, q: np.ndarray) -> SpectralPeak:
-    """The fundamental of ``q(t)`` (FFT for even sampling, Lomb-Scargle otherwise).
+def spectral_omega(t: np.ndarray, q: np.ndarray) -> float:
+    """The fundamental's angular frequency (rad/s): FFT for even sampling, Lomb-Scargle otherwise.
 
     Parameters
     ----------
@@ -123,6 +123,11 @@ def spectral_peak(t: np.ndarray, q: np.ndarray) -> SpectralPeak:
     q
         Joint angle (rad).
     """
+    return _fft_peak(t, q) if is_uniform(t) else _lomb_peak(t, q)
+
+
+def spectral_peak(t: np.ndarray, q: np.ndarray) -> SpectralPeak:
+    """:func:`spectral_omega` plus the sinusoid fitted there (amplitude, phase, offset)."""
     uniform = is_uniform(t)
     omega = _fft_peak(t, q) if uniform else _lomb_peak(t, q)
     amp, phase, off = project_sinusoid(t, q, omega)
@@ -130,17 +135,39 @@ def spectral_peak(t: np.ndarray, q: np.ndarray) -> SpectralPeak:
 
 
 def _vp_cost(td: np.ndarray, qd: np.ndarray, ramp: np.ndarray, omegas: np.ndarray) -> np.ndarray:
-    """Residual sum of squares of [1, ramp, sin, cos] fitted at each omega (vectorised)."""
-    ph = np.multiply.outer(omegas, td)
-    S, Co = np.sin(ph), np.cos(ph)
-    G, n = S.shape
-    X = np.empty((G, 4, n))
-    X[:, 0] = 1.0
-    X[:, 1] = ramp
-    X[:, 2] = S
-    X[:, 3] = Co
-    XtX = np.einsum("gin,gjn->gij", X, X)
-    Xty = np.einsum("gin,n->gi", X, qd)
+    """Residual sum of squares of [1, ramp, sin, cos] fitted at each omega (vectorised).
+
+    The 4 x 4 normal equations of every grid point are built from matrix
+    products of the (grid x samples) sine and cosine tables. An evenly spaced
+    grid is tabulated by rotation, ``exp(i (w + dw) t) = exp(i w t) exp(i dw t)``
+    (two complex exponentials instead of one per grid point).
+    """
+    if len(omegas) > 2 and np.allclose(np.diff(omegas), omegas[1] - omegas[0], rtol=1e-9, atol=0):
+        rot = np.exp(1j * (omegas[1] - omegas[0]) * td)
+        Z = np.empty((len(omegas), len(td)), dtype=complex)
+        Z[0] = np.exp(1j * omegas[0] * td)
+        for g in range(1, len(omegas)):
+            np.multiply(Z[g - 1], rot, out=Z[g])
+        S, Co = Z.imag, Z.real
+    else:
+        ph = np.multiply.outer(omegas, td)
+        S, Co = np.sin(ph), np.cos(ph)
+    G = len(omegas)
+    n = float(len(td))
+    base = np.column_stack([np.ones_like(td), ramp, qd])  # n x 3
+    SB, CB = S @ base, Co @ base  # G x 3: sums of S, S ramp, S q (and for C)
+    XtX = np.empty((G, 4, 4))
+    XtX[:, 0, 0] = n
+    XtX[:, 0, 1] = XtX[:, 1, 0] = ramp.sum()
+    XtX[:, 1, 1] = ramp @ ramp
+    XtX[:, 0, 2] = XtX[:, 2, 0] = SB[:, 0]
+    XtX[:, 0, 3] = XtX[:, 3, 0] = CB[:, 0]
+    XtX[:, 1, 2] = XtX[:, 2, 1] = SB[:, 1]
+    XtX[:, 1, 3] = XtX[:, 3, 1] = CB[:, 1]
+    XtX[:, 2, 2] = np.einsum("gn,gn->g", S, S)
+    XtX[:, 3, 3] = n - XtX[:, 2, 2]
+    XtX[:, 2, 3] = XtX[:, 3, 2] = np.einsum("gn,gn->g", S, Co)
+    Xty = np.column_stack([np.full(G, qd.sum()), np.full(G, ramp @ qd), SB[:, 2], CB[:, 2]])
     XtX += np.eye(4) * (1e-12 * np.trace(XtX, axis1=1, axis2=2) / 4)[:, None, None]
     beta = np.linalg.solve(XtX, Xty[..., None])[..., 0]
     return float(qd @ qd) - np.einsum("gi,gi->g", beta, Xty)
@@ -162,7 +189,8 @@ def refine_omega(t: np.ndarray, q: np.ndarray, omega0: float, ramp_a: float) -> 
         The offset-ramp constant: a column ``exp(-ramp_a (t - t0)^2)`` absorbs
         the settling offset of a recording that starts at the onset.
     """
-    stride = max(1, len(t) // SEARCH_TARGET_LEN)
+    per_period = 2.0 * np.pi / omega0 * (len(t) - 1) / float(t[-1] - t[0])  # samples per period
+    stride = int(max(1, min(len(t) // SEARCH_TARGET_LEN, per_period // 12)))
     td, qd = t[::stride], q[::stride]
     ramp = np.exp(-ramp_a * (td - td[0]) ** 2)
     bin_w = 2.0 * np.pi / float(t[-1] - t[0])

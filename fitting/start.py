@@ -22,7 +22,7 @@ import numpy as np
 
 from fitting.model import Form
 
-START_TARGET_LEN = 5000
+START_TARGET_LEN = 1500
 CI_UNIDENTIFIED_STD = 0.25  # rad: Ci is fixed when its standard error would exceed this
 HOLD_MIN_SAMPLES = 3
 ONSET_MIN_GAIN = 25.0  # noise variances a ramp must explain to count as an observed onset
@@ -78,6 +78,14 @@ class _Lin:
     n_held: int
 
 
+def _lstsq(X: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Least squares by the normal equations (small, well-scaled columns), lstsq if singular."""
+    try:
+        return np.linalg.solve(X.T @ X, X.T @ q)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(X, q, rcond=None)[0]
+
+
 def _clipped_sse(X, q, beta, hi, lo) -> tuple[float, np.ndarray]:
     m = X @ beta
     if hi is not None:
@@ -87,7 +95,10 @@ def _clipped_sse(X, q, beta, hi, lo) -> tuple[float, np.ndarray]:
     return float(np.sum((m - q) ** 2)), m
 
 
-def _solve(X: np.ndarray, q: np.ndarray, hi: float | None, lo: float | None, iters: int) -> _Lin:
+def _solve(
+    X: np.ndarray, q: np.ndarray, hi: float | None, lo: float | None, iters: int,
+    free: np.ndarray | None = None,
+) -> _Lin:
     """Least squares of the clipped linear model ``clip(X beta)``.
 
     Gauss-Newton on the piecewise-linear problem: solve on the samples the
@@ -95,13 +106,15 @@ def _solve(X: np.ndarray, q: np.ndarray, hi: float | None, lo: float | None, ite
     and accept the step only with a line search on the clipped cost (plain
     alternation can oscillate when a column lives only on held samples).
     """
-    free = np.ones(len(q), dtype=bool)
-    if hi is not None:
-        free &= q < hi
-    if lo is not None:
-        free &= q > lo
-    beta, *_ = np.linalg.lstsq(X[free], q[free], rcond=None)
+    if free is None:  # first guess of the free samples: from the data
+        free = np.ones(len(q), dtype=bool)
+        if hi is not None:
+            free &= q < hi
+        if lo is not None:
+            free &= q > lo
+    beta = _lstsq(X[free], q[free])
     cost, m = _clipped_sse(X, q, beta, hi, lo)
+    prev_free = None
     for _ in range(iters):
         raw = X @ beta
         held_hi = raw > hi if hi is not None else np.zeros(len(q), bool)
@@ -109,7 +122,7 @@ def _solve(X: np.ndarray, q: np.ndarray, hi: float | None, lo: float | None, ite
         free = ~(held_hi | held_lo)
         new_hi = float(q[held_hi].mean()) if held_hi.sum() >= HOLD_MIN_SAMPLES else hi
         new_lo = float(q[held_lo].mean()) if held_lo.sum() >= HOLD_MIN_SAMPLES else lo
-        target, *_ = np.linalg.lstsq(X[free], q[free], rcond=None)
+        target = _lstsq(X[free], q[free])
         lam, accepted = 1.0, False
         while lam > 0.05:
             trial = beta + lam * (target - beta)
@@ -118,25 +131,32 @@ def _solve(X: np.ndarray, q: np.ndarray, hi: float | None, lo: float | None, ite
                 beta, cost, m, hi, lo, accepted = trial, c, mt, new_hi, new_lo, True
                 break
             lam *= 0.5
-        if not accepted or lam < 1.0 and cost == 0.0:
-            break
+        if not accepted or (lam == 1.0 and np.array_equal(free, prev_free)):
+            break  # no progress, or the held set is stable (the solve is then exact)
+        prev_free = free
     raw = X @ beta
     n_held = int(np.sum(raw > hi) if hi is not None else 0) + int(np.sum(raw < lo) if lo is not None else 0)
     return _Lin(beta, m, cost, hi, lo, n_held)
 
 
-def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float | None) -> float | None:
-    """The level of a hold at one end (``"high"`` or ``"low"``), or None.
+def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float | None) -> _Lin | None:
+    """The clipped fit with a hold at one end (``"high"`` or ``"low"``), or None.
 
-    The start level is the median of the data where the unclipped fit is in
-    the top (bottom) 15 % of its range (a comfort limit near the data's
-    extreme replaces it); the hold is kept when the clipped fit's cost gain is
-    far above what one extra parameter buys.
+    Cheap screen first: where the unclipped fit is in the top (bottom) 15 % of
+    its range, a hold leaves the data below (above) the model on average; an
+    unheld peak leaves no mean residual. Then the start level is the median of
+    the data there (a comfort limit near the data's extreme replaces it), and
+    the hold is kept when the clipped fit's cost gain is far above what one
+    extra parameter buys.
     """
     m = base.model
     span = float(m.max() - m.min())
     high = side == "high"
     sel = m >= m.max() - 0.15 * span if high else m <= m.min() + 0.15 * span
+    s2 = base.sse / max(len(q) - X.shape[1], 1)
+    mean_r = float(np.mean(q[sel] - m[sel])) * (1.0 if high else -1.0)
+    if not mean_r < -3.0 * np.sqrt(s2 / max(sel.sum(), 1)):
+        return None
     level0 = float(np.median(q[sel]))
     extreme = q.max() if high else q.min()
     if prior is not None and abs(prior - extreme) < 0.05 * span:
@@ -146,7 +166,7 @@ def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float 
     s2 = fit.sse / max(len(q) - X.shape[1] - 2, 1)
     gain = (base.sse - fit.sse) / s2
     if held >= HOLD_MIN_SAMPLES and gain > max(25.0, 3.0 * np.log(len(q))):
-        return fit.hi if high else fit.lo
+        return fit
     return None
 
 
@@ -188,21 +208,15 @@ def start_values(
     qs = qd[settled]
     base = _solve(Xs, qs, None, None, 0)
     prior_lo, prior_hi = comfort if comfort is not None else (None, None)
-    hi = _detect_hold(Xs, qs, base, "high", None, prior_hi)
-    if hi is not None:
-        base = _solve(Xs, qs, hi, None, 8)
-        hi = base.hi
-    lo = _detect_hold(Xs, qs, base, "low", hi, prior_lo)
-    if lo is not None:
-        base = _solve(Xs, qs, hi, lo, 8)
-        hi, lo = base.hi, base.lo
-    raw = X1 @ base.beta
-    free = np.ones(len(td), dtype=bool)
-    if hi is not None:
-        free &= raw < hi
-    if lo is not None:
-        free &= raw > lo
-    ts, ci_free = _pick_shift(td[free], qd[free], omega, ts0, period, form, ramp_a, ramp_b, stride)
+    hold = _detect_hold(Xs, qs, base, "high", None, prior_hi)
+    if hold is not None:
+        base = hold
+    hi = base.hi
+    hold = _detect_hold(Xs, qs, base, "low", hi, prior_lo)
+    if hold is not None:
+        base = hold
+    hi, lo = base.hi, base.lo
+    ts, ci_free = _pick_shift(t, q, omega, ts0, period, form, ramp_a, ramp_b, hi, lo, base.beta)
     X, _ = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
     fit = _solve(X, qd, hi, lo, 8 if (hi is not None or lo is not None) else 0)
     B, Ci, C = _unpack(fit.beta, form, ci_free)
@@ -210,49 +224,75 @@ def start_values(
     return Start(B, C, Ci, omega, ts, fit.hi, fit.lo, ci_free, sigma)
 
 
-def _pick_shift(tf, qf, omega, ts0, period, form, a, b, stride) -> tuple[float, bool]:
+def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[float, bool]:
     """The multiple of the period that the ramps prefer, and whether Ci is identifiable.
 
-    The candidates ``ts0 + k P`` share the sine, so the held samples (already
-    removed from ``tf, qf``) stay held and each costs one linear solve. The
-    last candidate starts the recording after the ramps have settled (Ci has no
-    effect there). A ramp candidate must beat it by the BIC price of Ci,
-    ``ln(N) sigma^2`` on the full data; otherwise the recording holds no trace
-    of the onset: t_shift is the first settled candidate and Ci is fixed.
-    Ties between ramp candidates (within 2 sigma^2) go to the smallest |t_shift|.
+    Candidates ``ts0 + k P`` share the sine and differ only in the ramps, so
+    they are compared on the recording's first minute or so (decimated to
+    about 1500 samples). Each is a clipped linear fit (levels fixed) with two
+    passes for its held set. The last candidate starts the recording after the
+    ramps have settled (Ci has no effect there). A ramp candidate must beat it
+    by :data:`ONSET_MIN_GAIN` noise variances (a column that fits noise gains
+    about 1, the best of a dozen a few; a real ramp of 0.05 rad gains
+    hundreds); otherwise the recording holds no trace of the onset: t_shift is
+    the first settled candidate and Ci is fixed. Ties between ramp candidates
+    (within 2 noise variances) go to the smallest |t_shift|.
     """
-    T = float(tf[-1] - tf[0])
+    T = float(t[-1] - t[0])
     k_min = int(np.ceil((-min(0.5 * T, max(2.0 * period, 20.0)) - ts0) / period))
-    k_set = int(np.ceil((SETTLE_TAU - tf[0] - ts0) / period))
+    k_set = int(np.ceil((SETTLE_TAU - t[0] - ts0) / period))
     ks = np.arange(min(k_min, k_set), k_set + 1)
+    early = t < t[0] + max(SETTLE_TAU + 2.0 * period, -(ts0 + ks[0] * period)) + 15.0
+    idx = np.flatnonzero(early)
+    idx = idx[:: max(1, len(idx) // START_TARGET_LEN)]
+    te, qe = t[idx], q[idx]
+    settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
+    free0 = np.ones(len(te), dtype=bool)  # held as the settled fit predicts
+    if hi is not None:
+        free0 &= settled_model < hi
+    if lo is not None:
+        free0 &= settled_model > lo
     costs = np.empty(len(ks))
     for i, k in enumerate(ks):
-        Xk, _ = _columns(tf, omega, ts0 + k * period, form, a, b, k != k_set)
-        beta, *_ = np.linalg.lstsq(Xk, qf, rcond=None)
-        costs[i] = np.sum((Xk @ beta - qf) ** 2) if beta[-1] > 0 else np.inf
+        ts_k = ts0 + k * period
+        ramp_seen = k != k_set and a * max(te[0] + ts_k, 0.0) ** 2 < 30.0  # e1 > 1e-13 somewhere
+        Xk, _ = _columns(te, omega, ts_k, form, a, b, ramp_seen)
+        fit = _solve(Xk, qe, hi, lo, 3, free0)
+        costs[i] = fit.sse if fit.beta[-1] > 0 else np.inf
     settled = float(costs[-1])
-    s2 = min(costs) / max(len(qf) - 4, 1)
+    s2 = min(costs) / max(len(qe) - 4, 1)
     ramp = costs[:-1]
     if len(ramp) == 0 or not np.min(ramp) + ONSET_MIN_GAIN * s2 < settled:
         return float(ts0 + k_set * period), False
     tied = ks[:-1][ramp <= np.min(ramp) + 2.0 * s2]
     shifts = ts0 + tied * period
     ts = float(shifts[np.argmin(np.abs(shifts))])
-    return ts, _ci_identifiable(tf, qf, omega, ts, form, a, b, s2 / stride)
+    return ts, _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0)
 
 
-def _ci_identifiable(tf, qf, omega, ts, form, a, b, s2_full) -> bool:
-    """Ci's standard error from the linear fit (delta method for the paper form) is small."""
-    X, _ = _columns(tf, omega, ts, form, a, b, True)
+def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0) -> bool:
+    """Ci's standard error from the early window's linear fit (delta method for the paper form).
+
+    Only the first minute carries information on Ci, so the early window's
+    (decimated) samples understate it by at most the decimation: conservative.
+    """
+    X, _ = _columns(te, omega, ts, form, a, b, True)
+    fit = _solve(X, qe, hi, lo, 3, free0)
+    raw = X @ fit.beta
+    free = np.ones(len(qe), dtype=bool)
+    if hi is not None:
+        free &= raw < hi
+    if lo is not None:
+        free &= raw > lo
+    Xf = X[free]
     try:
-        cov = np.linalg.inv(X.T @ X) * s2_full
+        cov = np.linalg.inv(Xf.T @ Xf) * s2
     except np.linalg.LinAlgError:
         return False
-    beta, *_ = np.linalg.lstsq(X, qf, rcond=None)
     if form == "intended":
         var = cov[1, 1]
     else:
-        A, D = beta[0], beta[1]
+        A, D = fit.beta[0], fit.beta[1]
         if abs(A) < 10.0 * np.sqrt(max(cov[0, 0], 0.0)):
             return False  # A = B - Ci near 0: the paper form is degenerate in (B, Ci)
         g = np.array([-D / A**2, 1.0 / A])
