@@ -234,6 +234,8 @@ def _watch(state: _Capture, reader: PortReader, view: LiveView, duration_s: floa
                 if reader.vanished:
                     return "port vanished"
                 return "error" if reader.error is not None else "reader stopped"
+            if state.recorder.error is not None:
+                return "disk error"
             if duration_s is not None and now - state.t_start >= duration_s:
                 return "duration"
             if stop is not None and stop():
@@ -300,7 +302,7 @@ def capture_simulated(
     *,
     exercise: str = "exercise1",
     speed: float = 20.0,
-    duration_s: float | None = 20.0,
+    duration_s: float | None = None,
     faults: Any = None,
     seed: int = 0,
     api_mode: int = 2,

@@ -88,8 +88,37 @@ def _truncate_torn_line(csv: Path) -> int:
     return len(data) - keep
 
 
+def _restore_from_raw(directory: Path) -> tuple[int, str | None]:
+    """Append the samples that ``raw.bin`` holds beyond ``samples.csv`` (never rewrites a byte).
+
+    The live capture and :mod:`capture.replay` share one pure decoding, so the
+    CSV on disk is a prefix of ``raw.bin`` decoded again; only the missing end
+    is appended. Returns the rows appended and, when nothing could be, why.
+    """
+    from capture.replay import decode_session_raw  # replay imports this module
+
+    csv = directory / "samples.csv"
+    if not (directory / "raw.bin").exists() or not csv.exists():
+        return 0, "raw.bin or samples.csv missing"
+    try:
+        text, _, _ = decode_session_raw(directory / "raw.bin")
+    except (ValueError, OSError) as exc:
+        return 0, str(exc)
+    on_disk = csv.read_bytes()
+    full = text.encode()
+    if not full.startswith(on_disk):
+        return 0, "samples.csv is not a prefix of raw.bin decoded again"
+    with open(csv, "ab") as fh:
+        fh.write(full[len(on_disk):])
+        os.fsync(fh.fileno())
+    return full.count(b"\n") - on_disk.count(b"\n"), None
+
+
 def recover_session(directory: str | Path) -> dict[str, Any] | None:
     """Mark a session left partial by a dead capture as recovered; never deletes data.
+
+    A torn last CSV line is cut, then the samples ``raw.bin`` holds beyond
+    ``samples.csv`` are appended (decoded exactly as the live capture would have).
 
     Returns the updated metadata, or None when there is nothing to recover
     (no session, a cleanly closed one, or one already recovered).
@@ -113,14 +142,17 @@ def recover_session(directory: str | Path) -> dict[str, Any] | None:
         raise SessionError(f"{directory}: a capture is still writing this session")
     cut = _truncate_torn_line(directory / "samples.csv")
     csv = directory / "samples.csv"
+    restored, why = _restore_from_raw(directory)
     rows = max(0, csv.read_bytes().count(b"\n") - 1) if csv.exists() else 0
     raw = directory / "raw.bin"
     meta["recovered"] = {
         "at_utc": utc_now(),
         "samples_on_disk": rows,
+        "samples_restored_from_raw": restored,
         "raw_bytes_on_disk": raw.stat().st_size if raw.exists() else 0,
         "torn_bytes_cut": cut,
-        "note": "the capture ended abnormally (killed or crashed); its last second may be missing",
+        "note": "the capture ended abnormally (killed or crashed); its last second may be missing"
+        + (f"; raw.bin not decoded again: {why}" if why else ""),
     }
     meta["partial"] = True
     atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")

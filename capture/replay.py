@@ -54,6 +54,51 @@ def _session_settings(meta: dict[str, Any], where: str) -> dict[str, Any]:
     return {"joints": joints, "settings": settings, "api_mode": api_mode, "max_length": max_length}
 
 
+def decode_session_raw(
+    raw_bin: str | Path,
+    *,
+    calibration: Calibration | str | Path | None = None,
+    api_mode: int | None = None,
+    config: dict[str, Any] | str | Path | None = None,
+) -> tuple[str, SampleStream, dict[str, Any]]:
+    """Decode a session's ``raw.bin`` with the settings its ``session.json`` recorded.
+
+    Returns the samples CSV text, the stream that decoded it and the recorded metadata
+    (empty without a ``session.json``: the configuration's settings are used).
+    """
+    raw_bin = Path(raw_bin)
+    try:
+        data = raw_bin.read_bytes()
+    except FileNotFoundError as exc:
+        raise SessionError(f"{raw_bin}: file not found") from exc
+    meta_path = raw_bin.parent / "session.json"
+    meta: dict[str, Any] = {}
+    if meta_path.exists():
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise SessionError(f"{meta_path}: not valid JSON ({exc})") from exc
+        opts = _session_settings(meta, str(meta_path))
+        recorded_cal = meta.get("calibration") or None
+        if calibration is None and recorded_cal and recorded_cal.get("source") != "capture":
+            # a calibration given to the capture is used again; one made from the
+            # capture's own still window is made again, identically
+            calibration = calibration_from_dict(recorded_cal, str(meta_path))
+    else:
+        brace = (config if isinstance(config, dict) else load_config(config))["brace"]
+        link = brace.get("link", {})
+        opts = {
+            "joints": joint_configs(brace), "settings": CalibrationSettings.from_config(brace),
+            "api_mode": int(link.get("api_mode", 2)), "max_length": int(link.get("max_frame_length", 256)),
+        }
+    if isinstance(calibration, (str, Path)):
+        calibration = load_calibration(calibration)
+    if api_mode is not None:
+        opts["api_mode"] = api_mode
+    csv, stream = decode_raw(data, calibration=calibration, **opts)
+    return csv, stream, meta
+
+
 def replay(
     raw_bin: str | Path,
     out_dir: str | Path,
@@ -86,35 +131,7 @@ def replay(
         The directory written.
     """
     raw_bin = Path(raw_bin)
-    try:
-        data = raw_bin.read_bytes()
-    except FileNotFoundError as exc:
-        raise SessionError(f"{raw_bin}: file not found") from exc
-    meta_path = raw_bin.parent / "session.json"
-    meta: dict[str, Any] = {}
-    if meta_path.exists():
-        try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise SessionError(f"{meta_path}: not valid JSON ({exc})") from exc
-        opts = _session_settings(meta, str(meta_path))
-        recorded_cal = meta.get("calibration") or None
-        if calibration is None and recorded_cal and recorded_cal.get("source") != "capture":
-            # a calibration given to the capture is used again; one made from the
-            # capture's own still window is made again, identically
-            calibration = calibration_from_dict(recorded_cal, str(meta_path))
-    else:
-        brace = (config if isinstance(config, dict) else load_config(config))["brace"]
-        link = brace.get("link", {})
-        opts = {
-            "joints": joint_configs(brace), "settings": CalibrationSettings.from_config(brace),
-            "api_mode": int(link.get("api_mode", 2)), "max_length": int(link.get("max_frame_length", 256)),
-        }
-    if isinstance(calibration, (str, Path)):
-        calibration = load_calibration(calibration)
-    if api_mode is not None:
-        opts["api_mode"] = api_mode
-    csv, stream = decode_raw(data, calibration=calibration, **opts)
+    csv, stream, meta = decode_session_raw(raw_bin, calibration=calibration, api_mode=api_mode, config=config)
     directory, _ = prepare_session_dir(out_dir, meta.get("patient_id"), meta.get("exercise"))
     out_meta = {
         **{k: v for k, v in meta.items() if k not in ("recovered", "samples_written", "raw_bytes_written")},

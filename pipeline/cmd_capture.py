@@ -30,7 +30,7 @@ def capture_cmd(
     out: Path = typer.Option(..., "--out", help="Session directory (never overwritten)."),
     baud: int = typer.Option(115200, "--baud"),
     api_mode: int = typer.Option(2, "--api-mode", help="1 (unescaped) or 2 (escaped)."),
-    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after S seconds (default: Ctrl-C)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop after S seconds (default: Ctrl-C); with --simulate: S seconds of motion after the still pre-roll."),
     patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (never a name)."),
     exercise: Optional[str] = typer.Option(None, "--exercise", help="Exercise name (exercise1, exercise2 with --simulate)."),
     body: list[str] = typer.Option([], "--body", help="Body parameter KEY=VALUE (SI: mass_kg=70, height_m=1.75, ...)."),

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from capture.capture import _pty_drained, capture_session, capture_simulated
 from capture.errors import CalibrationError, LinkError
 from capture.live import LiveView
+from capture.replay import replay
 from capture.session import read_recording
 from capture.simulator import BraceSimulator, Faults
 
@@ -208,8 +209,13 @@ def test_sigkill_mid_capture_then_recovery_never_overwrites(tmp_path):
     summary = capture_simulated(out, simulator=make_sim(duration=2.0), live=False)
     assert summary.recovered == [out] and summary.directory != out
     after = read_recording(out)
-    assert after.meta["recovered"]["samples_on_disk"] == after.t.size
-    assert before.startswith((out / "samples.csv").read_bytes())  # only a torn line may go
+    rec_info = after.meta["recovered"]
+    assert rec_info["samples_on_disk"] == after.t.size
+    assert after.t.size == rec.t.size + rec_info["samples_restored_from_raw"]
+    kept = before[: before.rfind(b"\n") + 1]  # only a torn last line may go
+    now = (out / "samples.csv").read_bytes()
+    assert now.startswith(kept)
+    assert now == replay(out / "raw.bin", tmp_path / "r").joinpath("samples.csv").read_bytes()
     assert read_recording(summary.directory).t.size == summary.samples
 
 
@@ -259,3 +265,15 @@ def test_cli_bad_patient_id_exit_2(tmp_path):
 
     result = CliRunner().invoke(app, ["capture", "--simulate", "--patient", "Jane Doe", "--out", str(tmp_path / "s")])
     assert result.exit_code == 2 and "never a name" in result.output
+
+
+def test_ctrl_c_stops_cleanly_with_a_summary(tmp_path):
+    out = StringIO()
+    sim = make_sim(duration=60.0, speed=1.0, baud=115200)
+    timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    summary = capture_simulated(tmp_path / "s", simulator=sim, live=LiveView(out))
+    timer.join()
+    assert summary.stopped == "interrupted (Ctrl-C)" and "stopped: interrupted" in out.getvalue()
+    rec = read_recording(tmp_path / "s")
+    assert rec.meta["partial"] is False and rec.t.size == summary.samples > 0
