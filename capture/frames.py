@@ -246,9 +246,29 @@ _RX_SET = tuple(
 _OTHER_SET = (OtherFrame.frame_type.__set__, OtherFrame.data.__set__)  # type: ignore[attr-defined]
 
 
-def _rx_frame(
-    ftype: int, src64: int | None, src16: int | None, rssi: int | None, opt: int, payload: bytes
-) -> RxFrame:
+def _frame_event(fd: bytes) -> RxFrame | OtherFrame | BadFrame:
+    """Turn checksum-valid frame data into its event (``short`` if a header is cut)."""
+    ftype = fd[0]
+    if ftype == 0x90:
+        if len(fd) < 12:
+            return BadFrame("short", len(fd))
+        src64, src16, opt = _RX90.unpack_from(fd, 1)
+        rssi, payload = None, fd[12:]
+    elif ftype == 0x80:
+        if len(fd) < 11:
+            return BadFrame("short", len(fd))
+        src64, rssi, opt = _RX80.unpack_from(fd, 1)
+        src16, payload = None, fd[11:]
+    elif ftype == 0x81:
+        if len(fd) < 5:
+            return BadFrame("short", len(fd))
+        src16, rssi, opt = _RX81.unpack_from(fd, 1)
+        src64, payload = None, fd[5:]
+    else:
+        obj = _new(OtherFrame)
+        _OTHER_SET[0](obj, ftype)
+        _OTHER_SET[1](obj, fd[1:])
+        return obj
     obj = _new(RxFrame)
     s0, s1, s2, s3, s4, s5 = _RX_SET
     s0(obj, ftype)
@@ -257,30 +277,6 @@ def _rx_frame(
     s3(obj, rssi)
     s4(obj, opt)
     s5(obj, payload)
-    return obj
-
-
-def _frame_event(fd: bytes) -> RxFrame | OtherFrame | BadFrame:
-    """Turn checksum-valid frame data into its event (``short`` if a header is cut)."""
-    ftype = fd[0]
-    if ftype == 0x90:
-        if len(fd) < 12:
-            return BadFrame("short", len(fd))
-        src64, src16, opt = _RX90.unpack_from(fd, 1)
-        return _rx_frame(0x90, src64, src16, None, opt, fd[12:])
-    if ftype == 0x80:
-        if len(fd) < 11:
-            return BadFrame("short", len(fd))
-        src64, rssi, opt = _RX80.unpack_from(fd, 1)
-        return _rx_frame(0x80, src64, None, rssi, opt, fd[11:])
-    if ftype == 0x81:
-        if len(fd) < 5:
-            return BadFrame("short", len(fd))
-        src16, rssi, opt = _RX81.unpack_from(fd, 1)
-        return _rx_frame(0x81, None, src16, rssi, opt, fd[5:])
-    obj = _new(OtherFrame)
-    _OTHER_SET[0](obj, ftype)
-    _OTHER_SET[1](obj, fd[1:])
     return obj
 
 
@@ -368,11 +364,11 @@ class FrameDecoder:
 
     def _count(self, events: list[RxFrame | OtherFrame | BadFrame]) -> None:
         st = self.stats
+        rx = 0
         for ev in events:
             cls = type(ev)
             if cls is RxFrame:
-                st.frames_ok += 1
-                st.rx_frames += 1
+                rx += 1
             elif cls is OtherFrame:
                 st.frames_ok += 1
                 st.other_frames[ev.frame_type] = st.other_frames.get(ev.frame_type, 0) + 1
@@ -390,36 +386,23 @@ class FrameDecoder:
                     st.too_long += 1
                 else:
                     st.short += 1
+        st.rx_frames += rx
+        st.frames_ok += rx
 
     def _decode2(self, buf: bytes, out: list, final: bool) -> int:
         """API mode 2: cut at every raw 0x7E, judge each piece; return bytes consumed."""
         append = out.append
-        find = buf.find
-        n = len(buf)
+        pieces = buf.split(b"\x7e")
+        if pieces[0] and not self._absorb:
+            append(BadFrame("junk", len(pieces[0])))
+        if len(pieces) == 1:
+            return len(buf)
+        self._absorb = False
         maxlen = self.max_length
-        cap = 2 * maxlen + 8  # raw bytes that always hold a whole escaped frame
-        pos = 0
-        if self._absorb:  # the bad frame cut at the end of the last chunk goes on
-            pos = find(b"\x7e")
-            if pos < 0:
-                return n
-            self._absorb = False
-        while True:
-            i = find(b"\x7e", pos)
-            if i < 0:
-                if n > pos:
-                    append(BadFrame("junk", n - pos))
-                return n
-            if i > pos:
-                append(BadFrame("junk", i - pos))
-            j = find(b"\x7e", i + 1)
-            end = n if j < 0 else j
-            lim = end if end - i <= cap else i + 1 + cap
-            seg = buf[i + 1 : lim]
+        for seg in pieces[1:-1]:  # pieces closed by the next 0x7E (the common case)
             nesc = seg.count(b"\x7d")
-            status = 0
             if nesc:
-                # Valid escapes iff every 0x7D was consumed by one pair (see escape()).
+                # valid escapes iff every 0x7D was consumed by one pair (see escape())
                 unesc = (
                     seg.replace(b"\x7d\x5e", b"\x7e")
                     .replace(b"\x7d\x31", b"\x11")
@@ -427,44 +410,59 @@ class FrameDecoder:
                     .replace(b"\x7d\x5d", b"\x7d")
                 )
                 if len(seg) - len(unesc) != nesc:
-                    part, _, status = _unescape_segment(buf, i + 1, lim)
-                    unesc = bytes(part)
+                    out += self._judge2(seg, True)[0]
+                    continue
             else:
                 unesc = seg
             size = len(unesc)
-            if size >= 2:
-                length = (unesc[0] << 8) | unesc[1]
-                if length > maxlen or length == 0:
-                    append(BadFrame("too_long" if length else "short", end - i))
-                    pos = end
-                    self._absorb = j < 0
-                    continue
-                need = length + 3
-                if size >= need:
-                    # raw end of the frame; what follows up to the next 0x7E is junk
-                    if size == need and status == 0:
-                        pos = lim
-                    elif nesc:
-                        _, escs, _ = _unescape_segment(buf, i + 1, lim)
-                        pos = i + 1 + need + sum(1 for e in escs if e < need)
-                    else:
-                        pos = i + 1 + need
-                    fd = unesc[2 : need - 1]
-                    if (sum(fd) + unesc[need - 1]) & 0xFF == 0xFF:
-                        append(_frame_event(fd))
-                    else:
-                        append(BadFrame("checksum", pos - i))
-                    continue
-            # the frame is not complete in this piece
-            if status == 1:
-                append(BadFrame("escape", end - i))
-                pos = end
-                self._absorb = j < 0
-            elif j >= 0 or final:
-                append(BadFrame("truncated", end - i))
-                pos = end
+            length = (unesc[0] << 8) | unesc[1] if size >= 2 else -1
+            need = length + 3
+            if not 0 < length <= maxlen or size < need:
+                out += self._judge2(seg, True)[0]
+                continue
+            fd = unesc[2 : need - 1]
+            if size == need:
+                if (sum(fd) + unesc[need - 1]) & 0xFF == 0xFF:
+                    append(_frame_event(fd))
+                else:
+                    append(BadFrame("checksum", size + 1 + nesc))
             else:
-                return i  # wait for more bytes
+                out += self._judge2(seg, True)[0]
+        last = pieces[-1]
+        events, state = self._judge2(last, final)
+        out += events
+        if state == "wait":
+            return len(buf) - len(last) - 1
+        self._absorb = state == "absorb"
+        return len(buf)
+
+    def _judge2(self, seg: bytes, closed: bool) -> tuple[list, str | None]:
+        """Judge one piece (the bytes after a 0x7E) in full; ``closed``: nothing more will come.
+
+        Returns the events and ``"wait"`` (incomplete: keep it), ``"absorb"``
+        (a bad frame that goes on up to the next 0x7E) or ``None``.
+        """
+        unesc, escs, status = _unescape_segment(seg, 0, len(seg))
+        size = len(unesc)
+        raw = len(seg) + 1
+        if size >= 2:
+            length = (unesc[0] << 8) | unesc[1]
+            if length > self.max_length or length == 0:
+                return [BadFrame("too_long" if length else "short", raw)], "absorb"
+            need = length + 3
+            if size >= need:
+                end = 1 + need + sum(1 for e in escs if e < need)  # raw end of the frame
+                fd = bytes(unesc[2 : need - 1])
+                if (sum(fd) + unesc[need - 1]) & 0xFF == 0xFF:
+                    first = _frame_event(fd)
+                else:
+                    first = BadFrame("checksum", end)
+                return ([first, BadFrame("junk", raw - end)] if raw > end else [first]), None
+        if status == 1:
+            return [BadFrame("escape", raw)], "absorb"
+        if closed:
+            return [BadFrame("truncated", raw)], None
+        return [], "wait"
 
     def _decode1(self, buf: bytes, out: list, final: bool) -> int:
         """API mode 1: frames by length; rescan after a bad frame; return bytes consumed."""
