@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from capture.config import load_config
 from capture.session import atomic_write_bytes, atomic_write_text, read_meta
 from pipeline.errors import PipelineError
-from pipeline.figures import png_bytes
+from pipeline.figures import new_figure, png_bytes
 from pipeline.report import CSS, esc, table
 
 Progress = Callable[[int, int], None]
@@ -129,7 +129,7 @@ def joint_rows(fit: Mapping[str, Any], meta: Mapping[str, Any], verification: Ma
 
 def patient_figure(frame: pd.DataFrame, patient: str) -> Figure:
     """Range of motion, speed, hold and fit quality of one patient over the session dates."""
-    fig = Figure(figsize=(9.0, 6.0), layout="constrained")
+    fig = new_figure(9.0, 6.5, wspace=0.35, bottom_in=0.9)
     fig.suptitle(f"patient {patient}: sessions over time")
     dates = pd.to_datetime(frame["start"], errors="coerce", utc=True)
     x = dates.dt.tz_localize(None) if dates.notna().all() else pd.Series(np.arange(len(frame)), index=frame.index)

@@ -31,22 +31,20 @@ MAX_POINTS = 4000
 
 
 def thin(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
-    """At most ``n`` points of a long series for drawing, keeping each bin's min and max
-    (the envelope stays where it is: noise, peaks and spikes remain visible)."""
+    """At most about ``n`` points of a long series for drawing, keeping each bin's min and
+    max (the envelope stays where it is: noise, peaks and spikes remain visible; NaN gaps stay)."""
     t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
     if t.size <= n:
         return t, y
-    bins = n // 2
-    edges = np.linspace(0, t.size, bins + 1).astype(int)
-    idx = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        seg = y[a:b]
-        if seg.size == 0 or not np.isfinite(seg).any():
-            idx.extend([a] if seg.size else [])
-            continue
-        lo, hi = a + int(np.nanargmin(seg)), a + int(np.nanargmax(seg))
-        idx.extend(sorted({lo, hi}))
-    idx = np.asarray(idx, dtype=int)
+    bins = max(1, n // 2)
+    size = int(math.ceil(t.size / bins))
+    padded = np.pad(y, (0, bins * size - t.size), constant_values=np.nan).reshape(bins, size)
+    nan = np.isnan(padded)
+    lo = np.argmin(np.where(nan, np.inf, padded), axis=1)
+    hi = np.argmax(np.where(nan, -np.inf, padded), axis=1)
+    base = np.arange(bins) * size
+    idx = np.unique(np.concatenate([base + lo, base + hi]))
+    idx = idx[idx < t.size]
     return t[idx], y[idx]
 
 
@@ -62,8 +60,16 @@ def png_bytes(fig: Figure, dpi: int = 90) -> bytes:
     return buf.getvalue()
 
 
+def new_figure(width: float, height: float, *, wspace: float = 0.3, bottom_in: float = 0.5) -> Figure:
+    """A figure with fixed margins (cheaper to draw than a layout engine), in inches."""
+    fig = Figure(figsize=(width, height))
+    fig.subplots_adjust(left=0.8 / width, right=1 - 0.25 / width, top=1 - 0.45 / height,
+                        bottom=bottom_in / height, hspace=0.45, wspace=wspace)
+    return fig
+
+
 def _figure(rows: int, title: str, height: float = 2.4) -> tuple[Figure, list[Any]]:
-    fig = Figure(figsize=(9.0, 0.6 + height * rows), layout="constrained")
+    fig = new_figure(9.0, 0.6 + height * rows)
     axes = [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
     fig.suptitle(title)
     return fig, axes
@@ -146,7 +152,7 @@ def cycles_figure(fit: Mapping[str, Any]) -> Figure | None:
     joints = [j for j in moving_joints(fit) if per_cycle(fit["joints"][j].get("cycles") or {})]
     if not joints:
         return None
-    fig = Figure(figsize=(10.0, 0.6 + 2.3 * len(joints)), layout="constrained")
+    fig = new_figure(10.0, 0.6 + 2.3 * len(joints), wspace=0.45)
     fig.suptitle("Repetitions: period, amplitude and holds per cycle")
     for row, joint in enumerate(joints):
         rows = per_cycle(fit["joints"][joint]["cycles"])
@@ -188,7 +194,7 @@ def comparison_figure(fit: Mapping[str, Any]) -> Figure | None:
     joints = [j for j in moving_joints(fit) if comparison_rows(fit["joints"][j])]
     if not joints:
         return None
-    fig = Figure(figsize=(9.0, 3.2), layout="constrained")
+    fig = new_figure(9.0, 3.4, bottom_in=0.75)
     fig.suptitle("Model comparison: RMS residual")
     for i, joint in enumerate(joints):
         ax = fig.add_subplot(1, len(joints), i + 1)

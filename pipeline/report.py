@@ -202,7 +202,9 @@ def export_html(export: Mapping[str, Any] | None) -> str:
     if export.get("motion_limits"):
         parts.append("<h3>motion limits</h3>" + kv_table(export["motion_limits"]))
     if export.get("summary"):
-        parts.append("<h3>routine</h3>" + kv_table(export["summary"]))
+        parts.append("<h3>checks on the table (as the firmware evaluates it)</h3>" + kv_table(export["summary"]))
+    if export.get("thresholds"):
+        parts.append("<h3>closed-loop thresholds</h3>" + kv_table(export["thresholds"]))
     return "".join(parts)
 
 

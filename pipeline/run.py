@@ -32,7 +32,7 @@ from pipeline.report import SessionReport, write_index, write_session_report
 #: Exercise 1 is 500 s of motion: at 50x it streams in 10 s; exercise 2 (100 s) at 10x.
 DEMO_PLAN = (("exercise1", 50.0, None), ("exercise2", 10.0, None))
 #: The test suite's fast mode: shorter sessions, still several cycles of each exercise.
-FAST_PLAN = (("exercise1", 50.0, 180.0), ("exercise2", 10.0, 40.0))
+FAST_PLAN = (("exercise1", 50.0, 150.0), ("exercise2", 20.0, 40.0))
 #: A radio link as it is in a clinic: a few packets lost, corrupted or preceded by noise
 #: (per-packet probabilities), so that the report's link section has something to show.
 DEMO_FAULTS = {"drop": 0.002, "corrupt": 0.002, "garbage": 0.002}
@@ -245,7 +245,8 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
                    "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
                    "routine": routine_of(export_dir, _control_rate(export_dir)),
                    "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
-                   "summary": (checked.gate or {}).get("checks")}
+                   "summary": (checked.gate or {}).get("checks"),
+                   "thresholds": {k: v for k, v in cfg["verification"].items() if not isinstance(v, dict)}}
     report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
                                                      export_info, checked.passed, checked.reasons))
     timings["report"] = time.perf_counter() - t0
