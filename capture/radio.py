@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from capture.errors import ConfigError, LinkError
-from capture.frames import FrameDecoder, OtherFrame
+from capture.frames import FrameDecoder
+from capture.protocol import OtherFrame
 
 #: XBee BD parameter value -> baud rate.
 BAUD_CODES = {0: 1200, 1: 2400, 2: 4800, 3: 9600, 4: 19200, 5: 38400, 6: 57600, 7: 115200, 8: 230400}

@@ -37,16 +37,9 @@ from typing import Any
 import numpy as np
 
 from capture.errors import ConfigError, LinkError
-from capture.frames import (
-    FrameDecoder,
-    OtherFrame,
-    checksum,
-    encode_frame,
-    encode_rx_frame,
-    escape,
-    unescape,
-)
+from capture.frames import FrameDecoder
 from capture.payload import MAX_SAMPLES, encode_samples_payload
+from capture.protocol import OtherFrame, checksum, encode_frame, encode_rx_frame, escape, unescape
 from capture.radio import RadioState
 
 JOINTS = ("hip", "knee", "ankle")
