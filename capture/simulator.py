@@ -23,10 +23,14 @@ Faults (each a per-packet probability, seeded):
 
 from __future__ import annotations
 
+import dataclasses
+import fcntl
 import math
 import os
 import random
 import select
+import sys
+import termios
 import threading
 import time
 import tty
@@ -83,20 +87,11 @@ class Encoder:
 
 
 def _empty_injected() -> dict[str, Any]:
-    return {
-        "dropped_packets": 0,
-        "dropped_samples": 0,
-        "corrupted_frames": 0,
-        "corrupted_samples": 0,
-        "truncated_frames": 0,
-        "truncated_samples": 0,
-        "garbage_bursts": 0,
-        "garbage_bytes": 0,
-        "duplicates": 0,
-        "lost_seqs": [],
-        "disconnected": False,
-        "disconnected_at_s": None,
-    }
+    counters = ("dropped_packets", "dropped_samples", "corrupted_frames", "corrupted_samples",
+                "truncated_frames", "truncated_samples", "garbage_bursts", "garbage_bytes",
+                "duplicates")
+    return {**dict.fromkeys(counters, 0), "lost_seqs": [], "disconnected": False,
+            "disconnected_at_s": None}
 
 
 @dataclass
@@ -191,14 +186,13 @@ class BraceSimulator:
         options: SimulatorOptions | None = None,
         **overrides: Any,
     ) -> None:
-        opts = options or SimulatorOptions()
-        for key, value in overrides.items():
-            if not hasattr(opts, key):
-                raise ConfigError(f"unknown simulator option {key!r}")
-            setattr(opts, key, value)
+        unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(SimulatorOptions)})
+        if unknown:
+            raise ConfigError(f"unknown simulator option(s) {unknown}")
+        opts = dataclasses.replace(options or SimulatorOptions(), **overrides)
         opts.check()
         self.options = opts
-        self.encoders = opts.encoders or _default_encoders(opts.seed)
+        self.encoders = {**_default_encoders(opts.seed), **(opts.encoders or {})}
         self.radio = RadioState(api_mode=opts.api_mode, baud=opts.baud)
         self._build_samples(np.asarray(t, dtype=float), angles)
         self._packets = self._plan_packets()
@@ -253,7 +247,7 @@ class BraceSimulator:
                 raise ConfigError(
                     f"angles[{joint!r}]: {len(values)} values for {len(t)} sample times"
                 )
-        dt = float(t[1] - t[0]) if len(t) > 1 else 0.01
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.01
         if not 1e-4 <= dt <= 0.065:
             raise ConfigError(f"sample spacing {dt!r} s: expected 0.0001 to 0.065 s")
         self.period_us = int(round(dt * 1e6))
@@ -311,6 +305,16 @@ class BraceSimulator:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(5.0)
         self._close()
+
+    def unread_bytes(self) -> int:
+        """Bytes written to the pty that the port's reader has not read yet (0 once closed)."""
+        if self._closed:
+            return 0
+        try:
+            raw = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
+        except OSError:
+            return 0
+        return int.from_bytes(raw, sys.byteorder, signed=True)
 
     def join(self, timeout: float | None = None) -> bool:
         """Wait until every packet is written (or the port vanished); True when done."""
@@ -385,23 +389,18 @@ class BraceSimulator:
                 self.sent["bytes"] += written
 
     def _next_wait(self, k: int, start: float, now: float, line_free: float, busy: bool) -> float:
-        if busy:
-            return 0.05
+        """Seconds until something is due: the next packet, the disconnect (at most 50 ms)."""
         waits = [0.05]
-        if k < len(self._packets):
-            due_wall = start + self._packets[k].due_s / self.options.speed
-            waits.append(max(due_wall, line_free) - now)
-        fa = self.options.faults.disconnect_after_s
-        if fa is not None:
-            waits.append(start + fa / self.options.speed - now)
+        if not busy and k < len(self._packets):
+            waits.append(max(start + self._packets[k].due_s / self.options.speed, line_free) - now)
+        if not busy and self.options.faults.disconnect_after_s is not None:
+            waits.append(start + self.options.faults.disconnect_after_s / self.options.speed - now)
         return max(0.0, min(waits))
 
     def _answer(self, decoder: FrameDecoder) -> bytes:
         try:
             data = os.read(self._master, 4096)
-        except (BlockingIOError, InterruptedError):
-            return b""
-        except OSError:
+        except OSError:  # nothing to read after all, or the pty is closing
             return b""
         out = bytearray()
         for ev in decoder.feed(data):

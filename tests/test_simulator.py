@@ -55,6 +55,19 @@ def test_stream_carries_every_sample_of_the_demonstration():
     assert len(raw) == sim.sent["bytes"]
 
 
+def test_unread_bytes_counts_what_waits_in_the_pty():
+    sim = BraceSimulator.from_exercise("exercise2", 0.5, speed=100, baud=0, preroll_s=0.0).start()
+    try:
+        assert sim.join(5.0)
+        assert sim.unread_bytes() == sim.sent["bytes"] > 0
+        with serial.Serial(sim.port, timeout=0.2) as ser:
+            assert len(ser.read(sim.sent["bytes"])) == sim.sent["bytes"]
+        assert sim.unread_bytes() == 0
+    finally:
+        sim.stop()
+    assert sim.unread_bytes() == 0
+
+
 @pytest.mark.parametrize("frame_type, api_mode", [(0x80, 1), (0x81, 2), (0x90, 1)])
 def test_frame_types_and_api_modes(frame_type, api_mode):
     sim = BraceSimulator.from_exercise(
