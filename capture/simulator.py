@@ -292,7 +292,11 @@ class BraceSimulator:
     # ------------------------------------------------------------------ running
 
     def start(self) -> "BraceSimulator":
-        """Start streaming (and answering AT commands) in a background thread."""
+        """Start streaming (and answering AT commands) in a background thread.
+
+        Open the port first: pyserial discards unread input when it opens a
+        port, so bytes streamed before would be lost (as with a real radio).
+        """
         if self._thread is not None:
             raise LinkError("simulator already started")
         self._thread = threading.Thread(target=self._run, name="brace-simulator", daemon=True)

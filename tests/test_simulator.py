@@ -60,9 +60,8 @@ def test_unread_bytes_counts_what_waits_in_the_pty():
     try:
         assert sim.join(5.0)
         assert sim.unread_bytes() == sim.sent["bytes"] > 0
-        with serial.Serial(sim.port, timeout=0.2) as ser:
-            assert len(ser.read(sim.sent["bytes"])) == sim.sent["bytes"]
-        assert sim.unread_bytes() == 0
+        with serial.Serial(sim.port, timeout=0.2):  # pyserial flushes the input on open
+            assert sim.unread_bytes() == 0
     finally:
         sim.stop()
     assert sim.unread_bytes() == 0
