@@ -150,6 +150,67 @@ def _is_tty(stream: TextIO) -> bool:
         return False
 
 
+_BLAS_SETTERS = ("openblas_set_num_threads", "scipy_openblas_set_num_threads",
+                 "scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_")
+
+
+def _blas_libraries() -> list[tuple[Any, Any]]:
+    """(setter, getter) of each OpenBLAS library loaded in this process (Linux; else none)."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
+            paths = {line.split()[-1] for line in fh if "blas" in line.lower() and "/" in line}
+    except OSError:
+        return []
+    found = []
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _BLAS_SETTERS:
+            setter = getattr(lib, name, None)
+            getter = getattr(lib, name.replace("_set_", "_get_"), None)
+            if setter is not None and getter is not None:
+                found.append((setter, getter))
+                break
+    return found
+
+
+def limit_blas_threads(n: int = 1) -> list[int]:
+    """Limit the OpenBLAS libraries this process has loaded to ``n`` threads.
+
+    Each fit is a series of small solves: with one BLAS thread per core in
+    every process they wait on each other (two workers on two cores ran slower
+    than one: 21 s against 4.6 s for 8 sessions once limited). Linux only (the
+    libraries are found in ``/proc/self/maps``); elsewhere nothing changes.
+
+    Returns
+    -------
+    list of int
+        The previous thread count of each library (for :func:`restore_blas_threads`).
+    """
+    libs = _blas_libraries()
+    before = [int(getter()) for _, getter in libs]
+    for setter, _ in libs:
+        setter(int(n))
+    return before
+
+
+def restore_blas_threads(before: list[int]) -> None:
+    """Undo :func:`limit_blas_threads`."""
+    for (setter, _), n in zip(_blas_libraries(), before):
+        setter(int(n))
+
+
+def _worker_init() -> None:
+    import numpy  # noqa: F401  (load the BLAS libraries, then limit them)
+    import scipy.linalg  # noqa: F401
+
+    limit_blas_threads(1)
+
+
 def _chunks(items: list[str], size: int) -> list[list[str]]:
     return [items[i : i + size] for i in range(0, len(items), size)]
 
@@ -189,13 +250,17 @@ def fit_many(
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(sessions)))
     done: dict[str, tuple[Any, str | None]] = {}
     if n_workers == 1 or len(sessions) <= 1:
-        for path in sessions:
-            ((_, value, error),) = _fit_chunk([path], joints, form)
-            done[path] = (value, error)
-            bar.update(1, error is not None)
+        before = limit_blas_threads(1)
+        try:
+            for path in sessions:
+                ((_, value, error),) = _fit_chunk([path], joints, form)
+                done[path] = (value, error)
+                bar.update(1, error is not None)
+        finally:
+            restore_blas_threads(before)
     else:
         size = max(1, min(8, len(sessions) // (4 * n_workers)))
-        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+        with ProcessPoolExecutor(max_workers=n_workers, initializer=_worker_init) as pool:
             futures = {pool.submit(_fit_chunk, chunk, joints, form): chunk
                        for chunk in _chunks(sessions, size)}
             for future in as_completed(futures):

@@ -72,3 +72,18 @@ def test_progress_bar_text():
     silent = io.StringIO()
     Progress(4, stream=silent, enabled=False).update(4)
     assert silent.getvalue() == ""
+
+
+def test_blas_threads_are_limited_and_restored():
+    import numpy  # noqa: F401  (the libraries are loaded)
+
+    from fitting.batch import _blas_libraries, limit_blas_threads, restore_blas_threads
+
+    libs = _blas_libraries()
+    before = limit_blas_threads(1)
+    try:
+        assert len(before) == len(libs)
+        assert all(getter() == 1 for _, getter in libs)
+    finally:
+        restore_blas_threads(before)
+    assert [getter() for _, getter in libs] == before
