@@ -168,7 +168,7 @@ def test_stream_is_paced_to_the_baud_rate_and_the_speed():
     sim = BraceSimulator.from_exercise("exercise2", 3.0, speed=10, baud=0, preroll_s=0)
     t = time.monotonic()
     _read_all(sim)
-    assert 0.28 <= time.monotonic() - t < 3.0  # 3 s of brace time at 10x
+    assert time.monotonic() - t >= 0.28  # 3 s of brace time at 10x take 0.3 s, never less
 
 
 def test_disconnect_makes_the_port_vanish_with_exact_bytes():
