@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 RPC = 2 * math.pi / 512
 
 
-def make_sim(duration=10.0, seed=1, **kw):
+def make_sim(duration=6.0, seed=1, **kw):
     kw.setdefault("speed", 50.0)
     kw.setdefault("baud", 0)  # unpaced by the line: 50x real time does not fit 115200 baud
     return BraceSimulator.from_exercise("exercise1", duration, seed=seed, **kw)
@@ -44,6 +44,17 @@ def start_when_opened(sim, timeout=60.0):
         sim.start()
 
     threading.Thread(target=wait, daemon=True).start()
+
+
+def detectable_lost(sim):
+    """Samples of the lost packets between the first and the last packet received.
+
+    A lost packet at the very start or end of the stream leaves no trace a receiver could see.
+    """
+    per = sim.options.samples_per_packet
+    lost = {(s - sim.options.seq_start) % 65536 for s in sim.injected["lost_seqs"]}
+    kept = [p for p in range(sim.n_packets) if p not in lost]
+    return sum(min(per, len(sim.counts) - p * per) for p in lost if kept[0] < p < kept[-1])
 
 
 def check_against_truth(directory, sim):
@@ -83,11 +94,10 @@ def test_each_fault_kind_is_accounted_exactly(tmp_path, fault):
     sim = make_sim(faults=Faults(**{fault: 0.15}), seed=3)
     capture_simulated(tmp_path / "s", simulator=sim, live=False)
     inj = sim.injected
-    assert 0 not in inj["lost_seqs"] and sim.n_packets - 1 not in inj["lost_seqs"]
     rec = check_against_truth(tmp_path / "s", sim)
     stats = rec.meta["link_stats"]
-    assert stats["receiver"]["samples_lost"] == sim.lost_samples
-    assert sum(g["samples_missing"] for g in rec.meta["gaps"]) == sim.lost_samples
+    assert stats["receiver"]["samples_lost"] == detectable_lost(sim)
+    assert sum(g["samples_missing"] for g in rec.meta["gaps"]) == detectable_lost(sim)
     assert stats["decoder"]["bad_checksum"] == inj["corrupted_frames"]
     assert stats["decoder"]["truncated"] == inj["truncated_frames"]
     assert stats["decoder"]["junk_bytes"] == inj["garbage_bytes"]
@@ -101,7 +111,7 @@ def test_api_mode_1_and_other_frame_types_with_faults(tmp_path, api_mode, frame_
                    faults=Faults(drop=0.05, corrupt=0.05, truncate=0.05, garbage=0.05, dup=0.05))
     capture_simulated(tmp_path / "s", simulator=sim, live=False, api_mode=api_mode)
     rec = check_against_truth(tmp_path / "s", sim)
-    assert rec.meta["link_stats"]["receiver"]["samples_lost"] == sim.lost_samples
+    assert rec.meta["link_stats"]["receiver"]["samples_lost"] == detectable_lost(sim)
     assert rec.meta["brace"]["link"]["api_mode"] == api_mode
 
 
@@ -109,14 +119,14 @@ def test_seq_and_t0_wraps(tmp_path):
     sim = make_sim(seq_start=65530, t0_start_us=2**32 - 1_500_000, faults=Faults(drop=0.05), seed=2)
     capture_simulated(tmp_path / "s", simulator=sim, live=False)
     rec = check_against_truth(tmp_path / "s", sim)
-    assert np.all(np.diff(rec.t) > 0) and rec.t[-1] == pytest.approx(12.99)
+    assert np.all(np.diff(rec.t) > 0) and rec.t[-1] == pytest.approx(8.99)
 
 
 def test_slow_disk_costs_no_frame(tmp_path):
     sim = make_sim(faults=Faults(drop=0.05), seed=4)
     capture_simulated(tmp_path / "s", simulator=sim, live=False, write_delay_s=0.25)
     rec = check_against_truth(tmp_path / "s", sim)
-    assert rec.meta["link_stats"]["receiver"]["samples_lost"] == sim.lost_samples
+    assert rec.meta["link_stats"]["receiver"]["samples_lost"] == detectable_lost(sim)
 
 
 def test_calibration_refused_when_the_leg_moves(tmp_path):
@@ -129,10 +139,14 @@ def test_calibration_refused_when_the_leg_moves(tmp_path):
 
 def test_port_closed_mid_capture_stops_with_link_error_and_data_on_disk(tmp_path):
     sim = make_sim(duration=30.0, speed=10.0, faults=Faults(disconnect_after_s=8.0))
-    t = time.monotonic()
+    pulled = []
+    watcher = threading.Thread(target=lambda: _wait(lambda: sim.injected["disconnected"], 30) and pulled.append(time.monotonic()))
+    watcher.start()
     with pytest.raises(LinkError, match=r"vanished.*Everything received is on disk: \d+ samples"):
         capture_simulated(tmp_path / "s", simulator=sim, live=False)
-    assert time.monotonic() - t < 0.8 + 1.0  # 0.8 s of streaming, then stopped within a second
+    stopped = time.monotonic()
+    watcher.join()
+    assert stopped - pulled[0] < 1.0  # stopped, session closed, within a second of the cable pull
     rec = read_recording(tmp_path / "s")
     assert rec.t[-1] == pytest.approx(8.0, abs=0.1) and rec.meta["stopped"] == "port vanished"
 
