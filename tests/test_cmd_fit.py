@@ -138,3 +138,15 @@ def test_a_batch_with_one_broken_session(session, tmp_path):
     assert "'ankle_rad'" in doc["failures"][0]["error"]
     assert json.loads(out.read_text()) == doc  # the good ones written, failures listed
     assert "1 of 3 session(s) failed" in res.stderr and str(broken) in res.stderr
+
+
+def test_degree_columns_are_converted(tmp_path):
+    f = frame(seed=54)
+    f["knee_deg"] = np.degrees(f.pop("knee_rad"))
+    path = tmp_path / "degrees_named.csv"
+    f.to_csv(path, index=False)
+    res = invoke(path, "--json", "--joints", "knee")
+    assert res.exit_code == 0, res.output
+    knee = json.loads(res.stdout)["sessions"][0]["joints"]["knee"]
+    assert knee["B"] == pytest.approx(0.65, abs=0.05)  # radians inside, whatever the file's unit
+    assert knee["cpm"]["rom_max_deg"] == pytest.approx(60.0, abs=1.5)

@@ -112,3 +112,15 @@ def test_metadata_helpers_and_flat_rows(steady_session):
     assert knee["form"] == "paper" and knee["omega_rad_s"] == d["joints"]["knee"]["omega"]
     assert {"B_rad", "stderr_omega_rad_s", "period_cv", "cpm_rom_span_deg", "noise_floor_rad",
             "template_scaled_rmse_rad"} <= set(knee)
+
+
+def test_a_gap_in_the_samples(steady_session):
+    rec = read_recording(steady_session)
+    keep = (rec.t < 40.0) | (rec.t > 43.5)  # 3.5 s lost (the radio link dropped)
+    gapped = Recording(rec.source, rec.t[keep], {j: q[keep] for j, q in rec.angles.items()}, rec.meta)
+    d = fit_recording(gapped, joints=["ankle"]).to_dict()
+    ankle = d["joints"]["ankle"]
+    assert ankle["omega"] == pytest.approx(2 * math.pi / 6.155, rel=3e-3)
+    assert ankle["n"] == int(keep.sum()) - 200  # the 2 s calibration window left out
+    periods = ankle["cycles"]["period_s"]
+    assert len(periods) >= 13 and max(abs(p - 6.155) for p in periods) < 0.1
