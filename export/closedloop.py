@@ -200,7 +200,8 @@ def simulate_batch(
     }
     stats = np.zeros((S, K.N_STATS))
     seg_stats = np.zeros((S, nseg, K.N_SEG_STATS))
-    K.run_batch(
+    kernel = K.run_batch if S > 1 else K.run_serial
+    kernel(
         np.ascontiguousarray(q_d, dtype=float), np.ascontiguousarray(qd_d, dtype=float),
         np.ascontiguousarray(qdd_d, dtype=float), dt, int(gains.substeps), check_kind(gains.kind),
         np.ascontiguousarray(gains.Kp, dtype=float), np.ascontiguousarray(gains.Kv, dtype=float),

@@ -62,11 +62,11 @@ N_STATS = 27
 # Columns of the per-segment statistics (``seg_stats[s, i, :]``); segment i starts at switch i.
 SG_LAST_EXCEED = 0  # last sample index where max |e| > tol_err (-1 if never)
 SG_MAXERR = 1  # max |e| over both joints within the segment (rad)
-SG_THETA_LAST_OFF = 2  # 4: last sample index where a base parameter is off by > tol_theta
+SG_THETA_LAST_OFF = 2  # 4: last sample index (checked every 8) where a base parameter is off by > tol_theta
 N_SEG_STATS = 6
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
 def _coeffs(pp):
     m1, m2, l1, lc1, lc2, i1, i2, g = pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7]
     c = i2 + m2 * lc2 * lc2
@@ -75,7 +75,7 @@ def _coeffs(pp):
     return a, b, c, (m1 * lc1 + m2 * l1) * g, m2 * lc2 * g
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
 def _accel_trig(s1, c1, s2, c2, w1, w2, t1, t2, a, b, c, gk1, gk2):
     """``M^-1 (tau - C qd - g)`` from sin/cos of q1, q2 (C12 = -h (qd1 + qd2), see dynamics)."""
     s12 = s1 * c2 + c1 * s2
@@ -88,14 +88,14 @@ def _accel_trig(s1, c1, s2, c2, w1, w2, t1, t2, a, b, c, gk1, gk2):
     return (c * r1 - m12 * r2) * idet, (m11 * r2 - m12 * r1) * idet
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
 def _accel(q1, q2, w1, w2, t1, t2, a, b, c, gk1, gk2):
     return _accel_trig(
         math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), w1, w2, t1, t2, a, b, c, gk1, gk2
     )
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
 def _shift(x, s, c, d):
     """sin and cos of ``x + d`` from ``s = sin x, c = cos x``.
 
@@ -120,7 +120,7 @@ def plant_accel(q, qd, tau, pp):
     return np.array([a1, a2])
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
 def _fill_regressor(Y, kind, s1, s2, c2, s12, w1, w2, u1, u2, v1, v2, l1, g):
     uu = u1 + u2
     y13 = l1 * c2 * (2.0 * u1 + u2) - l1 * s2 * (w2 * v1 + (w1 + w2) * v2) + g * s12
@@ -158,7 +158,7 @@ def regressor_kernel(q, qd, u, v, l1, g, kind):
     return Y
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
 def _base_of(th, kind, l1, out):
     if kind == 0:
         for i in range(4):
@@ -170,7 +170,7 @@ def _base_of(th, kind, l1, out):
         out[3] = th[1] + th[0] * l1
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
 def _lyapunov(e1, e2, s1, s2, c2, a, b, c, Kp, th, th_true, ginv):
     m11 = a + 2.0 * b * c2
     m12 = c + b * c2
@@ -277,10 +277,11 @@ def _simulate_one(
         segmax = max(segmax, aemax)
         if aemax > tol_err:
             seg_stats[seg, SG_LAST_EXCEED] = k
-        _base_of(th, kind, l1, base)
-        for j in range(4):
-            if abs(base[j] - base_true[j]) > tol_theta * abs(base_true[j]):
-                seg_stats[seg, SG_THETA_LAST_OFF + j] = k
+        if (k & 7) == 0:  # parameter convergence, checked every 8 samples
+            _base_of(th, kind, l1, base)
+            for j in range(4):
+                if abs(base[j] - base_true[j]) > tol_theta * abs(base_true[j]):
+                    seg_stats[seg, SG_THETA_LAST_OFF + j] = k
         ptr1 = max(ptr1, abs(t1))
         ptr2 = max(ptr2, abs(t2))
         if t1 > tau_max[0] or t1 < -tau_max[0]:
@@ -389,7 +390,24 @@ def run_batch(
         )
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
+@njit(cache=True, fastmath=FASTMATH)
+def run_serial(
+    qdes, qdes_d, qdes_dd, dt, nsub, kind, Kp, Kv, Lam, gamma, plants, switches, thetas_true,
+    theta0s, tau_maxs, x0s, limits, limit_tol, skip, tol_err, tol_theta, log_every,
+    stats, seg_stats, log_q, log_e, log_tau, log_th, log_V,
+):
+    """Same as :func:`run_batch`, one simulation after the other (no thread pool: quicker
+    to load from the cache and to start for a single simulation)."""
+    S = plants.shape[0]
+    for s in range(S):
+        _simulate_one(
+            qdes, qdes_d, qdes_dd, dt, nsub, kind, Kp, Kv, Lam, gamma, plants[s], switches[s],
+            thetas_true[s], theta0s[s], tau_maxs[s], x0s[s], limits, limit_tol, skip, tol_err, tol_theta,
+            log_every, stats[s], seg_stats[s], log_q[s], log_e[s], log_tau[s], log_th[s], log_V[s],
+        )
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def _cl_rhs(x, r, rd, rdd, kind, Kp, Kv, Lam, gamma, pp, Y, dx):
     """Continuous-time closed loop: dx for x = (q, qd, theta_hat); returns tau."""
     a, b, c, gk1, gk2 = _coeffs(pp)
