@@ -171,6 +171,11 @@ def main() -> None:
         cpu = 100 * r["cpu"] / r["wall"]
         print(f"{name:26} {kind:12} {r['sent_frames']:9d} {r['frames']:9d} {r['sent_frames'] - r['frames']:6d} "
               f"{rate:9.1f} {100 * use:7.0f}% {cpu:6.2f}%")
+    ours = [r for name, kind, r in rows if kind == "ours"]
+    lost = sum(r["sent_frames"] - r["frames"] for r in ours)
+    cpu_rt = [100 * r["cpu"] / r["wall"] for name, kind, r in rows if kind == "ours" and name.startswith("100 Hz")][0]
+    print(f"targets: no loss at the line rate -> ours lost {lost} frame(s) in all runs: {'MET' if lost == 0 else 'NOT MET'}; "
+          f"<= 5 % of one core at 100 Hz x 3 -> {cpu_rt:.2f} %: {'MET' if cpu_rt <= 5 else 'NOT MET'}")
     print("line use: bytes sent x 10 bits / 115200 baud / time; a 1-sample 0x90 frame is 41+ bytes, so the")
     print("line carries at most ~280 such frames/s at 10 bits a byte. 'unpaced': no baud pacing, as fast as the pty goes.")
     print("CPU %: CPU time of the whole capturing process (all its threads) over wall time, one core = 100 %.")

@@ -53,6 +53,7 @@ class CaptureSummary:
     drift_ppm: float | None
     recovered: list[Path] = field(default_factory=list)
     error: str | None = None
+    time_backwards: int = 0
 
     def text(self) -> str:
         """A few lines for a person."""
@@ -67,6 +68,11 @@ class CaptureSummary:
         ]
         if self.zero_count:
             lines.append("  zero counts: " + ", ".join(f"{j} {z:.2f}" for j, z in self.zero_count.items()))
+        if self.time_backwards:
+            lines.append(
+                f"  warning: {self.time_backwards} packet(s) refused because brace time went back "
+                "(was the brace reset? its zero counts are then lost: calibrate again)"
+            )
         if self.drift_ppm is not None:
             lines.append(f"  brace clock vs PC: {self.drift_ppm:+.0f} ppm")
         for path in self.recovered:
@@ -293,7 +299,7 @@ def _summary(state: _Capture, snap: dict[str, Any], final: dict[str, Any], stopp
         gaps=snap["meta"]["gaps"], outages=snap["meta"]["link_outages"], stopped=stopped,
         zero_count=None if cal is None else dict(cal.zero_count),
         drift_ppm=snap["meta"]["clock"].get("drift_ppm"), recovered=recovered,
-        error=None if error is None else str(error),
+        error=None if error is None else str(error), time_backwards=rec["time_backwards"],
     )
 
 

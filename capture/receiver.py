@@ -231,36 +231,61 @@ class Receiver:
     def drift(self) -> dict[str, float | None]:
         """Brace clock against PC clock: slope (PC s per brace s) and drift in ppm.
 
-        A least-squares line through the (brace time, PC arrival) points;
-        ``None`` until there are two points over at least one brace second.
+        A least-squares line through the earliest PC arrival of each brace
+        second (the lower envelope: arrival delays jitter upwards only);
+        ``None`` until two seconds are covered.
         """
         return self._drift.result()
 
 
 class _DriftFit:
-    """Running least-squares fit of PC arrival time against brace time."""
+    """Running fit of PC arrival time against brace time, through the lower envelope.
 
-    def __init__(self) -> None:
+    PC arrival times jitter by tens of milliseconds (the USB and the OS add
+    delay, never remove it), so each ``window_s`` of brace time contributes
+    only its earliest arrival (smallest delay), and a least-squares line goes
+    through those minima. Memory is O(1).
+    """
+
+    def __init__(self, window_s: float = 1.0) -> None:
+        self.window_s = window_s
         self.n = 0
         self.sx = self.sy = self.sxx = self.sxy = 0.0
         self.x0: float | None = None
         self.y0 = 0.0
-        self.xmax = 0.0
+        self.packets = 0
+        self._win: int | None = None
+        self._best: tuple[float, float] | None = None  # (x, y) of the earliest arrival in the window
 
     def add(self, x: float, y: float) -> None:
+        self.packets += 1
         if self.x0 is None:
             self.x0, self.y0 = x, y
         x, y = x - self.x0, y - self.y0
-        self.n += 1
-        self.sx += x
-        self.sy += y
-        self.sxx += x * x
-        self.sxy += x * y
-        self.xmax = max(self.xmax, x)
+        win = int(x // self.window_s)
+        if win != self._win:
+            self._commit()
+            self._win, self._best = win, (x, y)
+        elif y - x < self._best[1] - self._best[0]:
+            self._best = (x, y)
+
+    def _commit(self) -> None:
+        if self._best is not None:
+            x, y = self._best
+            self.n += 1
+            self.sx += x
+            self.sy += y
+            self.sxx += x * x
+            self.sxy += x * y
+            self._best = None
 
     def result(self) -> dict[str, float | None]:
-        den = self.n * self.sxx - self.sx * self.sx
-        if self.n < 2 or self.xmax < 1.0 or den <= 0:
-            return {"pc_s_per_brace_s": None, "drift_ppm": None, "points": self.n}
-        slope = (self.n * self.sxy - self.sx * self.sy) / den
-        return {"pc_s_per_brace_s": slope, "drift_ppm": (slope - 1.0) * 1e6, "points": self.n}
+        n, sx, sy, sxx, sxy = self.n, self.sx, self.sy, self.sxx, self.sxy
+        if self._best is not None:  # the window in progress counts too
+            x, y = self._best
+            n, sx, sy, sxx, sxy = n + 1, sx + x, sy + y, sxx + x * x, sxy + x * y
+        den = n * sxx - sx * sx
+        if n < 2 or den <= 0:
+            return {"pc_s_per_brace_s": None, "drift_ppm": None, "windows": n, "packets": self.packets}
+        slope = (n * sxy - sx * sy) / den
+        return {"pc_s_per_brace_s": slope, "drift_ppm": (slope - 1.0) * 1e6, "windows": n, "packets": self.packets}

@@ -85,12 +85,14 @@ def test_time_going_back_with_a_forward_seq_is_refused():
 
 
 def test_drift_estimate_from_pc_arrival_times():
+    rng = np.random.default_rng(0)
     r = Receiver()
-    for k in range(200):
+    for k in range(20 * 120):  # 2 minutes, 20 packets/s, PC delays of 1 to 100 ms (heavy-tailed)
         t_brace = k * 0.05
-        r.push(pkt(k, k * 50_000), pc_time=100.0 + t_brace * (1 + 50e-6) + 0.003 * (k % 3))
+        delay = 0.001 + min(rng.exponential(0.01), 0.1)
+        r.push(pkt(k, k * 50_000), pc_time=100.0 + t_brace * (1 + 50e-6) + delay)
     d = r.drift()
-    assert d["drift_ppm"] == pytest.approx(50, abs=20)
+    assert d["drift_ppm"] == pytest.approx(50, abs=5) and d["windows"] == 120
 
 
 def test_counts_to_angles_follows_the_spec_formula():
