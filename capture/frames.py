@@ -199,6 +199,8 @@ class FrameDecoder:
             return len(buf)
         self._absorb = False
         maxlen = self.max_length
+        unpack90, new, frame_event = _RX90.unpack_from, _new, _frame_event
+        s0, s1, s2, s3, s4, s5 = _RX_SET
         for seg in pieces[1:-1]:  # pieces closed by the next 0x7E (the common case)
             nesc = seg.count(b"\x7d")
             if nesc:
@@ -222,10 +224,20 @@ class FrameDecoder:
                 continue
             fd = unesc[2 : need - 1]
             if size == need:
-                if (sum(fd) + unesc[need - 1]) & 0xFF == 0xFF:
-                    append(_frame_event(fd))
-                else:
+                if (sum(fd) + unesc[need - 1]) & 0xFF != 0xFF:
                     append(BadFrame("checksum", size + 1 + nesc))
+                elif fd[0] == 0x90 and length >= 12:  # inline _frame_event for the usual frame
+                    src64, src16, opt = unpack90(fd, 1)
+                    obj = new(RxFrame)
+                    s0(obj, 0x90)
+                    s1(obj, src64)
+                    s2(obj, src16)
+                    s3(obj, None)
+                    s4(obj, opt)
+                    s5(obj, fd[12:])
+                    append(obj)
+                else:
+                    append(frame_event(fd))
             else:
                 out += self._judge2(seg, True)[0]
         last = pieces[-1]
