@@ -129,30 +129,49 @@ def lyapunov_summary(res: BatchResult, s: int) -> dict[str, Any]:
 def segment_summary(
     res: BatchResult, s: int, vcfg: Mapping[str, Any], plant: Plant, settle_total: int
 ) -> tuple[dict[str, Any], list[str]]:
-    """A mass-change run: errors before and after, time to re-converge (tracking, estimates)."""
+    """A mass-change run (simulation ``s``) against the nominal one (simulation 0).
+
+    Re-converged: from some time after the change on, the tracking error differs
+    from the nominal run's by at most ``reconverge_tol_deg`` (on the logged
+    samples) until the end, at least over the last ``settle_fraction`` of the
+    segment. The reference's own hard parts (where even the nominal error exceeds
+    the tolerance) thus do not count against it.
+    """
     start, end = _segment_bounds(res, s, 1)
-    settle = max(1, int(round(float(vcfg.get("settle_fraction", 0.1)) * (end - start))))
-    ok, when = _converged(res.seg_stats[s, 1, K.SG_LAST_EXCEED], start, end, settle, res.dt)
+    tol = math.radians(float(vcfg.get("reconverge_tol_deg", 0.01)))
+    t_log = res.t_log
+    dev = np.max(np.abs(res.logs["error"][s] - res.logs["error"][0]), axis=1) if t_log.size else np.zeros(0)
+    after = t_log >= start * res.dt
+    over = np.nonzero(after & (dev > tol))[0]
+    settle_s = float(vcfg.get("settle_fraction", 0.1)) * (end - start) * res.dt
+    log_dt = float(t_log[1] - t_log[0]) if t_log.size > 1 else res.dt
+    if over.size == 0:
+        ok, when = True, 0.0
+    else:
+        last_t = float(t_log[over[-1]]) + log_dt
+        ok = last_t <= end * res.dt - settle_s
+        when = last_t - start * res.dt if ok else None
     joints, why = joint_summary(res, s, vcfg, plant.tau_max, [0, 0])
+    settle = max(1, int(round(settle_s / res.dt)))
     params = {}
     for j, name in enumerate(PARAMETER_NAMES["base"]):
         p_ok, p_when = _converged(res.seg_stats[s, 1, K.SG_THETA_LAST_OFF + j], start, end, settle, res.dt)
         params[name] = {"converged": p_ok, "convergence_time_s": p_when}
-    tol = float(vcfg.get("reconverge_tol_deg", 0.01))
     summary = {
         "at_s": start * res.dt,
         "m1_kg": [plant.segments[0][1].m1, plant.segments[1][1].m1],
         "max_error_before_deg": _deg(res.seg_stats[s, 0, K.SG_MAXERR]),
         "max_error_after_deg": _deg(res.seg_stats[s, 1, K.SG_MAXERR]),
+        "max_deviation_from_nominal_deg": _deg(float(np.max(dev[after]))) if np.any(after) else 0.0,
         "reconverged": ok,
         "reconverge_s": when,
-        "reconverge_tol_deg": tol,
+        "reconverge_tol_deg": _deg(tol),
         "parameters": params,
         "peak_torque_nm": {n: joints[n]["peak_torque_nm"] for n in JOINT_NAMES},
         "max_deg": {n: joints[n]["max_deg"] for n in JOINT_NAMES},
     }
     keep = [w for w in why if "RMS" not in w]  # RMS spans the change; the maximum still counts
     if not ok:
-        keep.append(f"tracking error does not return within {tol} deg after the change")
+        keep.append(f"tracking error does not return within {_deg(tol):.3g} deg of the nominal run's")
     summary["pass"] = not keep
     return summary, keep
