@@ -179,3 +179,21 @@ def test_cli_verify_fail_exit_1_and_bad_input_exit_2(tmp_path):
     assert result.exit_code == 2 and "broken.json" in result.output
     result = CliRunner().invoke(app, ["verify", str(tmp_path / "missing.json")])
     assert result.exit_code == 2
+
+
+def test_cli_verify_exported_table_directory(tmp_path):
+    """``elltio export`` writes tables; ``elltio verify DIR`` verifies what the firmware will play."""
+    pytest.importorskip("export.exporter")
+    fit = tmp_path / "fit.json"
+    fit.write_text(json.dumps(_fit_doc()))
+    clinic = tmp_path / "clinic.toml"
+    clinic.write_text("[verification.scenarios.monte_carlo]\npatients = 2\n")
+    out = tmp_path / "tables"
+    runner = CliRunner()
+    result = runner.invoke(app, ["export", str(fit), "--out", str(out), "--repetitions", "1", "--config", str(clinic)])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["verify", str(out), "--json", "--config", str(clinic)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["pass"] is True and doc["joints"]["knee"]["max_deg"] < 0.5
+    assert doc["scenarios"]["monte_carlo"]["patients"] == 2
