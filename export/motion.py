@@ -1,10 +1,8 @@
-"""Motion limits of the exported routine and the quintic (minimum-jerk) blends.
+"""Motion limits of the exported routine.
 
 The limits live in ``data/limits.toml`` (``[motion]``, ``[motion.<joint>]``,
 ``[firmware]``), in degrees because a clinician reads and types them; they are
-converted to radians here. :func:`quintic` gives the fifth-degree polynomial
-joining two states (position, velocity, acceleration) used for the approach,
-the stop and the blends into and out of a rest hold.
+converted to radians here (the fades that use them are in :mod:`export.fades`).
 """
 
 from __future__ import annotations
@@ -16,12 +14,11 @@ from typing import Any, Callable
 import numpy as np
 
 from capture.config import comfort_limits, load_config
-from export.errors import InputError, SafetyError
+from export.errors import InputError
 
 #: The actuated joints of the exoskeleton, in table order (the hip is not actuated).
 EXPORT_JOINTS = ("knee", "ankle")
 
-State = tuple[float, float, float]
 Piece = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
@@ -46,15 +43,20 @@ class MotionLimits:
     joints
         Joint name -> :class:`JointLimits`.
     approach_fraction
-        Fraction of each limit the approach, the stop and the rest blends may use.
+        Fraction of each limit the approach, the stop and the rest fades may use (or
+        as much as the exercise itself needs).
     min_blend_s, rest_blend_s
-        Shortest approach/stop duration, duration of a blend into/out of a rest hold.
+        Shortest approach/stop fade, shortest fade into/out of a rest hold (s).
     table_rate_hz, min_table_rate_hz, control_rate_hz
         Preferred and lowest table rates, control rate (Hz, integers).
     memory_budget_bytes
         Size the tables may take in the firmware.
     omega_tolerance
         Largest relative difference between the knee's and the ankle's fitted frequency.
+    final_hold_s
+        Time the routine holds the rest pose at its end (s).
+    hold_margin
+        A hold level this close to its comfort limit is moved this far inside it (rad).
     raw
         The ``limits`` section as read (for provenance).
     """
@@ -68,6 +70,8 @@ class MotionLimits:
     control_rate_hz: int
     memory_budget_bytes: int
     omega_tolerance: float
+    hold_margin: float
+    final_hold_s: float
     raw: dict[str, Any]
 
 
@@ -137,99 +141,7 @@ def motion_limits(config: dict[str, dict[str, Any]] | None = None) -> MotionLimi
         control_rate_hz=int(rates["control_rate_hz"]),
         memory_budget_bytes=int(_number(firmware, "memory_budget_kib", "firmware") * 1024),
         omega_tolerance=_number(motion, "omega_tolerance", "motion"),
+        hold_margin=math.radians(_number(motion, "hold_margin_deg", "motion", positive=False)),
+        final_hold_s=_number(motion, "final_hold_s", "motion", positive=False),
         raw=limits,
     )
-
-
-def quintic(start: State, end: State, duration: float) -> Piece:
-    """The quintic polynomial from ``start`` to ``end`` (q, qd, qdd) over ``duration`` s.
-
-    Returns a function of the local time u (s) giving q, qd, qdd; beyond the ends it
-    is extended by the end states (constant position with the end velocity ignored:
-    callers only evaluate inside [0, duration]).
-    """
-    if duration <= 0:
-        raise InputError(f"quintic: duration must be positive, got {duration}")
-    T = duration
-    q0, v0, a0 = start
-    q1, v1, a1 = end
-    d = q1 - q0 - v0 * T - 0.5 * a0 * T * T
-    e = v1 - v0 - a0 * T
-    f = a1 - a0
-    c3 = (20 * d - 8 * e * T + f * T * T) / (2 * T**3)
-    c4 = (-30 * d + 14 * e * T - 2 * f * T * T) / (2 * T**4)
-    c5 = (12 * d - 6 * e * T + f * T * T) / (2 * T**5)
-    coeffs = np.array([q0, v0, 0.5 * a0, c3, c4, c5])
-
-    def piece(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        u = np.clip(np.asarray(u, dtype=float), 0.0, T)
-        q = np.polynomial.polynomial.polyval(u, coeffs)
-        qd = np.polynomial.polynomial.polyval(u, np.polynomial.polynomial.polyder(coeffs))
-        qdd = np.polynomial.polynomial.polyval(u, np.polynomial.polynomial.polyder(coeffs, 2))
-        return q, qd, qdd
-
-    piece.jerk = lambda u: np.polynomial.polynomial.polyval(  # type: ignore[attr-defined]
-        np.clip(np.asarray(u, dtype=float), 0.0, T), np.polynomial.polynomial.polyder(coeffs, 3)
-    )
-    return piece
-
-
-def blend_duration(
-    starts: dict[str, State], ends: dict[str, State], limits: MotionLimits, rate_hz: int,
-    minimum: float,
-) -> float:
-    """Shortest duration (a whole number of table samples, >= ``minimum``) whose quintics
-    from ``starts`` to ``ends`` keep every joint within ``approach_fraction`` of its
-    velocity, acceleration and jerk limits and inside its comfort range."""
-    frac = limits.approach_fraction
-    T = max(minimum, 1.0 / rate_hz)
-    while True:
-        T = math.ceil(T * rate_hz - 1e-9) / rate_hz
-        if _blend_ok(starts, ends, limits, T, frac):
-            return T
-        if T >= MAX_BLEND_S:
-            raise SafetyError(_blend_failure(starts, ends, limits, frac))
-        T *= 1.05
-
-
-def _blend_failure(starts: dict[str, State], ends: dict[str, State], limits: MotionLimits, frac: float) -> str:
-    problems = []
-    for joint, start in starts.items():
-        lim = limits.joints[joint]
-        for name, state in (("start", start), ("end", ends[joint])):
-            for k, label, key, limit, unit in (
-                    (1, "velocity", "max_velocity_deg_s", lim.velocity, "deg/s"),
-                    (2, "acceleration", "max_acceleration_deg_s2", lim.acceleration, "deg/s^2")):
-                if abs(state[k]) > frac * limit:
-                    problems.append(
-                        f"{joint} {label} {math.degrees(abs(state[k])):.1f} {unit} at the blend's {name} exceeds "
-                        f"{frac:g} x [motion.{joint}] {key} = {math.degrees(limit):g}"
-                    )
-    detail = "; ".join(problems) or "no duration up to the maximum keeps it inside the limits"
-    return f"blend: no smooth blend between the routine's states within {MAX_BLEND_S:.0f} s: {detail}"
-
-
-#: Longest approach, stop or rest blend (s).
-MAX_BLEND_S = 60.0
-
-
-def _blend_ok(starts: dict[str, State], ends: dict[str, State], limits: MotionLimits, T: float,
-              frac: float) -> bool:
-    """Whether every joint's quintic keeps within ``frac`` of its limits (those the end states
-    themselves respect: an end state beyond a limit is the gate's to report)."""
-    u = np.linspace(0.0, T, 2001)
-    for joint, start in starts.items():
-        lim = limits.joints[joint]
-        end = ends[joint]
-        piece = quintic(start, end, T)
-        q, qd, qdd = piece(u)
-        jerk = piece.jerk(u)  # type: ignore[attr-defined]
-        for values, limit, ends_value in ((qd, lim.velocity, max(abs(start[1]), abs(end[1]))),
-                                          (qdd, lim.acceleration, max(abs(start[2]), abs(end[2]))),
-                                          (jerk, lim.jerk, 0.0)):
-            if ends_value <= frac * limit and np.max(np.abs(values)) > frac * limit:
-                return False
-        inside = all(lim.q_min <= x <= lim.q_max for x in (start[0], end[0]))
-        if inside and (q.min() < lim.q_min or q.max() > lim.q_max):
-            return False
-    return True

@@ -3,9 +3,10 @@
 Layout (one time base for both joints, table samples every ``h = 1/rate`` s):
 
 ``approach``
-    Quintic from the rest pose (q, qd, qdd = rest, 0, 0) to the trajectory's start
-    (model time tau = 0), over the shortest whole number of samples that keeps
-    velocity, acceleration and jerk within ``approach_fraction`` of their limits.
+    The model faded in from the rest pose (:mod:`export.fades`: q, qd, qdd and jerk
+    continuous), over the shortest whole number of samples that keeps velocity,
+    acceleration and jerk within ``approach_fraction`` of their limits (or within the
+    exercise's own peaks).
 ``warmup``
     The model (the paper's ramps, smooth saturation) for tau in [0, tau_s): tau_s is the
     first sample after which the remaining ramp (model minus its settled periodic
@@ -19,10 +20,11 @@ Layout (one time base for both joints, table samples every ``h = 1/rate`` s):
     one). The warm-up flows into the period's tail (samples ``n_P - m .. n_P`` with
     ``T_b = tau_s + m h``), so no second copy of a period is stored.
 ``rest_in, hold, rest_out``
-    Between sets: a quintic from the bottom state to a still pose (same position,
-    zero velocity and acceleration), a hold (one sample repeated), and back.
+    Between sets: the model faded out to the pose at the bottom phase, a hold (one
+    sample repeated), and the model faded back in, arriving at the bottom phase.
 ``stop, final``
-    Quintic from the bottom state to the rest pose, then the rest pose held.
+    The model faded out to the rest pose, then the rest pose held for
+    ``final_hold_s`` (the controller settles there; the firmware holds it after the end).
 
 Every boundary is continuous in q and qd (and qdd): the firmware interpolates from a
 run's last sample to the next run's first (:mod:`export.tables`).
@@ -37,7 +39,8 @@ from typing import Any
 import numpy as np
 
 from export.errors import InputError
-from export.motion import EXPORT_JOINTS, MotionLimits, Piece, State, blend_duration, quintic
+from export.fades import fade, fade_duration, model_peaks
+from export.motion import EXPORT_JOINTS, MotionLimits, Piece
 from fitting.model import TrajectoryParams, evaluate
 
 #: Scan this long (model time) for the ramps to settle before giving up.
@@ -142,11 +145,6 @@ def _const_piece(q: float) -> Piece:
     return piece
 
 
-def _state(piece: Piece, u: float) -> State:
-    q, qd, qdd = piece(np.array([u]))
-    return float(q[0]), float(qd[0]), float(qdd[0])
-
-
 def common_params(
     fit: dict[str, TrajectoryParams], rate_hz: int, tolerance: float
 ) -> tuple[dict[str, TrajectoryParams], int]:
@@ -170,6 +168,27 @@ def common_params(
     n_period = max(2, round(2 * math.pi / w_knee * rate_hz))
     omega = 2 * math.pi * rate_hz / n_period
     return {j: fit[j].with_(t_shift=0.0, omega=omega) for j in EXPORT_JOINTS}, n_period
+
+
+def hold_levels(params: dict[str, TrajectoryParams], limits: MotionLimits) -> dict[str, TrajectoryParams]:
+    """Move a hold level that lies within ``hold_margin`` of its comfort limit to that margin inside.
+
+    The paper holds the ankle at 2 deg, exactly its comfort limit: the closed loop's tracking
+    error (about 0.06 deg after the verification's sudden 1 kg mass change) then takes the
+    simulated joint past the limit. A hold *beyond* the limit is left as fitted, for the gate
+    to refuse: this never turns an unsafe fit into a safe one.
+    """
+    out = {}
+    for joint, p in params.items():
+        lim = limits.joints[joint]
+        m = limits.hold_margin
+        changes: dict[str, float] = {}
+        if p.sat_high is not None and lim.q_max - m < p.sat_high <= lim.q_max + 1e-12:
+            changes["sat_high"] = lim.q_max - m
+        if p.sat_low is not None and lim.q_min - 1e-12 <= p.sat_low < lim.q_min + m:
+            changes["sat_low"] = lim.q_min + m
+        out[joint] = p.with_(**changes) if changes else p
+    return out
 
 
 def settle_time(params: dict[str, TrajectoryParams], n_period: int, rate_hz: int,
@@ -280,39 +299,46 @@ def build_routine(
         thresholds = tuple(0.5 * s for s in SCALES.lsb)  # type: ignore[assignment]
     h = 1.0 / rate
     params, n_p = common_params(fit, rate, limits.omega_tolerance)
+    params = hold_levels(params, limits)
     tau_s = settle_time(params, n_p, rate, thresholds)
     n_w = round(tau_s * rate)
-    m = _bottom_offset(params, limits, tau_s, n_p, rate)
-    t_b = (n_w + m) * h
     i0 = start_sample(params, limits, n_w, n_p, rate)
     model = {j: _model_piece(p) for j, p in params.items()}
-    bottom = {j: _state(model[j], t_b) for j in EXPORT_JOINTS}
-    rest = {j: (limits.joints[j].rest, 0.0, 0.0) for j in EXPORT_JOINTS}
-    start = {j: _state(model[j], i0 * h) for j in EXPORT_JOINTS}
-    t_app = blend_duration(rest, start, limits, rate, limits.min_blend_s)
-    t_stop = blend_duration(bottom, rest, limits, rate, limits.min_blend_s)
+    peaks = model_peaks(model, n_w * h, n_p * h, rate)  # the settled exercise's own peaks
+    rest = {j: limits.joints[j].rest for j in EXPORT_JOINTS}
+
+    def fades(u0: float, anchor: dict[str, float], fade_in: bool) -> dict:
+        return {j: (lambda T, j=j: fade(model[j], u0, T, anchor[j], fade_in)) for j in EXPORT_JOINTS}
+
+    t_app = fade_duration(fades(i0 * h, rest, True), limits, rate, limits.min_blend_s, peaks, "approach")
+    n_a = round(t_app * rate)
+    n_w = max(n_w, i0 + n_a)  # the warm-up goes on from the approach's end
+    m = _bottom_offset(params, limits, n_w * h, n_p, rate)
+    t_b = (n_w + m) * h
+    t_stop = fade_duration(fades(t_b, rest, False), limits, rate, limits.min_blend_s, peaks, "stop")
     pieces: dict[str, dict[str, Piece]] = {
-        "approach": {j: quintic(rest[j], start[j], t_app) for j in EXPORT_JOINTS},
+        "approach": {j: f(t_app) for j, f in fades(i0 * h, rest, True).items()},
         "model": model,
-        "stop": {j: quintic(bottom[j], rest[j], t_stop) for j in EXPORT_JOINTS},
-        "final": {j: _const_piece(rest[j][0]) for j in EXPORT_JOINTS},
+        "stop": {j: f(t_stop) for j, f in fades(t_b, rest, False).items()},
+        "final": {j: _const_piece(rest[j]) for j in EXPORT_JOINTS},
     }
     n_hold = n_blend = 0
     if sets > 1:
-        still = {j: (bottom[j][0], 0.0, 0.0) for j in EXPORT_JOINTS}
-        n_blend = round(min(limits.rest_blend_s, rest_s / 2) * rate)
+        still = {j: float(model[j](np.array([t_b]))[0][0]) for j in EXPORT_JOINTS}
+        t_blend = fade_duration(fades(t_b, still, False), limits, rate, min(limits.rest_blend_s, rest_s / 3),
+                                peaks, "rest")
+        n_blend = round(t_blend * rate)
         n_hold = round(rest_s * rate) - 2 * n_blend
         if n_blend < 1 or n_hold < 1:
-            raise InputError(f"routine: a rest of {rest_s} s is too short for its blends (>= {3 * h:.2f} s)")
-        t_blend = n_blend * h
-        pieces["rest_in"] = {j: quintic(bottom[j], still[j], t_blend) for j in EXPORT_JOINTS}
-        pieces["rest_out"] = {j: quintic(still[j], bottom[j], t_blend) for j in EXPORT_JOINTS}
-        pieces["hold"] = {j: _const_piece(still[j][0]) for j in EXPORT_JOINTS}
+            raise InputError(f"routine: a rest of {rest_s} s is too short for its blends ({2 * t_blend:.2f} s)")
+        pieces["rest_in"] = {j: f(t_blend) for j, f in fades(t_b, still, False).items()}
+        pieces["rest_out"] = {j: f(t_blend) for j, f in fades(t_b - t_blend, still, True).items()}
+        pieces["hold"] = {j: _const_piece(still[j]) for j in EXPORT_JOINTS}
     segments: list[Segment] = []
     index = {"approach": 0}
     cursor = 0
     # Stored blocks, in table order.
-    blocks = [("approach", "approach", 0.0, round(t_app * rate)), ("warmup", "model", i0 * h, n_w - i0),
+    blocks = [("approach", "approach", 0.0, n_a), ("warmup", "model", (i0 + n_a) * h, n_w - i0 - n_a),
               ("period", "model", t_b, n_p)]
     if sets > 1:
         blocks += [("rest_in", "rest_in", 0.0, n_blend), ("hold", "hold", 0.0, 1),
@@ -331,8 +357,8 @@ def build_routine(
         if n > 0:
             segments.append(Segment(kind, start, n, repeats, piece, u0))
 
-    seg("approach", "approach", 0.0, index["approach"], round(t_app * rate))
-    seg("warmup", "model", i0 * h, index["warmup"], n_w - i0)
+    seg("approach", "approach", 0.0, index["approach"], n_a)
+    seg("warmup", "model", (i0 + n_a) * h, index["warmup"], n_w - i0 - n_a)
     if m > 0:  # the warm-up flows into the period's tail, up to the bottom phase
         seg("period_tail", "model", t_b - m * h, index["period"] + n_p - m, m)
     for s in range(sets):
@@ -342,7 +368,7 @@ def build_routine(
             seg("hold", "hold", 0.0, index["hold"], 1, n_hold)
             seg("rest_out", "rest_out", 0.0, index["rest_out"], n_blend)
     seg("stop", "stop", 0.0, index["stop"], round(t_stop * rate))
-    seg("final", "final", 0.0, index["final"], 1)
+    seg("final", "final", 0.0, index["final"], 1, max(1, round(limits.final_hold_s * rate)))
     routine = Routine(
         rate_hz=rate, joints=EXPORT_JOINTS,
         samples={j: np.vstack(v) for j, v in samples.items()},
@@ -351,8 +377,9 @@ def build_routine(
     routine.structure = {
         "sets": sets, "repetitions_per_set": repetitions,
         "rest_s": (2 * n_blend + n_hold) * h,
-        "approach_s": t_app, "warmup_start_tau_s": i0 * h, "warmup_s": (n_w - i0) * h, "period_tail_s": m * h,
-        "period_s": period, "stop_s": t_stop, "duration_s": routine.duration_s,
+        "approach_s": t_app, "warmup_start_tau_s": i0 * h, "warmup_s": (n_w - i0 - n_a) * h, "period_tail_s": m * h,
+        "period_s": period, "stop_s": t_stop, "final_hold_s": max(1, round(limits.final_hold_s * rate)) * h,
+        "duration_s": routine.duration_s,
         "omega_used": params["knee"].omega,
         "omega_fitted": {j: fit[j].omega for j in EXPORT_JOINTS},
         "bottom_time_s": t_b,

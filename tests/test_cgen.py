@@ -69,7 +69,7 @@ def _ticks(routine, tables, seed):
 
 @pytest.mark.parametrize("rate", [100, 40])
 def test_c_equals_python_bit_for_bit_and_stays_within_the_bound(tmp_path, rate):
-    routine = build_routine(PAPER_EXERCISES["exercise2"], motion_limits(), repetitions=2, sets=2, rest_s=3.0,
+    routine = build_routine(PAPER_EXERCISES["exercise2"], motion_limits(), repetitions=2, sets=2, rest_s=6.0,
                             rate_hz=rate)
     tables, bound = build_tables(routine, 1000)
     exe = _build(tmp_path, tables, bound)

@@ -22,7 +22,7 @@ LIMITS = motion_limits()
 
 @pytest.fixture(scope="module")
 def ex2():
-    routine = build_routine(PAPER_EXERCISES["exercise2"], LIMITS, repetitions=2, sets=2, rest_s=3.0)
+    routine = build_routine(PAPER_EXERCISES["exercise2"], LIMITS, repetitions=2, sets=2, rest_s=6.0)
     tables, bound = build_tables(routine, 1000)
     return routine, tables, bound
 

@@ -1,0 +1,144 @@
+"""The routine: approach, warm-up, repetitions, rests and stop, continuous and inside the limits."""
+
+import math
+
+import numpy as np
+import pytest
+
+from export.errors import InputError
+from export.fades import fade
+from export.motion import motion_limits
+from export.routine import build_routine, common_params, settle_time
+from export.tables import SCALES
+from fitting.model import PAPER_EXERCISES, evaluate
+
+LIMITS = motion_limits()
+HALF_LSB = tuple(0.5 * s for s in SCALES.lsb)
+
+
+@pytest.fixture(scope="module")
+def ex2():
+    return build_routine(PAPER_EXERCISES["exercise2"], LIMITS, repetitions=4, sets=3, rest_s=30.0)
+
+
+def _run_bounds(routine):
+    h = 1.0 / routine.rate_hz
+    t, out = 0.0, []
+    for seg in routine.segments:
+        out.append((seg, t))
+        t += seg.length * seg.repeats * h
+    return out
+
+
+def test_program_follows_the_prescription(ex2):
+    kinds = [s.kind for s in ex2.segments]
+    assert kinds == ["approach", "warmup", "period_tail", "period", "rest_in", "hold", "rest_out", "period",
+                     "rest_in", "hold", "rest_out", "period", "stop", "final"]
+    assert [s.repeats for s in ex2.segments if s.kind == "period"] == [4, 4, 4]
+    st = ex2.structure
+    assert st["rest_s"] == pytest.approx(30.0)
+    expected = (st["approach_s"] + st["warmup_s"] + st["period_tail_s"] + 12 * st["period_s"] + 2 * 30.0
+                + st["stop_s"] + st["final_hold_s"])
+    assert ex2.duration_s == pytest.approx(expected)
+    # one period stored once, a whole number of samples, the frequency moved by < 0.1 %
+    assert st["period_s"] * ex2.rate_hz == pytest.approx(round(st["period_s"] * ex2.rate_hz))
+    assert abs(st["omega_used"] / st["omega_fitted"]["knee"] - 1) < 1e-3
+    assert ex2.n_samples < 0.2 * ex2.duration_s * ex2.rate_hz
+
+
+def test_starts_and_ends_at_rest(ex2):
+    for joint in ex2.joints:
+        rest = LIMITS.joints[joint].rest
+        assert ex2.samples[joint][0].tolist() == [rest, 0.0, 0.0]
+        assert ex2.samples[joint][-1].tolist() == [rest, 0.0, 0.0]
+        q, qd, qdd = ex2.continuous(np.array([ex2.duration_s + 5.0]))[joint]
+        assert (q[0], qd[0], qdd[0]) == (rest, 0.0, 0.0)
+
+
+def test_every_run_boundary_is_continuous(ex2):
+    """The sample the firmware goes to after a run equals the continuous routine there."""
+    h = 1.0 / ex2.rate_hz
+    bounds = _run_bounds(ex2)
+    for (seg, t0), (nxt, t1) in zip(bounds, bounds[1:]):
+        for r in range(seg.repeats):
+            t_end = t0 + (r + 1) * seg.length * h
+            target = nxt.start if r == seg.repeats - 1 else seg.start
+            left = ex2.pieces[seg.piece]
+            for joint in ex2.joints:
+                if seg.kind in ("hold", "final"):
+                    reached = left[joint](np.array([seg.u0]))
+                else:
+                    reached = left[joint](np.array([seg.u0 + (r + 1) * seg.length * h]))
+                for level in range(3):
+                    gap = abs(float(reached[level][0]) - ex2.samples[joint][target, level])
+                    assert gap < HALF_LSB[level] + 1e-12, (seg.kind, r, joint, level, gap, t_end)
+
+
+def test_warmup_lasts_until_the_ramps_are_below_half_a_step():
+    params, n_p = common_params(PAPER_EXERCISES["exercise1"], 100, 0.05)
+    tau_s = settle_time(params, n_p, 100, HALF_LSB)
+    period = n_p / 100
+    early = False
+    for p in params.values():
+        tau = np.arange(tau_s, tau_s + 2 * period, 0.01)
+        for now, settled, half in zip(evaluate(tau, p), evaluate(tau + 100 * period, p), HALF_LSB):
+            assert np.max(np.abs(now - settled)) < half
+        tau = np.arange(tau_s - 0.5, tau_s, 0.01)  # not longer than needed
+        for now, settled, half in zip(evaluate(tau, p), evaluate(tau + 100 * period, p), HALF_LSB):
+            early |= bool(np.max(np.abs(now - settled)) >= half)
+    assert early
+    assert 15.0 < tau_s < 40.0  # the offset ramp exp(-0.02 t^2) needs about 22 s
+
+
+def test_exercise2_skips_the_unsafe_start_of_the_paper_warmup(ex2):
+    """With Ci = 0 the paper's ramps take the knee to -13.6 deg at tau = 4.45 s (measured here)."""
+    p = PAPER_EXERCISES["exercise2"]["knee"]
+    tau = np.arange(0.0, 8.0, 0.01)
+    assert math.degrees(evaluate(tau, p)[0].min()) < -13.0
+    assert ex2.structure["warmup_start_tau_s"] > 4.45
+    t = np.arange(0.0, ex2.duration_s, 0.002)
+    cont = ex2.continuous(t)
+    for joint in ex2.joints:
+        lim = LIMITS.joints[joint]
+        q, qd, qdd = cont[joint]
+        assert q.min() >= lim.q_min - 1e-9 and q.max() <= lim.q_max + 1e-9
+        assert np.max(np.abs(qd)) <= lim.velocity and np.max(np.abs(qdd)) <= lim.acceleration
+
+
+def test_exercise1_keeps_the_whole_paper_warmup():
+    routine = build_routine(PAPER_EXERCISES["exercise1"], LIMITS, repetitions=1, rate_hz=50)
+    assert routine.structure["warmup_start_tau_s"] == 0.0
+    assert routine.structure["approach_s"] >= LIMITS.min_blend_s
+
+
+def test_fades_join_the_model_and_the_still_pose_with_continuous_jerk():
+    p = PAPER_EXERCISES["exercise2"]["knee"]
+    model = lambda u: evaluate(u, p)  # noqa: E731
+    T, u0, anchor = 3.0, 30.0, 0.1
+    fin, fout = fade(model, u0, T, anchor, True), fade(model, u0, T, anchor, False)
+    end = np.array([u0 + T])
+    for got, want in zip(fin(np.array([T])), model(end)):
+        assert got[0] == pytest.approx(want[0], abs=1e-12)
+    assert [float(v[0]) for v in fin(np.array([0.0]))] == pytest.approx([anchor, 0.0, 0.0], abs=1e-12)
+    assert [float(v[0]) for v in fout(np.array([T]))] == pytest.approx([anchor, 0.0, 0.0], abs=1e-12)
+    dt = 1e-4  # the jerk at both ends equals the joined motion's (zero at the still pose)
+    jerk_in = (fin(np.array([T]))[2] - fin(np.array([T - dt]))[2]) / dt
+    jerk_model = (model(end)[2] - model(end - dt)[2]) / dt
+    assert jerk_in[0] == pytest.approx(jerk_model[0], abs=1e-3)
+    assert abs((fin(np.array([dt]))[2][0] - fin(np.array([0.0]))[2][0]) / dt) < 1e-3
+    u = np.linspace(0, T, 301)  # a convex combination: between the model and the anchor
+    q, m = fout(u)[0], model(u0 + u)[0]
+    assert np.all((q - np.minimum(m, anchor) >= -1e-12) & (np.maximum(m, anchor) - q >= -1e-12))
+
+
+def test_bad_prescriptions_are_refused():
+    ex = PAPER_EXERCISES["exercise2"]
+    with pytest.raises(InputError, match="repetitions and sets"):
+        build_routine(ex, LIMITS, repetitions=0)
+    with pytest.raises(InputError, match="too short"):
+        build_routine(ex, LIMITS, repetitions=1, sets=2, rest_s=0.01)
+    skewed = {"knee": ex["knee"], "ankle": ex["ankle"].with_(omega=ex["knee"].omega * 1.2)}
+    with pytest.raises(InputError, match="frequencies differ by 20.0%"):
+        build_routine(skewed, LIMITS)
+    with pytest.raises(InputError, match="'ankle' is missing"):
+        build_routine({"knee": ex["knee"]}, LIMITS)
