@@ -220,7 +220,11 @@ def capture_session(
     reader = PortReader(port, state.on_data, baud=baud, reconnect=reconnect)
     reader.serial = open_port(port, baud, reader.read_timeout_s)  # fails before any directory exists
     reader.connected.set()
-    recorder.open()
+    try:
+        recorder.open()
+    except BaseException:
+        reader._close()
+        raise
     state.t_start = time.monotonic()
     reader.start()
     if on_started is not None:

@@ -10,6 +10,18 @@ cleanly, so a capture killed with SIGKILL leaves a readable session missing
 at most its last second; :func:`recover_session` marks it recovered and cuts
 a torn last CSV line. A lock file (``flock``, released by the kernel when the
 process dies) tells a live session from a dead one.
+
+``session.json`` of a capture holds: ``schema_version``, ``format``,
+``patient_id`` (pseudonymous), ``exercise``, ``body`` (Table 1 parameters, SI:
+``height_m``, ``mass_kg``, ...), ``brace`` (link settings and per-joint
+counts_per_rev, gear_ratio, sign, zero_count), ``calibration_settings`` and
+``calibration`` (zero counts, motion during the still window in degrees),
+``start_utc``/``end_utc``, ``partial``, ``samples_written``,
+``raw_bytes_written``, ``link_stats`` (decoder and receiver counters),
+``gaps`` (``t_s``, ``duration_s``, ``samples_missing``, ``packets_lost``,
+``kind``), ``link_outages``, ``clock`` (brace clock drift against the PC),
+``stopped`` (why it ended), ``error`` and ``recovered`` when relevant,
+``synthetic`` and ``simulator`` for simulated captures.
 """
 
 from __future__ import annotations
