@@ -1,7 +1,6 @@
 """The reader thread over a real pseudo-terminal and pyserial: no loss, vanish within 1 s, reconnect, no busy loop."""
 
 import os
-import resource
 import threading
 import time
 import tty
@@ -53,6 +52,13 @@ class Sink:
             return b"".join(self.chunks)
 
 
+def thread_cpu(thread):
+    """CPU seconds (user + system) used so far by one thread, from /proc (Linux)."""
+    with open(f"/proc/self/task/{thread.native_id}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def wait_for(cond, timeout=3.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -94,11 +100,9 @@ def test_vanished_port_is_detected_within_a_second():
 def test_idle_port_is_not_a_busy_loop():
     pty, sink = Pty(), Sink()
     reader = PortReader(pty.path, sink).start_open()
-    before = resource.getrusage(resource.RUSAGE_SELF)
+    before = thread_cpu(reader)
     time.sleep(1.0)
-    after = resource.getrusage(resource.RUSAGE_SELF)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    assert cpu < 0.1  # a spinning reader would use the whole second
+    assert thread_cpu(reader) - before < 0.05  # a spinning reader would use the whole second
     reader.stop()
     pty.close()
 
@@ -109,10 +113,9 @@ def test_waiting_for_a_vanished_port_is_not_a_busy_loop(tmp_path):
     pty.close()
     os.unlink(tmp_path / "brace")
     assert wait_for(lambda: reader.outages, 1.0)
-    before = resource.getrusage(resource.RUSAGE_SELF)
+    before = thread_cpu(reader)
     time.sleep(1.0)
-    after = resource.getrusage(resource.RUSAGE_SELF)
-    assert (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime) < 0.1
+    assert thread_cpu(reader) - before < 0.05
     reader.stop()
     assert reader.error is None
 
