@@ -16,8 +16,9 @@ Fourier and template also get the paper's offset ramp ``exp(-ramp_a tau^2)``
 as a free regressor when the ramp is still visible in the window, so that the
 start transient is not counted against them.
 
-All three are scored on the same samples: those inside the complete cycles
-(the template is not defined outside them). BIC = n ln(RSS/n) + k ln n, with k
+All are scored on the same samples: those inside the complete cycles after
+the warm-up (the template is not defined outside complete cycles, and the
+cycles the paper's ramps shape are not repetitions of one shape). BIC = n ln(RSS/n) + k ln n, with k
 the number of fitted parameters (for the template, the M nodes and the cycle
 boundaries). The noise floor (:func:`fitting.cycles.noise_floor`) is reported
 beside the RMSEs: it is the best any model can do.
@@ -34,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from fitting.cpm import settled_center, settled_range
+from fitting.cpm import warm_up_s
 from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, noise_floor
-from fitting.model import TrajectoryParams, clipped, model_time, paper_trajectory
+from fitting.model import TrajectoryParams, clipped, model_time
 from fitting.template import ModelScore, scaled_template_score, score_normal, score_residual, template_score
 
 MAX_HARMONICS = 10
@@ -141,22 +142,22 @@ def fourier_score(
     return best
 
 
-def cycle_center(t: np.ndarray, p: TrajectoryParams) -> np.ndarray:
-    """Centre line for cutting cycles: the fitted offset ramp, moved to the middle of the
-    clipped excursion (a line at B would never be crossed by a joint clipped below B)."""
-    offset = paper_trajectory(t, p.B, 0.0, p.Ci, p.omega, p.t_shift, p.ramp_a, p.ramp_b, p.form)
-    lo, hi = settled_range(p)
-    return offset + (0.5 * (lo + hi) - settled_center(p))
-
-
 def fitted_cycles(
     t: np.ndarray, q: np.ndarray, p: TrajectoryParams, lsb_rad: float = DEFAULT_LSB_RAD
 ) -> CycleAnalysis:
-    """The cycles of a fitted joint: centre from the fit, holds at the fitted levels."""
+    """The cycles of a fitted joint: the fitted period for the running centre line, holds at
+    the fitted levels (the centre does not use the fitted ramp: a poor start-up fit would
+    misplace the first cycles)."""
     return analyse_cycles(
-        t, q, center=cycle_center(t, p), period_hint_s=2 * math.pi / abs(p.omega),
+        t, q, period_hint_s=2 * math.pi / abs(p.omega),
         sat_low=p.sat_low, sat_high=p.sat_high, lsb_rad=lsb_rad,
+        settled_from_s=warm_up_end_s(p, lsb_rad),
     )
+
+
+def warm_up_end_s(p: TrajectoryParams, lsb_rad: float = DEFAULT_LSB_RAD) -> float:
+    """Recording time (s) at which the fitted ramps have settled within one LSB."""
+    return max(0.0, warm_up_s(p, lsb_rad) - p.t_shift)
 
 
 def compare_models(
@@ -180,14 +181,18 @@ def compare_models(
     Returns
     -------
     Comparison
-        Scores on the samples inside the complete cycles (all samples when
-        there are fewer than two).
+        Scores on the samples inside the complete cycles after the warm-up
+        (all complete cycles when fewer than two are settled; all samples
+        when there are fewer than two cycles).
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if cycles is None:
         cycles = fitted_cycles(t, q, params)
     crossings = np.asarray(cycles.crossings_s, dtype=float)
+    settled = [c.start_s for c in cycles.cycles if c.settled]
+    if len(settled) >= 2:  # score the repetitions, not the warm-up the ramps shape
+        crossings = crossings[crossings >= settled[0] - 1e-9]
     if crossings.size >= 3:
         sel = (t >= crossings[0]) & (t <= crossings[-1])
     else:

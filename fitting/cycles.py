@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
+from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 
 DEFAULT_LSB_RAD = 2 * math.pi / 512
 #: Smoothing window for amplitudes and holds, as a fraction of the period.
@@ -79,6 +79,7 @@ class Cycle:
     max_rad: float
     hold_low_s: float
     hold_high_s: float
+    settled: bool = True
 
 
 def _stats(values: list[float]) -> dict[str, float | None]:
@@ -103,6 +104,9 @@ class CycleAnalysis:
         Times of the upward crossings that bound them.
     hysteresis_rad, hold_tol_rad, noise_rad
         Thresholds used and the noise floor estimated from the data.
+    consistency
+        Mean, std and CV of each per-cycle quantity over the settled cycles
+        (over all when fewer than two are settled).
     """
 
     cycles: list[Cycle]
@@ -121,11 +125,13 @@ class CycleAnalysis:
         """JSON-ready summary: per-cycle lists and their mean / std / CV."""
         return {
             "n_cycles": self.n_cycles,
+            "n_settled": sum(c.settled for c in self.cycles),
             "start_s": [c.start_s for c in self.cycles],
             "period_s": [c.period_s for c in self.cycles],
             "amplitude_rad": [c.amplitude_rad for c in self.cycles],
             "hold_low_s": [c.hold_low_s for c in self.cycles],
             "hold_high_s": [c.hold_high_s for c in self.cycles],
+            "settled": [c.settled for c in self.cycles],
             "consistency": self.consistency,
             "hysteresis_rad": self.hysteresis_rad,
             "hold_tol_rad": self.hold_tol_rad,
@@ -135,6 +141,19 @@ class CycleAnalysis:
     def table(self) -> list[dict[str, Any]]:
         """One dict per cycle (for tables and reports)."""
         return [asdict(c) for c in self.cycles]
+
+
+def running_mid_range(q: np.ndarray, window: float) -> np.ndarray:
+    """Middle of the range reached within one period around each sample.
+
+    A centre line that follows the paper's offset ramp (or any slow drift of
+    the therapist's mid-point) without a model, and stays inside the
+    excursion however long the joint holds at one end.
+    """
+    size = max(1, int(round(window)))
+    hi = maximum_filter1d(q, size=size, mode="nearest")
+    lo = minimum_filter1d(q, size=size, mode="nearest")
+    return 0.5 * (hi + lo)
 
 
 def _upward_crossings(t: np.ndarray, x: np.ndarray, h: float) -> list[float]:
@@ -190,6 +209,7 @@ def analyse_cycles(
     lsb_rad: float = DEFAULT_LSB_RAD,
     hysteresis_rad: float | None = None,
     hold_tol_rad: float | None = None,
+    settled_from_s: float | None = None,
 ) -> CycleAnalysis:
     """Cut a joint's recording into cycles and measure each.
 
@@ -198,17 +218,24 @@ def analyse_cycles(
     t, q
         Times (s, increasing) and angles (rad).
     center
-        Centre line (rad), a constant or one value per sample (for instance the
-        fitted offset ramp). Default: the middle of the range reached.
+        Centre line (rad), a constant or one value per sample. Default: with
+        ``period_hint_s``, the running middle of the range over one period
+        (:func:`running_mid_range`, which follows the offset ramp); without,
+        the middle of the range over the whole recording.
     period_hint_s
-        Expected period (s), for the smoothing window; estimated from the
-        crossings when not given.
+        Expected period (s), for the centre line and the smoothing window;
+        estimated from the crossings when not given.
     sat_low, sat_high
         Saturation levels (rad) where the joint is held, when known.
     lsb_rad
         Quantisation step (rad).
     hysteresis_rad, hold_tol_rad
         Override the thresholds (default: from the noise floor and ``lsb_rad``).
+    settled_from_s
+        End of the warm-up (s): cycles that start earlier are marked
+        ``settled=False`` and left out of the consistency statistics (the
+        offset ramp, not the therapist, shapes them), unless fewer than two
+        settled cycles remain.
 
     Returns
     -------
@@ -220,11 +247,12 @@ def analyse_cycles(
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     lo_r, hi_r = np.percentile(q, [0.5, 99.5]) if q.size else (0.0, 0.0)
     half_range = 0.5 * float(hi_r - lo_r)
+    pre_q = uniform_filter1d(q, size=max(1, int(round(0.2 / dt))), mode="nearest")
     if center is None:
-        center = 0.5 * float(hi_r + lo_r)
-    x = q - np.asarray(center, dtype=float)
+        center = running_mid_range(pre_q, period_hint_s / dt) if period_hint_s else 0.5 * float(hi_r + lo_r)
+    center = np.asarray(center, dtype=float)
     h = hysteresis_rad if hysteresis_rad is not None else max(4 * sigma, lsb_rad, 0.1 * half_range)
-    pre = uniform_filter1d(x, size=max(1, int(round(0.2 / dt))), mode="nearest")
+    pre = pre_q - center
     crossings = _upward_crossings(t, pre, h)
     period = period_hint_s
     if period is None and len(crossings) > 1:
@@ -236,9 +264,15 @@ def analyse_cycles(
         _measure(i, t, smooth, a, b, sat_low, sat_high, tol)
         for i, (a, b) in enumerate(zip(crossings[:-1], crossings[1:]))
     ]
+    if settled_from_s is not None:
+        for c in cycles:
+            c.settled = c.start_s >= settled_from_s
+    steady = [c for c in cycles if c.settled]
+    if len(steady) < 2:
+        steady = cycles
     analysis = CycleAnalysis(cycles, crossings, float(h), float(tol), sigma)
     analysis.consistency = {
-        name: _stats([getattr(c, name) for c in cycles])
+        name: _stats([getattr(c, name) for c in steady])
         for name in ("period_s", "amplitude_rad", "hold_low_s", "hold_high_s")
     }
     return analysis

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from capture.demonstration import LSB_RAD, generate
-from fitting.cycles import analyse_cycles, noise_floor
+from fitting.cycles import analyse_cycles, noise_floor, running_mid_range
 
 RATE = 100.0
 
@@ -102,3 +102,18 @@ def test_a_gap_in_the_samples_does_not_break_the_cycles():
     assert all(abs(c.period_s - period) < 0.1 for c in res.cycles)
     holds = [c.hold_high_s for c in res.cycles]
     assert max(holds) < analytic_hold(B, C, hi, period) + 0.5  # the gap is not counted as holding
+
+
+def test_running_centre_and_warm_up_cycles():
+    t, steady = generate("exercise2", seed=7, freq_drift=0.0, amp_drift=0.0)
+    res = analyse_cycles(t, steady["knee"], period_hint_s=6.155, sat_high=math.radians(60.0),
+                         settled_from_s=15.0)
+    flags = [c.settled for c in res.cycles]
+    assert flags[0] is False and all(flags[3:])  # the ramp's cycles are marked
+    assert flags == sorted(flags)  # the warm-up comes first
+    d = res.to_dict()
+    assert d["n_settled"] == sum(flags) >= 12 and d["settled"] == flags
+    assert res.consistency["period_s"]["cv"] < 0.005  # over the settled cycles only
+    assert res.consistency["period_s"]["mean"] == pytest.approx(6.155, rel=0.003)
+    centre = running_mid_range(np.array([0.0, 1.0, 0.0, 1.0, 5.0, 6.0, 5.0, 6.0]), 3)
+    assert centre.tolist() == [0.5, 0.5, 0.5, 2.5, 3.5, 5.5, 5.5, 5.5]
