@@ -15,7 +15,8 @@ From the fitted trajectory (settled, after the paper's ramps):
 - cycles per minute: ``60 omega / 2 pi``.
 
 Beside each model value, the same quantity measured on the recorded cycles
-(means over :mod:`fitting.cycles`), so the user sees what the therapist did.
+(means over the settled cycles of :mod:`fitting.cycles`), so the user sees
+what the therapist did.
 Degrees only here, where a person reads them, and in keys ending ``_deg``.
 """
 
@@ -68,10 +69,19 @@ def warm_up_s(p: TrajectoryParams, lsb_rad: float = DEFAULT_LSB_RAD) -> float:
     return max(times)
 
 
+def _steady(cycles: CycleAnalysis | None) -> list:
+    """The settled cycles (all of them when fewer than two are settled)."""
+    if cycles is None:
+        return []
+    steady = [c for c in cycles.cycles if c.settled]
+    return steady if len(steady) >= 2 else list(cycles.cycles)
+
+
 def _mean(cycles: CycleAnalysis | None, name: str) -> float | None:
-    if cycles is None or not cycles.cycles:
+    steady = _steady(cycles)
+    if not steady:
         return None
-    return float(np.mean([getattr(c, name) for c in cycles.cycles]))
+    return float(np.mean([getattr(c, name) for c in steady]))
 
 
 def _deg(x: float | None) -> float | None:
@@ -80,10 +90,8 @@ def _deg(x: float | None) -> float | None:
 
 def measured_speed_deg_min(cycles: CycleAnalysis | None) -> float | None:
     """Mean over cycles of 2 x range / (period - pauses), in deg/min."""
-    if cycles is None or not cycles.cycles:
-        return None
     speeds = []
-    for c in cycles.cycles:
+    for c in _steady(cycles):
         moving = c.period_s - c.hold_low_s - c.hold_high_s
         if moving > 0:
             speeds.append(2.0 * (c.max_rad - c.min_rad) / moving)
