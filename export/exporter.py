@@ -71,6 +71,7 @@ def _estimate_bytes(routine: Routine) -> int:
 def plan(
     fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
     config: dict[str, Any] | None = None, verifier: Verifier | None = None,
+    body: dict[str, Any] | None = None,
 ) -> tuple[Routine | None, GateReport, Tables | None]:
     """Build the routine at the highest table rate within the memory budget, then gate it."""
     rates = candidate_rates(limits)
@@ -81,7 +82,7 @@ def plan(
                 break
     except SafetyError as exc:  # a blend that cannot be made safe
         return None, GateReport(passed=False, failures=[str(exc), *model_diagnostics(fit, limits)]), None
-    report, tables = run_gate(routine, limits, config=config, verifier=verifier)
+    report, tables = run_gate(routine, limits, config=config, verifier=verifier, body=body)
     return routine, report, tables
 
 
@@ -231,7 +232,7 @@ def export_routine(
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
-                                   config=config, verifier=verifier)
+                                   config=config, verifier=verifier, body=provenance.get("body"))
     if not report.passed or tables is None or routine is None:
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)

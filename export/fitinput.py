@@ -128,6 +128,7 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
         "fit_file": str(path), "fit_sha256": sha256_file(path),
         "session_index": index, "session_id": chosen.get("session_id"), "source": chosen.get("source"),
         "fit_parameters": {j: joints[j] for j in joints},
+        "body": chosen.get("body") if isinstance(chosen.get("body"), dict) else None,
     }
     provenance.update(_samples_hash(chosen.get("source"), path.parent))
     return fit, provenance

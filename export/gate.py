@@ -126,6 +126,7 @@ def run_gate(
     config: dict[str, Any] | None = None,
     verifier: Verifier | None = None,
     leg: Any = None,
+    body: dict[str, Any] | None = None,
 ) -> tuple[GateReport, Tables | None]:
     """Check a routine; return the report and (when the table could be made) the tables.
 
@@ -141,6 +142,8 @@ def run_gate(
         The closed-loop verification (default :func:`export.verify.verify_reference`).
     leg
         Leg parameters for the verification (default: the verification's own).
+    body
+        The session's body parameters (the paper's Table 1 fields), when the fit has them.
     """
     report = GateReport(passed=False)
     t0 = time.perf_counter()
@@ -169,21 +172,22 @@ def run_gate(
         report.failures.append("closed-loop verification: not run (earlier checks failed)")
         return report, tables
     t1 = time.perf_counter()
-    report.failures += _verification(report, verifier, t, q, qd, qdd, config, leg)
+    report.failures += _verification(report, verifier, t, q, qd, qdd, config, leg, body)
     report.timing_s["verification"] = time.perf_counter() - t1
     report.passed = not report.failures
     return report, tables
 
 
 def _verification(report: GateReport, verifier: Verifier | None, t: np.ndarray, q: np.ndarray,
-                  qd: np.ndarray, qdd: np.ndarray, config: Any, leg: Any) -> list[str]:
+                  qd: np.ndarray, qdd: np.ndarray, config: Any, leg: Any, body: Any = None) -> list[str]:
     if verifier is None:
         try:
             from export.verify import verify_reference as verifier  # noqa: PLC0415 (built in parallel)
         except ImportError as exc:
             return [f"closed-loop verification: unavailable ({exc}); a table is never written unverified"]
     try:
-        result = verifier(t, q, qd, qdd, leg=leg, config=config)
+        extra = {"body": body} if body is not None else {}
+        result = verifier(t, q, qd, qdd, leg=leg, config=config, **extra)
     except ExportError as exc:
         return [f"closed-loop verification refused the reference: {exc}"]
     report.verification = result.to_json()
