@@ -92,18 +92,27 @@ class SessionFit:
         }
 
 
-def calibration_end_s(meta: dict[str, Any]) -> float | None:
-    """End of the calibration window (s) recorded in a session's metadata, if any.
+def calibration_end_s(meta: dict[str, Any], t_first: float = 0.0) -> float | None:
+    """End (s, recording time) of the still calibration window at the start of a session, if any.
 
-    Accepts ``calibration.end_s``, ``calibration.window_s = [start, end]`` and
-    ``calibration_end_s``.
+    Accepts ``calibration.end_s``, ``calibration.window_s = [start, end]``,
+    ``calibration_end_s``, and what ``elltio capture`` writes when it calibrates
+    from its own first seconds: ``calibration.still_s`` with ``source =
+    "capture"`` (the window then starts at the first sample, ``t_first``). A
+    calibration loaded from a file (another source) took no time of this recording.
     """
     cal = meta.get("calibration")
     value: Any = None
     if isinstance(cal, dict):
         value = cal.get("end_s")
-        if value is None and isinstance(cal.get("window_s"), (list, tuple)) and len(cal["window_s"]) == 2:
-            value = cal["window_s"][1]
+        window = cal.get("window_s")
+        if value is None and isinstance(window, (list, tuple)) and len(window) == 2:
+            value = window[1]
+        if value is None and cal.get("source", "capture") == "capture" and cal.get("still_s"):
+            try:
+                value = t_first + float(cal["still_s"])
+            except (TypeError, ValueError):
+                value = None
     if value is None:
         value = meta.get("calibration_end_s")
     try:
@@ -218,7 +227,7 @@ def fit_recording(
                 f"found {[j + '_rad' for j in rec.joints]}"
             )
     comfort = comfort_limits() if comfort is None else comfort
-    t0 = calibration_end_s(rec.meta)
+    t0 = calibration_end_s(rec.meta, float(rec.t[0]) if rec.t.size else 0.0)
     keep = rec.t >= t0 if t0 is not None else np.ones(rec.t.size, dtype=bool)
     if keep.sum() < 16:
         raise InputError(

@@ -102,6 +102,9 @@ def test_metadata_helpers_and_flat_rows(steady_session):
     assert calibration_end_s({"calibration": {"window_s": [0.5, 3.0]}}) == 3.0
     assert calibration_end_s({"calibration_end_s": "1.5"}) == 1.5
     assert calibration_end_s({}) is None
+    captured = {"calibration": {"source": "capture", "still_s": 2.0, "zero_count": {"knee": 3}}}
+    assert calibration_end_s(captured, t_first=10.0) == 12.0  # elltio capture's own first seconds
+    assert calibration_end_s({"calibration": {"source": "file", "still_s": 2.0}}) is None
     assert joint_lsb({"brace": {"joints": {"knee": {"counts_per_rev": 1024, "gear_ratio": 2}}}}, "knee") == pytest.approx(2 * math.pi / 2048)
     assert joint_lsb({}, "knee") == pytest.approx(2 * math.pi / 512)
     d = fit_recording(read_recording(steady_session), form="paper").to_dict()
