@@ -16,6 +16,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from export import controller as K
+from export.continuous import run_continuous
 from export.dynamics import LegParameters
 from export.errors import InputError
 from export.regressor import PARAMETER_NAMES, check_kind, theta_of
@@ -234,7 +235,7 @@ def simulate_continuous(
     r, rd, rdd = (np.ascontiguousarray(a, dtype=float) for a in reference(th))
     if x0 is None:
         x0 = np.array([r[0, 0], r[0, 1], rd[0, 0], rd[0, 1]])
-    V, Vdot, X = K.run_continuous(
+    V, Vdot, X = run_continuous(
         r, rd, rdd, dt, check_kind(gains.kind), np.ascontiguousarray(gains.Kp, dtype=float),
         np.ascontiguousarray(gains.Kv, dtype=float), np.ascontiguousarray(gains.Lam),
         np.ascontiguousarray(gains.gamma, dtype=float), leg.as_array(),

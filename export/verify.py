@@ -20,13 +20,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from capture.config import comfort_limits, load_config
-from export import controller as K
 from export.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, simulate_batch
 from export.dynamics import LegParameters
 from export.errors import InputError
 from export.params import leg_parameters
 from export.refcheck import JOINT_NAMES, check_reference, check_shapes
-from export.regressor import PARAMETER_NAMES, paper_to_base, theta_base
+from export.regressor import paper_to_base
 from export.scenarios import mass_change_plants, monte_carlo_patients, nominal_plant
 from export.verify_fit import reference_from_fit
 from export.verify_report import joint_summary, lyapunov_summary, parameter_summary, segment_summary

@@ -12,7 +12,6 @@ from export import controller as K
 from export.closedloop import Plant, gains_from_config, initial_estimate, simulate_batch, simulate_continuous
 from export.dynamics import forward_dynamics
 from export.params import leg_parameters, torque_limits
-from export.regressor import theta_base
 from fitting.model import PAPER_EXERCISES, evaluate
 
 CFG = load_config()
