@@ -14,7 +14,8 @@ with an in-memory object in place of the serial port:
   decoded into a ``SamplesPacket``).
 
 Run: ``.venv/bin/python benchmarks/bench_decoder.py [--frames 200000] [--repeat 3]``.
-Each figure is the best of ``--repeat`` runs (the machine may be shared).
+Each figure is the best of ``--repeat`` runs, in frames per second of wall time and
+of process CPU time (what one core delivers when the machine is shared).
 """
 
 from __future__ import annotations
@@ -126,17 +127,23 @@ def digi_xbee(data: bytes, api_mode: int, n: int) -> int:
     return got
 
 
-def timed(func: Callable[[bytes, int, int], int], data: bytes, api_mode: int, n: int, repeat: int) -> float:
-    """Best frames per second over ``repeat`` runs; checks every frame was read."""
-    best = 0.0
+def timed(
+    func: Callable[[bytes, int, int], int], data: bytes, api_mode: int, n: int, repeat: int
+) -> tuple[float, float]:
+    """Best frames per second of wall time and of process CPU time over ``repeat`` runs.
+
+    CPU time is what one core delivers when the machine is shared; checks every
+    frame was read.
+    """
+    best_wall = best_cpu = 0.0
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         got = func(data, api_mode, n)
-        dt = time.perf_counter() - t
+        dt, dc = time.perf_counter() - t, time.process_time() - c
         if got != n:
             raise SystemExit(f"{func.__name__}: read {got} frames, expected {n}")
-        best = max(best, n / dt)
-    return best
+        best_wall, best_cpu = max(best_wall, n / dt), max(best_cpu, n / max(dc, 1e-9))
+    return best_wall, best_cpu
 
 
 def main() -> None:
@@ -158,17 +165,17 @@ def main() -> None:
             ("digi-xbee wait_for_frame+build", timed(digi_xbee, small, api_mode, args.library_frames, args.repeat)),
         ]
         reference = results[2][1]
-        for name, fps in results:
-            rows.append((api_mode, frame_bytes, name, fps, fps / reference))
-    print(f"{'mode':>4} {'bytes/frame':>11}  {'parser':<32} {'frames/s':>11} {'vs python-xbee':>15}")
-    for api_mode, frame_bytes, name, fps, ratio in rows:
-        print(f"{api_mode:>4} {frame_bytes:>11.1f}  {name:<32} {fps:>11,.0f} {ratio:>14.1f}x")
-    ours_fps = min(r[3] for r in rows if r[2] == "ours: FrameDecoder.feed")
-    ratio = min(r[4] for r in rows if r[2] == "ours: FrameDecoder.feed")
-    print(f"\ntarget >= 200,000 frames/s and >= 5x python-xbee: "
-          f"{'met' if ours_fps >= 200_000 and ratio >= 5 else 'NOT met'} "
-          f"(worst mode: {ours_fps:,.0f} frames/s, {ratio:.1f}x)")
-
+        for name, (wall, cpu) in results:
+            rows.append((api_mode, frame_bytes, name, wall, cpu, cpu / reference[1]))
+    print(f"{'mode':>4} {'bytes/frame':>11}  {'parser':<31} {'frames/s wall':>13} "
+          f"{'frames/s CPU':>13} {'vs python-xbee (CPU)':>21}")
+    for api_mode, frame_bytes, name, wall, cpu, ratio in rows:
+        print(f"{api_mode:>4} {frame_bytes:>11.1f}  {name:<31} {wall:>13,.0f} {cpu:>13,.0f} {ratio:>20.1f}x")
+    ours_rows = [r for r in rows if r[2] == "ours: FrameDecoder.feed"]
+    cpu_fps, ratio = min(r[4] for r in ours_rows), min(r[5] for r in ours_rows)
+    print(f"\ntarget >= 200,000 frames/s and >= 5x python-xbee (per core, worst mode): "
+          f"{'met' if cpu_fps >= 200_000 and ratio >= 5 else 'NOT met'} "
+          f"({cpu_fps:,.0f} frames/s, {ratio:.1f}x); wall-clock figures depend on the machine's load")
 
 if __name__ == "__main__":
     main()
