@@ -56,6 +56,8 @@ class ClippedModel:
         self.cut1 = np.sqrt(_EXP_CUT / ramp_a)
         self.cut2 = (_EXP_CUT / ramp_b) ** (1.0 / 3.0)
         self._key: tuple | None = None
+        self._jac_key: tuple | None = None
+        self._jac = np.empty((0, 0))
         self.nfev = 0
         n = len(t)
         self.dt = float(t[-1] - t[0]) / (n - 1)
@@ -121,8 +123,13 @@ class ClippedModel:
         return self.model - self.q
 
     def jacobian(self, v: dict[str, float | None], names: list[str]) -> np.ndarray:
-        """Jacobian rows ``d residual / d name`` (shape ``(len(names), n)``, col_deriv layout)."""
+        """Jacobian rows ``d residual / d name`` (shape ``(len(names), n)``, col_deriv layout).
+
+        Cached for the last parameter values (scipy's leastsq asks twice at the start).
+        """
         self._core(v)
+        if self._jac_key == (self._key, tuple(names)):
+            return self._jac
         B, C, Ci, w, ts, tau, i1, i2, s, c, e1, e2, held_hi, held_lo = self._st
         a, b, n = self.a, self.b, len(self.t)
         A = B - Ci
@@ -159,6 +166,7 @@ class ClippedModel:
                 J[r] = held_hi
             elif name == "sat_low":
                 J[r] = held_lo
+        self._jac_key, self._jac = (self._key, tuple(names)), J
         return J
 
     def gauss_newton(
@@ -168,10 +176,11 @@ class ClippedModel:
 
         Cheap iterations (``J J^T`` is p x p) that bring the start to the
         optimum, so that the final lmfit pass needs a single step. Stops when
-        every step is below :data:`STEP_TOL` of its parameter's standard error (taken
-        from the diagonal of ``J J^T``, i.e. ignoring correlations) or the cost
-        changes by less than :data:`COST_TOL` noise variances (the hard clip makes the
-        cost piecewise smooth, so Gauss-Newton can wobble at that level).
+        the next step is below :data:`STEP_TOL` of every parameter's standard error
+        (from the diagonal of ``J J^T``, i.e. ignoring correlations), or when an
+        accepted step below 10 times that lowers the cost by less than
+        :data:`COST_TOL` noise variances (the hard clip makes the cost piecewise
+        smooth: Gauss-Newton can wobble at that level).
 
         Returns
         -------
@@ -181,36 +190,34 @@ class ClippedModel:
         r = self.residual(v)
         cost = float(r @ r)
         dof = max(len(r) - len(names), 1)
-        lam = 1e-3
+        lam = 1e-4
         for _ in range(max_iter):
             J = self.jacobian(v, names)
             H = J @ J.T
             g = J @ r
             dd = np.maximum(np.diag(H), 1e-300)
-            tol = STEP_TOL * np.sqrt(cost / dof / dd)  # a fraction of each (uncorrelated) standard error
+            se = np.sqrt(cost / dof / dd)  # uncorrelated standard errors: the step scale
             while True:
                 try:
                     step = -np.linalg.solve(H + lam * np.diag(dd), g)
                 except np.linalg.LinAlgError:
                     return v, False
-                if np.all(np.abs(step) < tol):
+                small = bool(np.all(np.abs(step) < STEP_TOL * se))
+                if small:
                     return v, True
                 trial = dict(v)
                 for k, name in enumerate(names):
                     trial[name] = float(v[name]) + float(step[k])  # type: ignore[arg-type]
                 rt = self.residual(trial)
                 ct = float(rt @ rt)
-                if ct - cost < COST_TOL * cost / dof:
+                if ct < cost:
                     break
                 lam *= 10.0
-                if lam > 1e8:
+                if lam > 1e10:
                     self.residual(v)
-                    return v, False
-            if ct > cost:  # a rise below the tolerance: v is the optimum
-                self.residual(v)
-                return v, True
-            done = cost - ct < COST_TOL * cost / dof
-            v, r, cost, lam = trial, rt, ct, max(lam * 0.1, 1e-9)
-            if done:
+                    return v, bool(np.all(np.abs(step) < 10 * STEP_TOL * se))
+            gain = cost - ct
+            v, r, cost, lam = trial, rt, ct, max(lam * 0.1, 1e-12)
+            if gain < COST_TOL * cost / dof and np.all(np.abs(step) < 10 * STEP_TOL * se):
                 return v, True
         return v, False

@@ -33,7 +33,7 @@ from fitting.start import Start, start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
-GN_DECIMATED_LEN = 8000  # samples of the coarse Gauss-Newton stage
+GN_DECIMATED_LEN = 8000  # samples of the coarse Gauss-Newton stage (skipped when n < 2x this)
 
 
 @dataclass
@@ -139,7 +139,7 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
         coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
         v, _ = coarse.gauss_newton(v, names)
         model.nfev += coarse.nfev
-    v, _ = model.gauss_newton(v, names, max_iter=1)  # one step from the coarse optimum; lmfit checks
+    v, _ = model.gauss_newton(v, names, max_iter=6)
     for name in names:
         params[name].value = v[name]
 

@@ -29,7 +29,7 @@ LS_TARGET_LEN = 1500  # uneven data: Lomb-Scargle on about this many samples
 SEARCH_TARGET_LEN = 1200  # samples kept for the 1-D omega search
 MIN_DECIMATED_RATE_HZ = 5.0  # decimation never goes below this rate
 SEARCH_HALF_WIDTH_BINS = 2.0
-SEARCH_STEP_BINS = 0.1
+SEARCH_STEP_BINS = 0.2
 
 
 @dataclass(frozen=True)

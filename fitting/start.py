@@ -23,9 +23,12 @@ import numpy as np
 from fitting.model import Form
 
 START_TARGET_LEN = 1500
+SETTLED_TARGET_LEN = 4000
+EARLY_REST_LEN = 800  # samples after the first seconds when comparing onsets  # samples of the settled-part Gauss-Newton
 CI_UNIDENTIFIED_STD = 0.25  # rad: Ci is fixed when its standard error would exceed this
 HOLD_MIN_SAMPLES = 3
 ONSET_MIN_GAIN = 25.0  # noise variances a ramp must explain to count as an observed onset
+ONSET_DENSE_S = 5.0  # s: the first seconds are kept undecimated when comparing onsets
 SETTLE_TAU = 45.0  # s: e1 < exp(-40) after this (a = 0.02)
 
 
@@ -170,6 +173,51 @@ def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float 
     return None
 
 
+def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
+    """Gauss-Newton of the settled clipped sine on a decimated copy of the settled part.
+
+    The omega of the 1-D search is good enough for the final fit but not for
+    comparing onsets: it can be off by 1e-3 relative on a heavily held joint
+    (an unclipped sine fitted to clipped data), i.e. a phase error of several
+    hundredths of a radian at the recording's start.
+
+    Parameters
+    ----------
+    beta
+        ``(offset, a, b)`` of ``offset + a sin(omega t) + b cos(omega t)`` (the start).
+
+    Returns
+    -------
+    omega, ts0 (the phase as a time shift in (-P/2, P/2]), hi, lo, beta (refined)
+    """
+    from fitting.clipmodel import ClippedModel
+
+    offset, sa, ca = (float(x) for x in beta)
+    amp = float(np.hypot(sa, ca))
+    period = 2.0 * np.pi / omega
+    shift = float(np.arctan2(ca, sa)) / omega
+    fallback = (omega, shift, hi, lo, np.asarray(beta, dtype=float))
+    sel = np.flatnonzero(t + shift > np.sqrt(12.0 / a))
+    if len(sel) < 16 or t[sel[-1]] - t[sel[0]] < 2.0 * period:
+        sel = np.arange(len(t))
+    sel = sel[:: max(1, len(sel) // SETTLED_TARGET_LEN)]
+    shift += period * np.ceil((SETTLE_TAU - t[0] - shift) / period)  # ramps invisible
+    v = {"B": offset, "C": amp, "Ci": offset if form == "intended" else 0.0, "omega": omega,
+         "t_shift": shift, "sat_high": hi, "sat_low": lo}
+    if form == "paper":
+        v["B"] = offset  # Ci = 0: the paper form settles at A (1 + Ci) = B
+    names = ["B", "C", "omega", "t_shift"] + [k for k in ("sat_high", "sat_low") if v[k] is not None]
+    model = ClippedModel(np.ascontiguousarray(t[sel]), np.ascontiguousarray(q[sel]), form, a, b)
+    v, ok = model.gauss_newton(v, names, max_iter=30)
+    if not ok or not (0.9 * omega < v["omega"] < 1.1 * omega) or v["C"] <= 0:
+        return fallback
+    w, c = float(v["omega"]), float(v["C"])
+    per = 2.0 * np.pi / w
+    ts0 = (float(v["t_shift"]) + per / 2) % per - per / 2
+    new_beta = np.array([float(v["B"]), c * np.cos(w * ts0), c * np.sin(w * ts0)])
+    return w, ts0, v["sat_high"], v["sat_low"], new_beta
+
+
 def start_values(
     t: np.ndarray,
     q: np.ndarray,
@@ -216,7 +264,9 @@ def start_values(
     if hold is not None:
         base = hold
     hi, lo = base.hi, base.lo
-    ts, ci_free = _pick_shift(t, q, omega, ts0, period, form, ramp_a, ramp_b, hi, lo, base.beta)
+    omega, ts0, hi, lo, settled_beta = _settled_fit(t, q, omega, base.beta, hi, lo, form, ramp_a, ramp_b)
+    period = 2.0 * np.pi / omega
+    ts, ci_free = _pick_shift(t, q, omega, ts0, period, form, ramp_a, ramp_b, hi, lo, settled_beta)
     X, _ = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
     fit = _solve(X, qd, hi, lo, 8 if (hi is not None or lo is not None) else 0)
     B, Ci, C = _unpack(fit.beta, form, ci_free)
@@ -244,7 +294,9 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     ks = np.arange(min(k_min, k_set), k_set + 1)
     early = t < t[0] + max(SETTLE_TAU + 2.0 * period, -(ts0 + ks[0] * period)) + 15.0
     idx = np.flatnonzero(early)
-    idx = idx[:: max(1, len(idx) // START_TARGET_LEN)]
+    first = idx[t[idx] < t[0] + ONSET_DENSE_S]  # the amplitude ramp lives here: every sample
+    rest = idx[len(first):]
+    idx = np.concatenate([first[:: max(1, len(first) // 500)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
     te, qe = t[idx], q[idx]
     settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
     free0 = np.ones(len(te), dtype=bool)  # held as the settled fit predicts

@@ -1,0 +1,181 @@
+"""Speed of fit_joint against a plain lmfit fit of the same model, and batch throughput.
+
+A session is the paper's exercise 1 as the brace records it: 500 s at 100 Hz
+(50 000 samples), hip static (0.3 rad + noise), knee and ankle moving
+(fitting.model.PAPER_EXERCISES, held at 60 deg / 2 deg), white noise
+sigma = 0.01 rad, quantised to 2 pi / 512 rad.
+
+* ``ours``: ``fit_joint`` on each joint; the static hip is refused in its first
+  check ("joint does not move") and counted in the session's time.
+* ``plain lmfit``: ``lmfit.minimize(method="leastsq")`` with finite-difference
+  derivatives on the same hard-clipped model (fitting.model.clipped), from the
+  same FFT start (fitting.spectral.spectral_peak: omega, amplitude, phase,
+  offset; Ci from the first sample; and the hold levels fit_joint finds, so
+  that both fit the same model). The hip is skipped for it (no cost).
+
+Times are wall clock and thread CPU time per session (best and median of
+``--sessions`` sessions; on a shared machine CPU time is the steadier one).
+Then a batch of ``--batch`` sessions on ``--workers`` processes
+(ProcessPoolExecutor over fit_joint, BLAS limited to one thread per worker via
+fitting.batch.limit_blas_threads when that module exists), in sessions/s.
+
+Run: ``python benchmarks/bench_fit_speed.py [--sessions 10] [--batch 500] [--workers 2]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import lmfit  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fitting.errors import InputError  # noqa: E402
+from fitting.fit import fit_joint  # noqa: E402
+from fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped  # noqa: E402
+from fitting.spectral import spectral_peak  # noqa: E402
+
+SIGMA = 0.01
+LSB = 2 * np.pi / 512
+T = np.arange(0.0, 500.0, 0.01)
+MOVING = ("knee", "ankle")
+
+
+def session(seed: int) -> dict[str, np.ndarray]:
+    """One synthetic exercise-1 session: joint -> angles (rad) on :data:`T`."""
+    rng = np.random.default_rng(seed)
+    out = {"hip": np.full(T.size, 0.3)}
+    for j in MOVING:
+        out[j] = clipped(T, PAPER_EXERCISES["exercise1"][j])
+    return {j: np.round((q + rng.normal(0.0, SIGMA, T.size)) / LSB) * LSB for j, q in out.items()}
+
+
+def fit_session_ours(angles: dict[str, np.ndarray]) -> dict[str, object]:
+    """fit_joint on every joint; a static one is reported as such."""
+    out: dict[str, object] = {}
+    for j, q in angles.items():
+        try:
+            out[j] = fit_joint(T, q, joint=j)
+        except InputError as exc:
+            out[j] = str(exc)
+    return out
+
+
+def _plain_residual(p: lmfit.Parameters, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    v = p.valuesdict()
+    tp = TrajectoryParams(B=v["B"], C=v["C"], Ci=v["Ci"], omega=v["omega"], t_shift=v["t_shift"],
+                          sat_high=v.get("sat_high"), sat_low=v.get("sat_low"))
+    return clipped(t, tp) - q
+
+
+def fit_plain(t: np.ndarray, q: np.ndarray, sat_high: float | None, sat_low: float | None):
+    """The baseline: plain lmfit (numerical Jacobian) from the FFT start."""
+    peak = spectral_peak(t, q)
+    p = lmfit.Parameters()
+    p.add("B", value=peak.offset)
+    p.add("C", value=peak.amplitude)
+    p.add("Ci", value=float(q[0]))
+    p.add("omega", value=peak.omega)
+    p.add("t_shift", value=(peak.phase % (2 * np.pi)) / peak.omega)
+    if sat_high is not None:
+        p.add("sat_high", value=sat_high)
+    if sat_low is not None:
+        p.add("sat_low", value=sat_low)
+    return lmfit.minimize(_plain_residual, p, args=(t, q), method="leastsq")
+
+
+def _timed(fn, *args):
+    w0, c0 = time.perf_counter(), time.thread_time()
+    out = fn(*args)
+    return out, time.perf_counter() - w0, time.thread_time() - c0
+
+
+def per_session(n: int) -> None:
+    rows = {"ours": [], "plain lmfit": []}
+    good = {"ours": 0, "plain lmfit": 0}
+    total = 0
+    fit_session_ours(session(10_000))  # warm-up (imports, caches)
+    for s in range(n):
+        angles = session(s)
+        ours, w, c = _timed(fit_session_ours, angles)
+        rows["ours"].append((w, c))
+        wp = cp = 0.0
+        for j in MOVING:
+            f = ours[j]
+            truth = PAPER_EXERCISES["exercise1"][j]
+            res, w1, c1 = _timed(fit_plain, T, angles[j], f.params.sat_high, f.params.sat_low)
+            wp, cp = wp + w1, cp + c1
+            se = f.stderr["omega"]
+            total += 1
+            good["ours"] += int(f.converged and abs(f.params.omega - truth.omega) < 5 * se)
+            good["plain lmfit"] += int(res.success and abs(res.params["omega"].value - truth.omega) < 5 * se)
+        rows["plain lmfit"].append((wp, cp))
+    print(f"per session: exercise 1, 500 s at 100 Hz, 3 joints (hip static), {n} sessions")
+    hdr = f"{'fitter':12s} {'wall best':>10s} {'wall med':>9s} {'cpu best':>9s} {'cpu med':>8s}  {'omega within 5 se':>17s}"
+    print(hdr)
+    print("-" * len(hdr))
+    med = {}
+    for name, r in rows.items():
+        a = np.array(r) * 1e3
+        med[name] = np.median(a, axis=0)
+        print(f"{name:12s} {a[:, 0].min():8.1f}ms {np.median(a[:, 0]):7.1f}ms {a[:, 1].min():7.1f}ms "
+              f"{np.median(a[:, 1]):6.1f}ms  {good[name]:>8d}/{total}")
+    ratio = med["plain lmfit"] / med["ours"]
+    print(f"{'ratio':12s} {'':>10s} {ratio[0]:8.1f}x {'':>9s} {ratio[1]:7.1f}x   (plain / ours, medians)")
+    print("targets: ours <= 25 ms per session, >= 4x faster than plain lmfit")
+
+
+def _worker_init() -> None:
+    try:
+        from fitting.batch import limit_blas_threads
+    except ImportError:
+        return
+    limit_blas_threads(1)
+
+
+def _batch_chunk(seeds: list[int]) -> tuple[int, float, float]:
+    data = [session(s) for s in seeds]
+    w0, c0 = time.perf_counter(), time.thread_time()
+    ok = 0
+    for angles in data:
+        out = fit_session_ours(angles)
+        ok += all(getattr(out[j], "converged", False) for j in MOVING)
+    return ok, time.perf_counter() - w0, time.thread_time() - c0
+
+
+def batch(n: int, workers: int) -> None:
+    seeds = list(range(100_000, 100_000 + n))
+    chunks = [seeds[i:i + 10] for i in range(0, n, 10)]
+    w0 = time.perf_counter()
+    with ProcessPoolExecutor(workers, initializer=_worker_init) as pool:
+        parts = list(pool.map(_batch_chunk, chunks))
+    wall = time.perf_counter() - w0
+    ok = sum(p[0] for p in parts)
+    fit_wall = sum(p[1] for p in parts)
+    fit_cpu = sum(p[2] for p in parts)
+    print(f"\nbatch: {n} sessions on {workers} processes (ProcessPoolExecutor over fit_joint)")
+    print(f"  {n / wall:7.1f} sessions/s overall (includes simulating each session in its worker, "
+          f"{wall:.1f} s wall)")
+    print(f"  {n / (fit_wall / workers):7.1f} sessions/s fitting only "
+          f"({1e3 * fit_wall / n:.1f} ms wall, {1e3 * fit_cpu / n:.1f} ms CPU per session in a worker)")
+    print(f"  {ok}/{n} sessions with every moving joint converged")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sessions", type=int, default=10)
+    ap.add_argument("--batch", type=int, default=500)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    per_session(args.sessions)
+    batch(args.batch, args.workers)
+    load = os.getloadavg()
+    print(f"\nload average during the run: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} CPUs")
+
+
+if __name__ == "__main__":
+    main()
