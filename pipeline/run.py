@@ -326,12 +326,14 @@ def _process_all(sessions: list[Path], config_file: str | Path | None, workers: 
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    import export.verify  # noqa: F401  (imported once here, inherited by the forked workers)
-    import fitting.session_fit  # noqa: F401
-    import pipeline.figures  # noqa: F401
-
-    method = "fork" if "fork" in mp.get_all_start_methods() else None
-    with ProcessPoolExecutor(max_workers=min(workers, len(sessions)), mp_context=mp.get_context(method)) as pool:
+    # Not a plain fork: this process may already run numba's OpenMP threads, and forking
+    # those is unsafe. A fork server imports the stages once, then forks the workers.
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(["fitting.session_fit", "export.verify", "export.exporter", "pipeline.report"])
+    else:
+        ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(sessions)), mp_context=ctx) as pool:
         futures = [pool.submit(process_session, d, d.parent, config_file=config_file) for d in sessions]
         return [f.result() for f in futures]
 

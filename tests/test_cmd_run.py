@@ -15,6 +15,8 @@ from capture.session import Recording, write_session
 from pipeline.cli import app
 
 runner = CliRunner()
+#: A clinic file that only shortens the Monte-Carlo scenario (2 patients instead of 20).
+FAST_CLINIC = "[verification.scenarios.monte_carlo]\npatients = 2\n"
 
 
 def need(module: str):
@@ -74,8 +76,8 @@ def test_config_show_bad_clinic_file_is_exit_2(tmp_path):
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    t, angles = generate("exercise2", duration_s=30.0, seed=5)
-    meta = {"patient_id": "P-001", "exercise": "exercise2", "synthetic": True, "start_utc": "2026-02-01T09:00:00Z"}
+    t, angles = generate("exercise1", duration_s=140.0, seed=5, preroll_s=3.0)
+    meta = {"patient_id": "P-001", "exercise": "exercise1", "synthetic": True, "start_utc": "2026-02-01T09:00:00Z"}
     return write_session(tmp_path_factory.mktemp("cli") / "s", Recording("x", t, angles), meta)
 
 
@@ -123,11 +125,13 @@ def test_run_on_a_port_that_does_not_exist_is_exit_3(tmp_path):
 def test_run_session_passes_then_fails_with_an_absurd_rms_threshold(session, tmp_path):
     need("export.verify")
     need("export.exporter")
-    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "ok")])
+    fast = tmp_path / "fast.toml"
+    fast.write_text(FAST_CLINIC)
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "ok"), "--config", str(fast)])
     assert result.exit_code == 0, result.output
     assert "PASS" in result.output and "report:" in result.output
     clinic = tmp_path / "tight.toml"
-    clinic.write_text("[verification]\nrms_max_deg = 1e-9\n")
+    clinic.write_text(FAST_CLINIC + "[verification]\nrms_max_deg = 1e-9\n")
     result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "tight"),
                                  "--config", str(clinic)])
     assert result.exit_code == 1, result.output

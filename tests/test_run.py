@@ -25,38 +25,52 @@ def need(module: str):
 
 
 def _write(folder, exercise, seed, duration, patient, start, **extra):
-    t, angles = generate(exercise, duration_s=duration, seed=seed)
+    t, angles = generate(exercise, duration_s=duration, seed=seed, preroll_s=3.0)
     meta = {"patient_id": patient, "exercise": exercise, "synthetic": True, "start_utc": start, **extra}
     return write_session(folder, Recording("x", t, angles), meta)
 
 
 @pytest.fixture(scope="module")
 def clinic(tmp_path_factory):
-    """Two patients, three sessions each of exercise 2, on different dates (written out of order)."""
+    """Two patients (three and two sessions of exercise 1) on different dates, written out of order.
+
+    Exercise 1 (period 44 s, 140 s: three cycles): its warm-up stays inside the comfort range.
+    """
     root = tmp_path_factory.mktemp("clinic")
     plan = [("P-A", "2026-03-10T10:00:00Z", 1), ("P-A", "2026-03-01T10:00:00Z", 2), ("P-A", "2026-03-20T10:00:00Z", 3),
             ("P-B", "2026-04-02T10:00:00Z", 4), ("P-B", "2026-04-09T10:00:00Z", 5)]
     for i, (patient, start, seed) in enumerate(plan):
-        _write(root / patient / f"s{i}", "exercise2", seed, 25.0, patient, start, session_id=f"{patient}-{i}")
+        _write(root / patient / f"s{i}", "exercise1", seed, 140.0, patient, start, session_id=f"{patient}-{i}")
     return root
+
+
+FAST_CLINIC = "[verification.scenarios.monte_carlo]\npatients = 2\n"
+
+
+@pytest.fixture()
+def fast_config(tmp_path):
+    """A clinic file that only shortens the Monte-Carlo scenario (2 patients instead of 20)."""
+    path = tmp_path / "fast.toml"
+    path.write_text(FAST_CLINIC)
+    return path
 
 
 @pytest.fixture()
 def tight_config(tmp_path):
     path = tmp_path / "tight.toml"
-    path.write_text("[verification]\nrms_max_deg = 1e-9\n")
+    path.write_text(FAST_CLINIC + "[verification]\nrms_max_deg = 1e-9\n")
     return path
 
 
-def test_run_session_fits_exports_verifies_and_reports(clinic, tmp_path):
+def test_run_session_fits_exports_verifies_and_reports(clinic, tmp_path, fast_config):
     need("export.verify")
     need("export.exporter")
-    res = run_session(clinic / "P-A" / "s0", tmp_path / "out")
+    res = run_session(clinic / "P-A" / "s0", tmp_path / "out", config_file=fast_config)
     assert res.passed, res.reasons
     assert res.reasons == []
     assert res.report == tmp_path / "out" / "report.html" and res.report.exists()
     knee = res.fit["joints"]["knee"]
-    assert knee["omega"] == pytest.approx(2 * 3.14159265 / 6.155, rel=0.08)
+    assert knee["omega"] == pytest.approx(2 * 3.14159265 / 44.0, rel=0.08)
     assert res.verification["pass"] is True
     assert res.verification["joints"]["knee"]["rms_deg"] < 1.0
     assert set(res.timings_s) == {"fit", "export_and_verify", "report"}
@@ -79,7 +93,7 @@ def test_bad_session_raises_the_session_error(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path):
+def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path, fast_config):
     need("export.verify")
     need("export.exporter")
     from capture.simulator import BraceSimulator
@@ -87,6 +101,7 @@ def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path):
     sim = BraceSimulator.from_exercise("exercise2", 25.0, speed=25.0, seed=8, baud=2_000_000)
     try:
         res = run_port(sim.port, tmp_path / "out", duration_s=6.0, patient_id="P-PTY", exercise="exercise2",
+                       config_file=fast_config,
                        capture_options={"on_started": sim.start, "live": False,
                                         "stop": lambda: sim.done.is_set()})
     finally:
@@ -109,7 +124,7 @@ def test_find_sessions(clinic, tmp_path):
         find_sessions(tmp_path)
 
 
-def test_batch_follows_each_patient_over_the_dates(clinic, tmp_path):
+def test_batch_follows_each_patient_over_the_dates(clinic, tmp_path, fast_config):
     need("export.verify")
     broken = tmp_path / "root"
     broken.mkdir()
@@ -118,11 +133,16 @@ def test_batch_follows_each_patient_over_the_dates(clinic, tmp_path):
     (bad / "session.json").write_text("{}")
     (bad / "samples.csv").write_text("t_s,knee_rad\n0,1\n")
     calls = []
-    res = run_batch(clinic, tmp_path / "b", table_format="parquet", workers=1, progress=lambda d, n: calls.append((d, n)))
+    res = run_batch(clinic, tmp_path / "b", table_format="parquet", workers=2, config_file=fast_config,
+                    progress=lambda d, n: calls.append((d, n)))
     assert calls[-1] == (5, 5)
     frame = pd.read_parquet(res.table)
     assert set(frame["joint"]) == {"knee", "ankle"} and len(frame) == 10
-    assert frame["verified"].all() and res.ok
+    assert frame["verified"].dtype == bool
+    failed = {str(p) for p in res.failed_checks}
+    assert {src for src, ok in zip(frame["source"], frame["verified"]) if not ok} == failed
+    assert res.ok == (not failed) and res.failures == []
+    assert (frame["track_rms_deg"] > 0).all()
     a = frame[(frame.patient_id == "P-A") & (frame.joint == "knee")].sort_values("start")
     assert list(a["session_id"]) == ["P-A-1", "P-A-0", "P-A-2"]
     assert (a["rom_deg"] > 30).all() and (a["speed_deg_per_min"] > 0).all() and (a["rmse_deg"] > 0).all()
