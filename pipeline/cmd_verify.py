@@ -68,6 +68,15 @@ def _print_table(result: Any) -> None:
             f"{name:6} {j['rms_deg']:10.4g} {j['max_deg']:10.4g} {j['peak_torque_nm']:9.3f} "
             f"{j['torque_limit_nm']:9.3f} {j['limit_violations']:5d}"
         )
+    for name, p in result.details.get("parameters", {}).get("estimated", {}).items():
+        when = "not converged" if not p["converged"] else f"converged at {p['convergence_time_s']:.3g} s"
+        typer.echo(f"estimate {name:22} {p['final']:10.4g} (true {p['true']:.4g}, {when})")
+    lyap = result.details.get("lyapunov")
+    if lyap:
+        typer.echo(
+            f"Lyapunov V: {lyap['V0']:.3g} -> {lyap['V_end']:.3g} J, worst one-sample increase "
+            f"{lyap['worst_increase']:.2g} J ({lyap['worst_increase_relative']:.2g} of V0)"
+        )
     for name, s in result.scenarios.get("mass_change", {}).items():
         rc = "not re-converged" if s["reconverge_s"] is None else f"re-converged in {s['reconverge_s']:.3g} s"
         typer.echo(f"mass change {name} at {s['at_s']:.0f} s: {rc}")
