@@ -148,7 +148,7 @@ def _const_piece(q: float) -> Piece:
 def common_params(
     fit: dict[str, TrajectoryParams], rate_hz: int, tolerance: float
 ) -> tuple[dict[str, TrajectoryParams], int]:
-    """Parameters with tau from 0 and one frequency making the period whole samples.
+    """Parameters with tau from the knee's onset and one frequency making the period whole samples.
 
     Returns the parameters and the period length in samples. The knee's frequency is
     used for both joints; the ankle's may differ from it by ``tolerance`` (relative).
@@ -167,7 +167,10 @@ def common_params(
         )
     n_period = max(2, round(2 * math.pi / w_knee * rate_hz))
     omega = 2 * math.pi * rate_hz / n_period
-    return {j: fit[j].with_(t_shift=0.0, omega=omega) for j in EXPORT_JOINTS}, n_period
+    # Model time starts at the knee's onset; every joint keeps its offset from the knee
+    # (t_shift_j - t_shift_knee), i.e. the coordination recorded in the session.
+    ref = fit["knee"].t_shift
+    return {j: fit[j].with_(t_shift=fit[j].t_shift - ref, omega=omega) for j in EXPORT_JOINTS}, n_period
 
 
 def hold_levels(params: dict[str, TrajectoryParams], limits: MotionLimits) -> dict[str, TrajectoryParams]:
@@ -381,6 +384,7 @@ def build_routine(
         "period_s": period, "stop_s": t_stop, "final_hold_s": max(1, round(limits.final_hold_s * rate)) * h,
         "duration_s": routine.duration_s,
         "omega_used": params["knee"].omega,
+        "joint_time_offset_s": {j: params[j].t_shift for j in EXPORT_JOINTS},
         "omega_fitted": {j: fit[j].omega for j in EXPORT_JOINTS},
         "bottom_time_s": t_b,
     }

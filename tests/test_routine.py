@@ -142,3 +142,16 @@ def test_bad_prescriptions_are_refused():
         build_routine(skewed, LIMITS)
     with pytest.raises(InputError, match="'ankle' is missing"):
         build_routine({"knee": ex["knee"]}, LIMITS)
+
+
+def test_the_recorded_coordination_of_knee_and_ankle_is_kept():
+    ex = PAPER_EXERCISES["exercise2"]
+    fit = {"knee": ex["knee"].with_(t_shift=-6.6), "ankle": ex["ankle"].with_(t_shift=-7.1)}
+    routine = build_routine(fit, LIMITS, repetitions=2)
+    assert routine.params["knee"].t_shift == 0.0
+    assert routine.params["ankle"].t_shift == pytest.approx(-0.5)
+    # in the settled period, the ankle lags the knee by 0.5 s as in the recording
+    seg = next(s for s in routine.segments if s.kind == "period")
+    u = seg.u0 + np.arange(seg.length) / routine.rate_hz
+    shifted = evaluate(u - 0.5, routine.params["ankle"].with_(t_shift=0.0))[0]
+    assert np.max(np.abs(routine.samples["ankle"][seg.start:seg.start + seg.length, 0] - shifted)) < 1e-3
