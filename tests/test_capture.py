@@ -148,7 +148,8 @@ def test_port_closed_mid_capture_stops_with_link_error_and_data_on_disk(tmp_path
     watcher.join()
     assert stopped - pulled[0] < 1.0  # stopped, session closed, within a second of the cable pull
     rec = read_recording(tmp_path / "s")
-    assert rec.t[-1] == pytest.approx(8.0, abs=0.1) and rec.meta["stopped"] == "port vanished"
+    assert rec.t.size == sim.sent["samples"] and rec.t[-1] == pytest.approx(8.0, abs=0.2)
+    assert rec.meta["stopped"] == "port vanished" and rec.meta["partial"] is False
 
 
 def test_cli_exit_3_when_the_port_vanishes(tmp_path):
@@ -185,18 +186,19 @@ def test_reconnect_continues_the_same_session_with_the_outage_as_a_gap(tmp_path)
     skip = 40
     sim2 = make_sim(duration=5.0, speed=10.0, preroll_s=0.0, seq_start=n1 + skip, t0_start_us=(n1 + skip) * 50_000)
     os.symlink(sim2.port, link)
-    time.sleep(0.5)  # let the reader reopen it first (pyserial flushes the input on open)
-    sims["sim2"] = sim2.start()
-    sim2.join(3.0)
+    sims["sim2"] = sim2
+    start_when_opened(sim2)  # once the reader has reopened it (pyserial flushes the input on open)
+    assert sim2.join(10.0)
     thread.join(5.0)
     sim2.stop()
     summary = result["summary"]
     rec = read_recording(tmp_path / "s")
     assert len(summary.outages) == 1 and rec.meta["link_outages"][0]["duration_s"] > 0.3
     (gap,) = rec.meta["gaps"]
-    assert gap["samples_missing"] == skip * 5 and gap["t_s"] == pytest.approx(6.0)
-    assert rec.t.size == 600 + len(sim2.counts)
-    np.testing.assert_allclose(np.diff(rec.t)[np.diff(rec.t) > 0.011], [2.01])
+    sent1 = sim1.sent["packets"]  # 120, or 119 when the pull came before the last one left
+    assert gap["samples_missing"] == (n1 + skip - sent1) * 5 and gap["t_s"] == pytest.approx(sent1 * 0.05)
+    assert rec.t.size == sim1.sent["samples"] + len(sim2.counts)
+    np.testing.assert_allclose(np.diff(rec.t)[np.diff(rec.t) > 0.011], [(n1 + skip - sent1) * 0.05 + 0.01])
 
 
 def test_sigkill_mid_capture_then_recovery_never_overwrites(tmp_path):
