@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from export.errors import TableFormatError
-from export.tables import KINDS, Scales, Tables
+from export.errors import InputError, TableFormatError
+from export.tables import KINDS, Scales, Tables, check_no_overflow
 
 MAGIC = b"ELLTIOTB"
 VERSION = 1
@@ -94,6 +94,10 @@ def from_bytes(blob: bytes, source: str = "trajectory.bin") -> Tables:
         raise TableFormatError(f"{source}: unknown joint code {exc.args[0]}") from None
     if J < 1 or S < 1 or N < 1 or rate < 1 or crate % rate:
         raise TableFormatError(f"{source}: inconsistent header (joints {J}, runs {S}, samples {N}, rates {rate}/{crate})")
+    try:
+        check_no_overflow(int(rate), int(crate), Scales(s_q, s_qd, s_qdd))
+    except InputError as exc:
+        raise TableFormatError(f"{source}: {exc}") from None
     segments = np.array([_RUN.unpack_from(blob, HEADER_SIZE + i * _RUN.size) for i in range(S)], dtype=np.int64)
     bad = ((segments[:, 0] >= len(KINDS)) | (segments[:, 2] < 1) | (segments[:, 3] < 1)
            | (segments[:, 1] + segments[:, 2] > N))

@@ -326,7 +326,7 @@ def build_routine(
         "final": {j: _const_piece(rest[j]) for j in EXPORT_JOINTS},
     }
     n_hold = n_blend = 0
-    if sets > 1:
+    if sets > 1 and rest_s > 0:
         still = {j: float(model[j](np.array([t_b]))[0][0]) for j in EXPORT_JOINTS}
         t_blend = fade_duration(fades(t_b, still, False), limits, rate, min(limits.rest_blend_s, rest_s / 3),
                                 peaks, "rest")
@@ -343,7 +343,7 @@ def build_routine(
     # Stored blocks, in table order.
     blocks = [("approach", "approach", 0.0, n_a), ("warmup", "model", (i0 + n_a) * h, n_w - i0 - n_a),
               ("period", "model", t_b, n_p)]
-    if sets > 1:
+    if sets > 1 and rest_s > 0:
         blocks += [("rest_in", "rest_in", 0.0, n_blend), ("hold", "hold", 0.0, 1),
                    ("rest_out", "rest_out", 0.0, n_blend)]
     blocks += [("stop", "stop", 0.0, round(t_stop * rate)), ("final", "final", 0.0, 1)]
@@ -366,7 +366,7 @@ def build_routine(
         seg("period_tail", "model", t_b - m * h, index["period"] + n_p - m, m)
     for s in range(sets):
         seg("period", "model", t_b + s * repetitions * period, index["period"], n_p, repetitions)
-        if s < sets - 1:
+        if s < sets - 1 and n_hold:
             seg("rest_in", "rest_in", 0.0, index["rest_in"], n_blend)
             seg("hold", "hold", 0.0, index["hold"], 1, n_hold)
             seg("rest_out", "rest_out", 0.0, index["rest_out"], n_blend)

@@ -179,3 +179,15 @@ def test_gate_failure_carries_every_failed_check(tmp_path):
     failures = info.value.report.failures
     assert any(f.startswith("range of motion: knee") for f in failures)
     assert failures[-1] == "closed-loop verification: not run (earlier checks failed)"
+
+
+def test_cli_picks_a_session_by_index_and_prints_json(tmp_path):
+    two = tmp_path / "two.json"
+    two.write_text(json.dumps({"sessions": [_fit_doc(tmp_path), _fit_doc(tmp_path, session_id="S02")]}))
+    out = tmp_path / "o"
+    res = RUNNER.invoke(app, ["export", str(two), "--out", str(out), "--session", "1", "--repetitions", "2", "--json"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.stdout)
+    assert summary["table_rate_hz"] == 100 and summary["gate"]["pass"] is True
+    assert summary["memory_bytes"]["total"] == read_bin(out / "trajectory.bin").memory_bytes()["total"]
+    assert json.loads((out / "trajectory.json").read_text())["provenance"]["session_id"] == "S02"
