@@ -17,6 +17,9 @@ Faults (each a per-packet probability, seeded):
 - ``truncate``: the frame cut short, the next frame follows at once;
 - ``garbage``: 1 to 16 bytes of line noise (never 0x7E) before the frame;
 - ``dup``: the frame sent twice;
+- ``overflow``: the brace's buffer overflowed: the packet's samples are never
+  sent, no seq is used, and the next packet carries flag bit 7 (the gap shows
+  in ``t0_us`` only);
 - ``disconnect_after_s``: after that much brace time the pty is closed (the
   port vanishes, as when the USB cable is pulled).
 """
@@ -59,9 +62,10 @@ class Faults:
     garbage: float = 0.0
     dup: float = 0.0
     disconnect_after_s: float | None = None
+    overflow: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("drop", "corrupt", "truncate", "garbage", "dup"):
+        for name in ("drop", "corrupt", "truncate", "garbage", "dup", "overflow"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ConfigError(f"fault probability {name}: expected 0..1, got {value!r}")
@@ -89,7 +93,7 @@ class Encoder:
 def _empty_injected() -> dict[str, Any]:
     counters = ("dropped_packets", "dropped_samples", "corrupted_frames", "corrupted_samples",
                 "truncated_frames", "truncated_samples", "garbage_bursts", "garbage_bytes",
-                "duplicates")
+                "duplicates", "overflow_events", "overflow_samples")
     return {**dict.fromkeys(counters, 0), "lost_seqs": [], "disconnected": False,
             "disconnected_at_s": None}
 
@@ -99,7 +103,6 @@ class _Packet:
     index: int  # packet number from 0
     first: int  # first sample index
     n: int
-    seq: int
     t0_us: int
     due_s: float  # brace time at which the packet leaves the brace (its last sample)
 
@@ -202,6 +205,9 @@ class BraceSimulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._rng = random.Random(opts.seed)
+        self._next_seq = opts.seq_start
+        #: seq -> packet number of every packet formed (see :meth:`packet_counts`).
+        self.seq_index: dict[int, int] = {}
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         tty.setraw(self._master)
@@ -268,21 +274,34 @@ class BraceSimulator:
             n = min(per, len(self.counts) - first)
             t0 = (opts.t0_start_us + first * self.period_us) & 0xFFFFFFFF
             due = (first + n - 1) * self.period_us * 1e-6
-            packets.append(_Packet(k, first, n, (opts.seq_start + k) & 0xFFFF, t0, due))
+            packets.append(_Packet(k, first, n, t0, due))
         return packets
 
     # ------------------------------------------------------------------ accounting
 
     @property
     def n_packets(self) -> int:
-        """Packets the brace will send over the whole demonstration."""
+        """Packets the brace forms over the whole demonstration (fewer after an overflow)."""
         return len(self._packets)
 
     @property
     def lost_samples(self) -> int:
-        """Samples that never reach the PC intact (dropped, corrupted, truncated)."""
+        """Samples that never reach the PC intact (dropped, corrupted, truncated, overflowed)."""
         inj = self.injected
-        return inj["dropped_samples"] + inj["corrupted_samples"] + inj["truncated_samples"]
+        return (inj["dropped_samples"] + inj["corrupted_samples"] + inj["truncated_samples"]
+                + inj["overflow_samples"])
+
+    def line_limited_speed(self) -> float:
+        """The fastest speed factor the baud rate allows (10 bits a byte; inf when unpaced)."""
+        if not self.options.baud or not self._packets:
+            return math.inf
+        frame = encode_rx_frame(
+            encode_samples_payload(0, 0, self.period_us, 0, [(0, 0, 0)] * self.options.samples_per_packet),
+            self.options.frame_type, self.options.source64, self.options.source16,
+            api_mode=self.options.api_mode,
+        )
+        packet_s = self.options.samples_per_packet * self.period_us * 1e-6
+        return (self.options.baud / 10.0) / (len(frame) / packet_s)
 
     def packet_counts(self, packet_index: int) -> np.ndarray:
         """The (n, 3) counts of one packet, by packet number."""
@@ -417,13 +436,22 @@ class BraceSimulator:
     def _packet_bytes(self, pkt: _Packet) -> bytes:
         """The bytes on the line for one packet, faults applied and accounted."""
         opts, faults, rng, inj = self.options, self.options.faults, self._rng, self.injected
+        if faults.overflow and rng.random() < faults.overflow:
+            inj["overflow_events"] += 1
+            inj["overflow_samples"] += pkt.n
+            self._overflowed = True
+            return b""
+        seq, self._next_seq = self._next_seq, (self._next_seq + 1) & 0xFFFF
+        self.seq_index[seq] = pkt.index
+        flags = opts.flags | (0x80 if self._overflowed else 0)
+        self._overflowed = False
         if faults.drop and rng.random() < faults.drop:
             inj["dropped_packets"] += 1
             inj["dropped_samples"] += pkt.n
-            inj["lost_seqs"].append(pkt.seq)
+            inj["lost_seqs"].append(seq)
             return b""
         payload = encode_samples_payload(
-            pkt.seq, pkt.t0_us, self.period_us, opts.flags, self.packet_counts(pkt.index).tolist()
+            seq, pkt.t0_us, self.period_us, flags, self.packet_counts(pkt.index).tolist()
         )
         frame = encode_rx_frame(
             payload, opts.frame_type, opts.source64, opts.source16, api_mode=self.radio.api_mode
@@ -439,12 +467,12 @@ class BraceSimulator:
             frame = self._corrupt(frame, payload, rng)
             inj["corrupted_frames"] += 1
             inj["corrupted_samples"] += pkt.n
-            inj["lost_seqs"].append(pkt.seq)
+            inj["lost_seqs"].append(seq)
         elif faults.truncate and rng.random() < faults.truncate:
             frame = frame[: rng.randint(1, len(frame) - 1)]
             inj["truncated_frames"] += 1
             inj["truncated_samples"] += pkt.n
-            inj["lost_seqs"].append(pkt.seq)
+            inj["lost_seqs"].append(seq)
             self._last_truncated = True
         else:
             self.sent["samples"] += pkt.n
@@ -456,6 +484,7 @@ class BraceSimulator:
         return bytes(out)
 
     _last_truncated = False
+    _overflowed = False
 
     def _corrupt(self, frame: bytes, payload: bytes, rng: random.Random) -> bytes:
         """Alter one payload byte (never the length) and keep the old checksum: it always fails."""

@@ -48,6 +48,7 @@ def simulate_brace(
     garbage: float = typer.Option(0.0, help="Probability of line noise before a frame."),
     dup: float = typer.Option(0.0, help="Probability a frame is sent twice."),
     disconnect_after: Optional[float] = typer.Option(None, help="Close the port after this much brace time (s)."),
+    overflow: float = typer.Option(0.0, help="Probability the brace's buffer overflows before a packet."),
     exit_when_done: bool = typer.Option(False, help="Exit once everything is sent (default: wait for Ctrl-C)."),
 ) -> None:
     """Stream a demonstration on a pseudo-terminal as the brace and its coordinator would."""
@@ -57,7 +58,7 @@ def simulate_brace(
         speed=speed, api_mode=api_mode, frame_type=_frame_type(frame_type), baud=baud,
         samples_per_packet=samples_per_packet, preroll_s=preroll, seq_start=seq_start,
         t0_start_us=t0_start_us, seed=seed,
-        faults=Faults(drop, corrupt, truncate, garbage, dup, disconnect_after),
+        faults=Faults(drop, corrupt, truncate, garbage, dup, disconnect_after, overflow),
     )
     if csv is not None:
         sim = BraceSimulator.from_csv(csv, **options)
@@ -69,6 +70,10 @@ def simulate_brace(
         f"in API mode {api_mode}, frame {frame_type}, at {speed:g}x; Ctrl-C to stop",
         err=True,
     )
+    limit = sim.line_limited_speed()
+    if limit < speed:
+        typer.echo(f"note: at {baud} baud the line carries at most {limit:.3g}x real time; "
+                   f"brace time will run at that speed, not {speed:g}x", err=True)
     sim.start()
     try:
         while not sim.join(0.2):

@@ -40,7 +40,7 @@ def _read_all(sim, timeout=20.0):
 
 
 def _truth(sim, seq):
-    return sim.packet_counts((seq - sim.options.seq_start) % 65536)
+    return sim.packet_counts(sim.seq_index[seq])
 
 
 def test_stream_carries_every_sample_of_the_demonstration():
@@ -115,6 +115,20 @@ def test_faults_in_api_mode_1_keep_every_good_frame():
     assert stats.bad_frames >= inj["corrupted_frames"] + inj["truncated_frames"] > 0
     for p in packets:
         assert np.array_equal(np.array(p.counts), _truth(sim, p.seq))
+
+
+def test_brace_overflow_leaves_a_t0_gap_and_the_flag():
+    sim = BraceSimulator.from_exercise(
+        "exercise2", 10.0, speed=400, baud=0, preroll_s=0.0, faults=Faults(overflow=0.1), seed=4
+    )
+    packets, _, _, _ = _read_all(sim)
+    inj = sim.injected
+    assert inj["overflow_events"] > 3 and sim.lost_samples == inj["overflow_samples"]
+    assert [p.seq for p in packets] == list(range(len(packets)))  # no seq is skipped
+    missing = [(b.t0_us - a.t0_us) // 10_000 - a.n for a, b in zip(packets, packets[1:])]
+    assert sum(missing) == inj["overflow_samples"]  # (the seed does not overflow the last packet)
+    flagged = [b.overflow for b in packets[1:]]
+    assert flagged == [m > 0 for m in missing] and not packets[0].overflow
 
 
 def test_seq_and_t0_wrap():
