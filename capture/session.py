@@ -102,7 +102,7 @@ def _read_csv(path: Path) -> pd.DataFrame:
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise SessionError(f"{path}: not a readable CSV file ({exc})") from exc
     if frame.empty:
-        raise SessionError(f"{path}: no samples, expected at least 2 rows after the header")
+        raise SessionError(f"{path}: column {TIME_COLUMN!r}: no samples, expected at least 2 rows after the header")
     return frame
 
 

@@ -89,7 +89,7 @@ def bad_inputs(tmp):
     cases["no_time.csv"] = (good.drop(columns="t_s").to_csv(index=False), ["missing column 't_s'", "seconds"])
     cases["no_angle.csv"] = (good[["t_s"]].to_csv(index=False), ["no angle column", "expected", "knee_rad"])
     cases["empty.csv"] = ("", ["empty file", "expected a header", "'t_s'"])
-    cases["header.csv"] = ("t_s,knee_rad\n", ["no samples", "expected at least 2 rows"])
+    cases["header.csv"] = ("t_s,knee_rad\n", ["'t_s'", "no samples", "expected at least 2 rows"])
     text = good.to_csv(index=False)
     cases["truncated.csv"] = (text[: len(text) // 3].rsplit(",", 1)[0], ["_rad'", "expected a finite number", "truncated"])
     out = [(_write(tmp / name, body), words, []) for name, (body, words) in cases.items()]
