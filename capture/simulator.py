@@ -161,8 +161,8 @@ class BraceSimulator:
     Parameters
     ----------
     t
-        Sample times of the motion in seconds (regular; the spacing of the
-        first two samples is the period). May be empty (an idle radio).
+        Sample times of the motion in seconds, regular (the median spacing is
+        the sample period). May be empty (an idle radio).
     angles
         Joint -> angles in radians, each the length of ``t``; missing joints are 0.
     options
