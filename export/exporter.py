@@ -152,6 +152,19 @@ def _write_file(path: Path, data: bytes) -> None:
         os.fsync(fh.fileno())
 
 
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # not every file system syncs directories
+    finally:
+        os.close(fd)
+
+
 def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     """Write all files into a temporary sibling directory, then rename it to ``out_dir``.
 
@@ -182,6 +195,7 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.rename(tmp, out_dir)
+        _fsync_dir(parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

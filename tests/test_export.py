@@ -191,3 +191,15 @@ def test_cli_picks_a_session_by_index_and_prints_json(tmp_path):
     assert summary["table_rate_hz"] == 100 and summary["gate"]["pass"] is True
     assert summary["memory_bytes"]["total"] == read_bin(out / "trajectory.bin").memory_bytes()["total"]
     assert json.loads((out / "trajectory.json").read_text())["provenance"]["session_id"] == "S02"
+
+
+def test_a_malformed_parameter_file_names_the_field(tmp_path):
+    params = tmp_path / "p.toml"
+    params.write_text("[knee]\nB_deg = 37\nC_deg = 25\nCi_deg = 0\nperiod_s = 6\nomega_rad_s = 1\n[ankle]\nB_deg = 1\n")
+    res = RUNNER.invoke(app, ["export", "--params", str(params), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "[knee]: give exactly one of period_s and omega_rad_s" in res.output
+    params.write_text("[knee]\nB_deg = 37\nC_deg = 25\nCi_deg = 0\nperiod_s = 6\n[ankle]\nB_deg = 1\nC_deg = 'x'\n")
+    res = RUNNER.invoke(app, ["export", "--params", str(params), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "[ankle].Ci_deg: missing" in res.output
+    res = RUNNER.invoke(app, ["export", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "exactly one" in res.output
