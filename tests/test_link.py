@@ -80,9 +80,9 @@ def test_every_byte_arrives_in_order():
     pty.close()
 
 
-def test_missing_port_is_a_link_error():
-    with pytest.raises(LinkError, match="cannot open"):
-        open_port("/nonexistent/tty-elltio")
+def test_missing_port_is_a_link_error(tmp_path):
+    with pytest.raises(LinkError, match="no-such-tty: cannot open"):
+        open_port(str(tmp_path / "no-such-tty"))
 
 
 def test_vanished_port_is_detected_within_a_second():
