@@ -134,8 +134,18 @@ def joint_lsb(meta: dict[str, Any], joint: str) -> float:
     return DEFAULT_LSB_RAD
 
 
+def _column_name(rec: Recording, joint: str) -> str:
+    """The joint's column as the file names it (``knee_rad`` or ``knee_deg``)."""
+    try:
+        with open(rec.source, encoding="utf-8", errors="replace") as fh:
+            header = fh.readline().strip().split(",")
+    except OSError:
+        header = []
+    return f"{joint}_deg" if f"{joint}_deg" in header else f"{joint}_rad"
+
+
 def _where(rec: Recording, joint: str) -> str:
-    return f"{rec.source}: column {joint + '_rad'!r}"
+    return f"{rec.source}: column {_column_name(rec, joint)!r}"
 
 
 def _smoothed_ptp(t: np.ndarray, q: np.ndarray) -> float:

@@ -150,3 +150,8 @@ def test_degree_columns_are_converted(tmp_path):
     knee = json.loads(res.stdout)["sessions"][0]["joints"]["knee"]
     assert knee["B"] == pytest.approx(0.65, abs=0.05)  # radians inside, whatever the file's unit
     assert knee["cpm"]["rom_max_deg"] == pytest.approx(60.0, abs=1.5)
+    still = f.drop(columns="hip_rad")
+    still["hip_deg"] = 0.0
+    still.to_csv(path, index=False)
+    res = invoke(path, "--joints", "hip")
+    assert res.exit_code == 2 and "column 'hip_deg'" in res.stderr  # named as the file names it
