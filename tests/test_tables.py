@@ -154,3 +154,16 @@ def test_load_table_reference_reads_the_bin_as_the_firmware(ex2, tmp_path):
     assert t[1] - t[0] == pytest.approx(1e-3)
     with pytest.raises(InputError, match="1000 Hz controller"):
         load_table_reference(tmp_path, control_rate_hz=500.0)
+
+
+def test_a_hold_at_the_comfort_limit_is_never_rounded_past_it():
+    from dataclasses import replace
+
+    limits = replace(LIMITS, hold_margin=0.0)  # the paper's ankle held at exactly 2 deg
+    routine = build_routine(PAPER_EXERCISES["exercise2"], limits, repetitions=1)
+    hi = limits.joints["ankle"].q_max
+    plain = quantise(routine, 1000)
+    assert plain.data[1, 0].max() * SCALES.lsb[0] > hi  # nearest rounding would cross the limit
+    inward = quantise(routine, 1000, ranges={"ankle": (limits.joints["ankle"].q_min, hi)})
+    _, q, _, _ = reference(inward)
+    assert q[:, 1].max() <= hi
