@@ -29,7 +29,7 @@ from fitting.clipmodel import NAMES, ClippedModel
 from fitting.errors import InputError
 from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
 from fitting.spectral import refine_omega, spectral_omega
-from fitting.start import Start, start_values
+from fitting.start import CI_UNIDENTIFIED_STD, Start, start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
@@ -155,6 +155,16 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
     return res
 
 
+def _ci_unidentified(res: lmfit.minimizer.MinimizerResult) -> bool:
+    """No error bars, or a Ci standard error beyond :data:`fitting.start.CI_UNIDENTIFIED_STD`.
+
+    The paper form is degenerate along B = Ci (A = 0: the offset term A (1 + Ci - e1)
+    vanishes for any Ci), where the fit can walk off; so can Ci without an onset.
+    """
+    se = res.params["Ci"].stderr if res.errorbars else None
+    return se is None or not np.isfinite(se) or se > CI_UNIDENTIFIED_STD
+
+
 def _acf(r: np.ndarray, t: np.ndarray, omega: float) -> dict[str, float]:
     r = r - r.mean()
     den = float(r @ r) or 1.0
@@ -228,8 +238,14 @@ def fit_joint(
     res = _least_squares(model, start, form)
     if _drop_empty_holds(res, model, start):
         res = _least_squares(model, start, form)
-    if start.ci_free and not res.errorbars:
-        start.ci_free = False
+    if start.ci_free and _ci_unidentified(res):
+        start.ci_free = False  # fixed by convention (see the module docstring)
+        for k in ("B", "C", "omega", "t_shift", "sat_high", "sat_low"):
+            if k in res.params:
+                setattr(start, k, float(res.params[k].value))
+        if form == "paper" and not abs(start.B) < 10.0:  # walked along the B = Ci valley
+            start.B = float(np.median(q))
+        start.Ci = start.B if form == "intended" else 0.0
         res = _least_squares(model, start, form)
     return _package(joint, form, t, q, res, model)
 

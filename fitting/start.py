@@ -20,11 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fitting.clipmodel import ClippedModel
 from fitting.model import Form
 
 START_TARGET_LEN = 1500
 SETTLED_TARGET_LEN = 4000
-EARLY_REST_LEN = 800  # samples after the first seconds when comparing onsets  # samples of the settled-part Gauss-Newton
+EARLY_REST_LEN = 800
+LOCAL_GN_ITER = 6  # Gauss-Newton steps per onset candidate  # samples after the first seconds when comparing onsets  # samples of the settled-part Gauss-Newton
 CI_UNIDENTIFIED_STD = 0.25  # rad: Ci is fixed when its standard error would exceed this
 HOLD_MIN_SAMPLES = 3
 ONSET_MIN_GAIN = 25.0  # noise variances a ramp must explain to count as an observed onset
@@ -190,8 +192,6 @@ def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
     -------
     omega, ts0 (the phase as a time shift in (-P/2, P/2]), hi, lo, beta (refined)
     """
-    from fitting.clipmodel import ClippedModel
-
     offset, sa, ca = (float(x) for x in beta)
     amp = float(np.hypot(sa, ca))
     period = 2.0 * np.pi / omega
@@ -278,9 +278,10 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     """The multiple of the period that the ramps prefer, and whether Ci is identifiable.
 
     Candidates ``ts0 + k P`` share the sine and differ only in the ramps, so
-    they are compared on the recording's first minute or so (decimated to
-    about 1500 samples). Each is a clipped linear fit (levels fixed) with two
-    passes for its held set. The last candidate starts the recording after the
+    they are compared on the recording's first minute or so (every sample of
+    the first seconds, then decimated). Each starts from a clipped linear fit
+    (levels fixed) and gets a few Gauss-Newton steps of omega, phase, offset,
+    amplitude (and Ci) on that window (:func:`_local_cost`). The last candidate starts the recording after the
     ramps have settled (Ci has no effect there). A ramp candidate must beat it
     by :data:`ONSET_MIN_GAIN` noise variances (a column that fits noise gains
     about 1, the best of a dozen a few; a real ramp of 0.05 rad gains
@@ -305,12 +306,13 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     if lo is not None:
         free0 &= settled_model > lo
     costs = np.empty(len(ks))
+    early_model = ClippedModel(np.ascontiguousarray(te), np.ascontiguousarray(qe), form, a, b)
     for i, k in enumerate(ks):
         ts_k = ts0 + k * period
         ramp_seen = k != k_set and a * max(te[0] + ts_k, 0.0) ** 2 < 30.0  # e1 > 1e-13 somewhere
         Xk, _ = _columns(te, omega, ts_k, form, a, b, ramp_seen)
         fit = _solve(Xk, qe, hi, lo, 3, free0)
-        costs[i] = fit.sse if fit.beta[-1] > 0 else np.inf
+        costs[i] = _local_cost(early_model, fit.beta, omega, ts_k, form, ramp_seen, hi, lo)
     settled = float(costs[-1])
     s2 = min(costs) / max(len(qe) - 4, 1)
     ramp = costs[:-1]
@@ -320,6 +322,23 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     shifts = ts0 + tied * period
     ts = float(shifts[np.argmin(np.abs(shifts))])
     return ts, _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0)
+
+
+def _local_cost(model, beta, omega, ts, form, ramp_seen, hi, lo) -> float:
+    """Cost of a candidate onset after a few Gauss-Newton steps on the early window.
+
+    The linear fit keeps omega and the phase of the settled part; a human
+    demonstration drifts in both, so each candidate gets its own omega, phase,
+    offset and amplitude before the candidates are compared.
+    """
+    B, Ci, C = _unpack(beta, form, ramp_seen)
+    if not C > 0:
+        return np.inf
+    v = {"B": B, "C": C, "Ci": Ci, "omega": omega, "t_shift": ts, "sat_high": hi, "sat_low": lo}
+    names = ["B", "C", "omega", "t_shift"] + (["Ci"] if ramp_seen else [])
+    v, _ = model.gauss_newton(v, names, max_iter=LOCAL_GN_ITER)
+    r = model.residual(v)
+    return float(r @ r)
 
 
 def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0) -> bool:
