@@ -118,6 +118,14 @@ class FrameDecoder:
         Largest frame-data length accepted; a longer length field is taken as
         corruption (``too_long``).
 
+    Notes
+    -----
+    Events depend only on the bytes, never on how they were chunked. A frame
+    is reported as soon as its last byte arrives, except in API mode 1 when its
+    data holds what looks like another frame's header: then it waits for the
+    next byte (a start byte after it confirms it). Call :meth:`flush` at the
+    end of the stream.
+
     Examples
     --------
     >>> dec = FrameDecoder(api_mode=2)

@@ -374,3 +374,14 @@ def test_mode1_false_frame_from_a_truncated_frame_is_refused():
         events, stats = _decode_all(stream, 1)
         assert [e.payload for e in _frames(events)] == [payload_b, payload_c][: 1 + (c in stream)]
         assert stats.truncated == 1
+
+
+def test_mode1_frame_holding_a_header_waits_for_the_next_byte():
+    fd = b"\x10\x01" + b"\x7e\x00\x20\x90" + bytes(6)  # a header running past the end
+    raw = encode_frame(fd, 1)
+    dec = FrameDecoder(api_mode=1)
+    assert dec.feed(raw) == [] and dec.pending == len(raw)
+    assert dec.feed(b"\x7e") == [OtherFrame(0x10, fd[1:])]
+    other = FrameDecoder(api_mode=1)
+    other.feed(raw)
+    assert other.flush() == [OtherFrame(0x10, fd[1:])]
