@@ -81,13 +81,14 @@ def _hats(phi: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
 
 
 def _hat_normal(
-    phi: np.ndarray, q: np.ndarray, m: int, trans: np.ndarray | None, gain: np.ndarray | None = None
+    phi: np.ndarray, q: np.ndarray, m: int, trans: np.ndarray | None, gain: np.ndarray | None = None,
+    hats: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Normal equations of ``gain * T(phi) (+ r trans)`` in the M node values (and r).
 
     Each sample weighs its two neighbouring nodes by ``1 - w`` and ``w`` (times its gain).
     """
-    m0, m1, u, w = _hats(phi, m)
+    m0, m1, u, w = _hats(phi, m) if hats is None else hats
     if gain is not None:
         u, w = u * gain, w * gain
     size = m + (trans is not None)
@@ -160,7 +161,9 @@ def scaled_template_score(
     """The template with each cycle's own offset and gain: ``o_c + g_c T(phase) (+ r trans)``.
 
     Alternating least squares (template given the gains, gains given the
-    template), :data:`SCALED_ITERATIONS` rounds from unit gains. k counts the
+    template) from unit gains, until the residual stops falling (relative
+    change below 1e-9; it converges in two or three rounds) or after
+    :data:`SCALED_ITERATIONS` rounds. k counts the
     nodes, two per cycle less the two the template's own offset and scale
     absorb, and the cycle boundaries. ``detail["gain_cv"]`` is the spread of
     the cycles' amplitudes.
@@ -169,17 +172,22 @@ def scaled_template_score(
     if n_cycles < 2:
         return None
     phi, idx = warped_phase(t, crossings)
-    m0, m1, u, w = _hats(phi, nodes)
+    hats = _hats(phi, nodes)
+    m0, m1, u, w = hats
     o, g = np.zeros(n_cycles), np.ones(n_cycles)
-    r = 0.0
+    last = math.inf
     for _ in range(SCALED_ITERATIONS):
-        G, b = _hat_normal(phi, q - o[idx], nodes, trans, g[idx])
+        G, b = _hat_normal(phi, q - o[idx], nodes, trans, g[idx], hats)
         coef = solve_normal(G, b)
         r = float(coef[nodes]) if trans is not None else 0.0
         s = u * coef[m0] + w * coef[m1]
         y = q - r * trans if trans is not None else q
         o, g = _per_cycle_line(idx, n_cycles, s, y)
-    resid = y - o[idx] - g[idx] * s
+        resid = y - o[idx] - g[idx] * s
+        rss = float(resid @ resid)
+        if last - rss <= 1e-9 * rss:
+            break
+        last = rss
     k = nodes + (trans is not None) + 2 * n_cycles - 2 + n_cycles + 1
     gain_cv = float(np.std(g, ddof=1) / abs(np.mean(g))) if np.mean(g) != 0 else None
     return score_residual("template_scaled", resid, k, nodes=nodes, n_cycles=n_cycles, gain_cv=gain_cv)
