@@ -25,7 +25,7 @@ from capture.session import JOINTS, Recording
 from fitting.compare import Comparison, compare_models, fitted_cycles
 from fitting.cpm import cpm_summary
 from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
-from fitting.errors import InputError
+from fitting.errors import FittingError, InputError
 from fitting.fit import JointFit, fit_joint
 from fitting.model import Form
 
@@ -63,7 +63,7 @@ class StaticJoint:
     mean: float
     std: float
     reason: str
-    error: InputError | None = field(default=None, repr=False)
+    error: FittingError | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         """``{"static": true, "mean": ..., "std": ..., "reason": ...}`` in radians."""
@@ -178,12 +178,12 @@ def _fit_one(rec: Recording, joint: str, t: np.ndarray, q: np.ndarray, form: For
         return static
     try:
         fit = fit_joint(t, q, joint=joint, form=form, comfort=comfort)
-    except InputError as exc:
-        error = InputError(f"{_where(rec, joint)}: {exc}")
+    except FittingError as exc:  # InputError, or a ConvergenceError: same class, located
+        error = type(exc)(f"{_where(rec, joint)}: {exc}")
         if asked:
             raise error from exc
         static.reason = str(exc)
-        static.error = None if "does not move" in str(exc) else error
+        static.error = None if isinstance(exc, InputError) and "does not move" in str(exc) else error
         return static
     if not asked and not (fit.r2 >= MIN_PERIODIC_R2):
         static.reason = f"no periodic motion: the fitted sine explains R2 = {fit.r2:.3g}"
@@ -223,6 +223,8 @@ def fit_recording(
         Naming the file and the column: a joint asked for is missing or does
         not move, fewer than two cycles, a calibration window that leaves no
         samples, or no joint moves at all.
+    fitting.errors.ConvergenceError
+        A joint's fit that did not converge (named the same way).
     """
     if form not in ("intended", "paper"):
         raise InputError(f"form: expected 'intended' or 'paper', got {form!r}")
