@@ -190,6 +190,30 @@ def _fit_all(paths: list[Path], workers: int | None) -> tuple[list[dict[str, Any
     return [dict(s) for s in result.sessions], [(str(f.source), str(f.error)) for f in result.failures]
 
 
+def verify_one(fit: dict[str, Any], config_file: str | Path | None) -> dict[str, Any]:
+    """Closed-loop verification of one session's fit (its smooth reference); the JSON."""
+    from pipeline.run import verify_session
+
+    verification, _signals, _passed, _why = verify_session({"sessions": [fit]}, load_config(config_file))
+    return verification
+
+
+def _verify_all(fits: list[dict[str, Any]], config_file: str | Path | None,
+                progress: Progress | None) -> list[dict[str, Any]]:
+    """Verify every fit in this process, ``progress(done, total)`` after each.
+
+    In-process on purpose: the closed-loop kernels already run the scenarios' plants in
+    parallel threads; worker processes on top were measured slower (31.5 s against
+    21.7 s for 5 sessions of exercise 1 on 2 cores).
+    """
+    out = []
+    for i, fit in enumerate(fits):
+        out.append(verify_one(fit, config_file))
+        if progress:
+            progress(i + 1, len(fits))
+    return out
+
+
 def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv", workers: int | None = None,
               config_file: str | Path | None = None, verify: bool = True,
               progress: Progress | None = None) -> BatchRunResult:
@@ -211,27 +235,21 @@ def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv
         ``progress(done, total)`` after each session's verification (the fitting
         stage draws its own bar on a terminal).
     """
-    from pipeline.run import verify_session
-
     if table_format not in ("csv", "parquet"):
         raise PipelineError(f"--format: expected 'csv' or 'parquet', got {table_format!r}")
     cfg = load_config(config_file)
     paths = find_sessions(root)
     fits, failures = _fit_all(paths, workers)
+    verifications = _verify_all(fits, config_file, progress) if verify else [None] * len(fits)
     rows: list[dict[str, Any]] = []
     failed_checks: list[str] = []
-    for i, fit in enumerate(fits):
+    for fit, verification in zip(fits, verifications):
         source = str(fit.get("source", ""))
         session_dir = Path(source) if Path(source).is_dir() else Path(source).parent
         meta = read_meta(session_dir) if (session_dir / "session.json").exists() else {}
-        verification = None
-        if verify:
-            verification, _signals, passed, _why = verify_session({"sessions": [fit]}, cfg)
-            if not passed:
-                failed_checks.append(str(session_dir))
+        if verification is not None and not verification.get("pass"):
+            failed_checks.append(str(session_dir))
         rows.extend(joint_rows(fit, meta, verification, str(session_dir)))
-        if progress:
-            progress(i + 1, len(fits))
     out = Path(out_dir)
     frame = pd.DataFrame(rows, columns=list(rows[0]) if rows else ["patient_id", "session_id", "start", "joint"])
     table_path = write_table(out / f"sessions.{table_format}", frame)

@@ -89,11 +89,21 @@ def _scalars(mapping: Mapping[str, Any], prefix: str = "") -> list[tuple[str, An
     return rows
 
 
+def in_degrees(key: str, value: Any) -> tuple[str, Any]:
+    """A ``..._rad`` entry as degrees, renamed ``..._deg`` (ratios such as ``.cv`` stay)."""
+    parts = key.split(".")
+    if parts[-1] == "cv" or not isinstance(value, (int, float)) or isinstance(value, bool):
+        return key, value
+    if not any(p.endswith("_rad") for p in parts):
+        return key, value
+    return ".".join(p[:-4] + "_deg" if p.endswith("_rad") else p for p in parts), math.degrees(value)
+
+
 def kv_table(mapping: Mapping[str, Any] | None, *, skip: tuple[str, ...] = ()) -> str:
-    """A two-column table of the (flattened) scalar entries of a mapping."""
+    """A two-column table of the (flattened) scalar entries of a mapping, angles in degrees."""
     if not mapping:
         return "<p>none recorded</p>"
-    rows = [(k, v) for k, v in _scalars(mapping) if k.split(".")[0] not in skip]
+    rows = [in_degrees(k, v) for k, v in _scalars(mapping) if k.split(".")[0] not in skip]
     body = "".join(f"<tr><th>{esc(k)}</th><td>{fmt(v)}</td></tr>" for k, v in rows)
     return f"<table>{body}</table>"
 
@@ -250,8 +260,11 @@ def render(report: SessionReport, pngs: Mapping[str, bytes]) -> str:
     meta, fit = report.rec.meta, report.fit
     verdict = "PASS" if report.passed else "FAIL"
     reasons = "".join(f"<li>{esc(r)}</li>" for r in report.reasons) or "<li>every check passed</li>"
-    ident = {"session": meta.get("session_id") or fit.get("session_id"), "patient": meta.get("patient_id"),
-             "exercise": meta.get("exercise") or fit.get("exercise"), "start": meta.get("start_time"),
+    source = Path(report.rec.source)
+    folder = source.parent.name if source.name == "samples.csv" else source.stem
+    ident = {"session": meta.get("session_id") or fit.get("session_id") or folder, "patient": meta.get("patient_id"),
+             "exercise": meta.get("exercise") or fit.get("exercise"),
+             "start": meta.get("start_utc") or meta.get("start_time"),
              "synthetic": meta.get("synthetic"), "source": report.rec.source}
     fig = lambda name: _img(name, pngs[name]) if name in pngs else ""  # noqa: E731
     sections = [
@@ -268,7 +281,7 @@ def render(report: SessionReport, pngs: Mapping[str, bytes]) -> str:
          verification_html(report.verification) + fig("tracking") + fig("error") + fig("estimates")),
     ]
     body = "".join(f"<h2>{esc(title)}</h2>{content}" for title, content in sections)
-    title = esc(f"elltio report: {ident['session'] or Path(report.rec.source).parent.name}")
+    title = esc(f"elltio report: {ident['session']}")
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{title}</title>"
             f"<style>{CSS}</style></head><body><h1>{title}</h1>{body}</body></html>\n")
 

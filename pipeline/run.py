@@ -323,19 +323,26 @@ def _process_all(sessions: list[Path], config_file: str | Path | None, workers: 
     """Process sessions, in parallel processes when ``workers > 1`` (one per session at most)."""
     if workers <= 1 or len(sessions) <= 1:
         return [process_session(d, d.parent, config_file=config_file) for d in sessions]
+    with worker_pool(min(workers, len(sessions))) as pool:
+        futures = [pool.submit(process_session, d, d.parent, config_file=config_file) for d in sessions]
+        return [f.result() for f in futures]
+
+
+def worker_pool(workers: int) -> Any:
+    """A process pool for the stages' work (a ``concurrent.futures`` executor).
+
+    Not a plain fork: this process may already run numba's OpenMP threads, and forking
+    those is unsafe. A fork server imports the stages once, then forks the workers.
+    """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    # Not a plain fork: this process may already run numba's OpenMP threads, and forking
-    # those is unsafe. A fork server imports the stages once, then forks the workers.
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(["fitting.session_fit", "export.verify", "export.exporter", "pipeline.report"])
     else:
         ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(sessions)), mp_context=ctx) as pool:
-        futures = [pool.submit(process_session, d, d.parent, config_file=config_file) for d in sessions]
-        return [f.result() for f in futures]
+    return ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx)
 
 
 def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path | None = None,
