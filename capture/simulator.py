@@ -264,17 +264,24 @@ class BraceSimulator:
             motion = np.asarray(angles.get(joint, np.zeros(len(t))), dtype=float)
             cols.append(self.encoders[joint].counts(np.concatenate([np.full(n_pre, pose), motion])))
         self.counts = np.stack(cols, axis=1) if cols[0].size else np.zeros((0, 3), np.int64)
-        self.sample_t_s = np.arange(len(self.counts)) * (self.period_us * 1e-6)
+        # brace clock ticks of the samples: a gap in t (a recorded session's) stays a gap
+        rel = (np.asarray(t) - t[0]) / (self.period_us * 1e-6) if len(t) else np.zeros(0)
+        self._ticks = np.concatenate([np.arange(n_pre), n_pre + np.round(rel)]).astype(np.int64)
+        self.sample_t_s = self._ticks * (self.period_us * 1e-6)
 
     def _plan_packets(self) -> list[_Packet]:
-        opts = self.options
-        per = opts.samples_per_packet
-        packets = []
-        for k, first in enumerate(range(0, len(self.counts), per)):
-            n = min(per, len(self.counts) - first)
-            t0 = (opts.t0_start_us + first * self.period_us) & 0xFFFFFFFF
-            due = (first + n - 1) * self.period_us * 1e-6
-            packets.append(_Packet(k, first, n, t0, due))
+        """Group consecutive ticks into packets of at most ``samples_per_packet``."""
+        opts, ticks = self.options, self._ticks
+        breaks = set((np.flatnonzero(np.diff(ticks) != 1) + 1).tolist())
+        packets, first = [], 0
+        while first < len(ticks):
+            n = 1
+            while n < opts.samples_per_packet and first + n < len(ticks) and first + n not in breaks:
+                n += 1
+            t0 = (opts.t0_start_us + int(ticks[first]) * self.period_us) & 0xFFFFFFFF
+            due = int(ticks[first + n - 1]) * self.period_us * 1e-6
+            packets.append(_Packet(len(packets), first, n, t0, due))
+            first += n
         return packets
 
     # ------------------------------------------------------------------ accounting

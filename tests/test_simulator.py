@@ -217,6 +217,16 @@ def test_streams_angles_from_a_csv(tmp_path):
     assert len(counts) == 200
 
 
+def test_a_gap_in_the_angles_stays_a_gap_on_the_brace_clock():
+    t = np.concatenate([np.arange(12), 20 + np.arange(8)]) / 100.0  # 80 ms without samples
+    sim = BraceSimulator(t, {"knee": np.zeros(20)}, preroll_s=0.0, baud=0, speed=100)
+    packets, _, _, _ = _read_all(sim)
+    assert [(p.t0_us, p.n) for p in packets] == [
+        (0, 5), (50_000, 5), (100_000, 2), (200_000, 5), (250_000, 3)
+    ]
+    assert [p.seq for p in packets] == [0, 1, 2, 3, 4]
+
+
 @pytest.mark.parametrize(
     "kwargs, word",
     [
