@@ -242,6 +242,8 @@ def fit_many(
     BatchResult
         Sessions in input order, and the failures (path and reason).
     """
+    if isinstance(paths, (str, Path)):
+        paths = [paths]  # one path, not its characters
     sessions, failures = expand_paths(paths)
     result = BatchResult(failures=list(failures))
     if progress is None:

@@ -55,6 +55,7 @@ def test_one_broken_session_does_not_stop_the_batch(tree, capsys):
 
 
 def test_in_process_and_parallel_give_the_same_result(tree):
+    assert fit_many(str(tree / "a"), workers=1).sessions[0]["session_id"] == "a"  # a lone path
     one = fit_many([tree / "a", tree / "b"], workers=1)
     two = fit_many([tree / "a", tree / "b"], workers=2)
     assert one.sessions == two.sessions
