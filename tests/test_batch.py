@@ -62,6 +62,12 @@ def test_in_process_and_parallel_give_the_same_result(tree):
     assert [s["session_id"] for s in one.sessions] == ["a", "b"]  # input order kept
 
 
+def test_progress_bar_when_asked(tree, capsys):
+    fit_many([tree / "a"], workers=1, progress=True)
+    err = capsys.readouterr().err
+    assert err.startswith("\rfit [") and "1/1" in err and err.endswith("\n")
+
+
 def test_progress_bar_text():
     out = io.StringIO()
     bar = Progress(4, stream=out)
