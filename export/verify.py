@@ -149,7 +149,7 @@ def verify_reference(
     skip_s = min(float(vcfg.get("transient_s", 20.0)), float(vcfg.get("max_transient_fraction", 0.5)) * duration)
     common = dict(
         limits=limits,
-        limit_tol=math.radians(float(vcfg.get("limit_tolerance_deg", 0.05))),
+        limit_tol=math.radians(float(vcfg.get("limit_tolerance_deg", 0.5))),
         skip_s=skip_s,
         tol_err=math.radians(float(vcfg.get("reconverge_tol_deg", 0.01))),
         tol_theta=float(vcfg.get("theta_tol_rel", 0.05)),

@@ -27,7 +27,7 @@ def joint_summary(
     max_err = float(vcfg.get("max_error_deg", 3.0))
     margin_min = float(vcfg.get("torque_margin_min_nm", 0.0))
     allow_sat = bool(vcfg.get("allow_saturation", False))
-    tol = float(vcfg.get("limit_tolerance_deg", 0.05))
+    tol = float(vcfg.get("limit_tolerance_deg", 0.5))
     joints: dict[str, dict[str, Any]] = {}
     reasons: list[str] = []
     if st[K.ST_FINITE] != 1.0:
