@@ -174,7 +174,10 @@ def main() -> None:
     per_session(args.sessions)
     batch(args.batch, args.workers)
     load = os.getloadavg()
-    print(f"\nload average during the run: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} CPUs")
+    x = np.linspace(0.0, 70.0, 50_000)
+    ref = min(_timed(np.sin, x)[2] for _ in range(50))
+    print(f"\nload average at the end: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} on {os.cpu_count()} CPUs; "
+          f"machine reference: np.sin of 50 000 float64 = {ref * 1e3:.2f} ms CPU (best of 50)")
 
 
 if __name__ == "__main__":

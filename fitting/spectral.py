@@ -25,7 +25,8 @@ from scipy.optimize import minimize_scalar
 from scipy.signal import lombscargle
 
 FFT_TARGET_LEN = 4096  # evenly sampled data are block-averaged to about this many samples
-LS_TARGET_LEN = 1500  # uneven data: Lomb-Scargle on about this many samples
+LS_TARGET_LEN = 1000  # uneven data: Lomb-Scargle on about this many samples
+LS_MAX_OMEGA = 2 * np.pi * 2.0  # rad/s: motions faster than 2 Hz are not exercises
 SEARCH_TARGET_LEN = 1200  # samples kept for the 1-D omega search
 MIN_DECIMATED_RATE_HZ = 5.0  # decimation never goes below this rate
 SEARCH_HALF_WIDTH_BINS = 2.0
@@ -99,12 +100,13 @@ def _fft_peak(t: np.ndarray, q: np.ndarray) -> float:
 
 
 def _lomb_peak(t: np.ndarray, q: np.ndarray) -> float:
+    """Lomb-Scargle peak on a decimated copy, grid of half a bin up to min(Nyquist, 2 Hz)."""
     stride = max(1, len(t) // LS_TARGET_LEN)
     td, qd = t[::stride], q[::stride]
     T = float(td[-1] - td[0])
     bin_w = 2.0 * np.pi / T
-    w_max = np.pi / float(np.median(np.diff(td)))  # decimated: a short median
-    n_grid = int(min(6000, max(64, (w_max - bin_w) / (0.25 * bin_w))))
+    w_max = min(np.pi / float(np.median(np.diff(td))), LS_MAX_OMEGA)
+    n_grid = int(min(4000, max(64, (w_max - bin_w) / (0.5 * bin_w))))
     grid = np.linspace(bin_w, w_max, n_grid)
     x = qd - np.polyval(np.polyfit(td - td[0], qd, 1), td - td[0])
     power = lombscargle(td, x, grid)

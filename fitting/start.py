@@ -25,8 +25,9 @@ from fitting.model import Form
 
 START_TARGET_LEN = 1500
 SETTLED_TARGET_LEN = 4000
-EARLY_REST_LEN = 800
-LOCAL_GN_ITER = 6  # Gauss-Newton steps per onset candidate  # samples after the first seconds when comparing onsets  # samples of the settled-part Gauss-Newton
+EARLY_REST_LEN = 600
+LOCAL_GN_ITER = 4  # Gauss-Newton steps per onset candidate
+LOCAL_GN_CANDIDATES = 2  # onset candidates refined (the best by the linear fit), besides the settled one  # samples after the first seconds when comparing onsets  # samples of the settled-part Gauss-Newton
 CI_UNIDENTIFIED_STD = 0.25  # rad: Ci is fixed when its standard error would exceed this
 HOLD_MIN_SAMPLES = 3
 ONSET_MIN_GAIN = 25.0  # noise variances a ramp must explain to count as an observed onset
@@ -297,7 +298,7 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     idx = np.flatnonzero(early)
     first = idx[t[idx] < t[0] + ONSET_DENSE_S]  # the amplitude ramp lives here: every sample
     rest = idx[len(first):]
-    idx = np.concatenate([first[:: max(1, len(first) // 500)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
+    idx = np.concatenate([first[:: max(1, len(first) // 300)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
     te, qe = t[idx], q[idx]
     settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
     free0 = np.ones(len(te), dtype=bool)  # held as the settled fit predicts
@@ -305,16 +306,21 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
         free0 &= settled_model < hi
     if lo is not None:
         free0 &= settled_model > lo
-    costs = np.empty(len(ks))
     early_model = ClippedModel(np.ascontiguousarray(te), np.ascontiguousarray(qe), form, a, b)
-    for i, k in enumerate(ks):
+    fits = []
+    for k in ks:
         ts_k = ts0 + k * period
         ramp_seen = k != k_set and a * max(te[0] + ts_k, 0.0) ** 2 < 30.0  # e1 > 1e-13 somewhere
         Xk, _ = _columns(te, omega, ts_k, form, a, b, ramp_seen)
-        fit = _solve(Xk, qe, hi, lo, 3, free0)
+        fits.append((_solve(Xk, qe, hi, lo, 3, free0), ts_k, ramp_seen))
+    linear = np.array([f.sse if f.beta[-1] > 0 else np.inf for f, _, _ in fits])
+    costs = np.full(len(ks), np.inf)
+    refine = set(np.argsort(linear[:-1])[:LOCAL_GN_CANDIDATES].tolist()) | {len(ks) - 1}
+    for i in refine:  # the best few by the linear fit, and the settled one
+        fit, ts_k, ramp_seen = fits[i]
         costs[i] = _local_cost(early_model, fit.beta, omega, ts_k, form, ramp_seen, hi, lo)
     settled = float(costs[-1])
-    s2 = min(costs) / max(len(qe) - 4, 1)
+    s2 = float(np.min(costs)) / max(len(qe) - 4, 1)
     ramp = costs[:-1]
     if len(ramp) == 0 or not np.min(ramp) + ONSET_MIN_GAIN * s2 < settled:
         return float(ts0 + k_set * period), False
