@@ -8,12 +8,11 @@ import math
 from pathlib import Path
 from typing import Any, Optional
 
-import pandas as pd
+from typing import TYPE_CHECKING
+
 import typer
 
 from capture.session import JOINTS, atomic_write_bytes, atomic_write_text
-from fitting.batch import BatchResult, fit_many
-from fitting.session_fit import flat_rows
 from pipeline.cliutil import handle_errors
 from pipeline.errors import EXIT_BAD_INPUT, PipelineError
 
@@ -57,6 +56,10 @@ def _clean(value: Any) -> Any:
     return value
 
 
+if TYPE_CHECKING:  # the fitting stage (lmfit, scipy, pandas) loads only when a command runs
+    from fitting.batch import BatchResult
+
+
 def result_json(result: BatchResult) -> str:
     """The command's JSON document: ``{"sessions": [...], "failures": [...]}``."""
     return json.dumps(_clean(result.to_dict()), indent=2, allow_nan=False) + "\n"
@@ -68,6 +71,10 @@ def write_output(path: Path, result: BatchResult) -> None:
     if suffix == ".json":
         atomic_write_text(path, result_json(result))
         return
+    import pandas as pd
+
+    from fitting.session_fit import flat_rows
+
     rows = [row for session in result.sessions for row in flat_rows(session)]
     frame = pd.DataFrame(rows)
     if suffix == ".csv":
@@ -136,6 +143,8 @@ def run_fit(
         raise PipelineError(f"--out {out}: expected a file ending in {', '.join(OUT_FORMATS)}, got {out.suffix or 'no extension'!r}")
     if workers is not None and workers < 1:
         raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
+    from fitting.batch import fit_many
+
     result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
         raise PipelineError(result.failures[0].error)  # one bad input: one clear line, nothing written
