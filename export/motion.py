@@ -55,8 +55,9 @@ class MotionLimits:
         Largest relative difference between the knee's and the ankle's fitted frequency.
     final_hold_s
         Time the routine holds the rest pose at its end (s).
-    hold_margin
-        A hold level this close to its comfort limit is moved this far inside it (rad).
+    hold_margin, hold_snap
+        A hold level less than ``hold_margin`` inside or ``hold_snap`` beyond its comfort
+        limit is placed ``hold_margin`` inside it (rad).
     raw
         The ``limits`` section as read (for provenance).
     """
@@ -71,6 +72,7 @@ class MotionLimits:
     memory_budget_bytes: int
     omega_tolerance: float
     hold_margin: float
+    hold_snap: float
     final_hold_s: float
     raw: dict[str, Any]
 
@@ -142,6 +144,7 @@ def motion_limits(config: dict[str, dict[str, Any]] | None = None) -> MotionLimi
         memory_budget_bytes=int(_number(firmware, "memory_budget_kib", "firmware") * 1024),
         omega_tolerance=_number(motion, "omega_tolerance", "motion"),
         hold_margin=math.radians(_number(motion, "hold_margin_deg", "motion", positive=False)),
+        hold_snap=math.radians(_number(motion, "hold_snap_deg", "motion", positive=False)),
         final_hold_s=_number(motion, "final_hold_s", "motion", positive=False),
         raw=limits,
     )

@@ -173,25 +173,32 @@ def common_params(
     return {j: fit[j].with_(t_shift=fit[j].t_shift - ref, omega=omega) for j in EXPORT_JOINTS}, n_period
 
 
-def hold_levels(params: dict[str, TrajectoryParams], limits: MotionLimits) -> dict[str, TrajectoryParams]:
-    """Move a hold level that lies within ``hold_margin`` of its comfort limit to that margin inside.
+def hold_levels(params: dict[str, TrajectoryParams], limits: MotionLimits
+                ) -> tuple[dict[str, TrajectoryParams], list[str]]:
+    """Place a hold at its comfort limit ``hold_margin`` inside it; returns params and notes.
 
     The paper holds the ankle at 2 deg, exactly its comfort limit: the closed loop's tracking
     error (about 0.06 deg after the verification's sudden 1 kg mass change) then takes the
-    simulated joint past the limit. A hold *beyond* the limit is left as fitted, for the gate
-    to refuse: this never turns an unsafe fit into a safe one.
+    simulated joint past the limit. A fitted hold level counts as "at the limit" when it is
+    within ``hold_margin`` inside or ``hold_snap`` beyond it (fitting noise: a synthetic
+    demonstration of exercise 1 fits the ankle's hold at 2.007 deg). A hold further beyond
+    is left as fitted, for the gate to refuse: an unsafe fit is never made safe quietly.
+    Every move is listed in the notes (and in ``trajectory.json``).
     """
-    out = {}
+    out, notes = {}, []
+    m, snap = limits.hold_margin, limits.hold_snap
     for joint, p in params.items():
         lim = limits.joints[joint]
-        m = limits.hold_margin
         changes: dict[str, float] = {}
-        if p.sat_high is not None and lim.q_max - m < p.sat_high <= lim.q_max + 1e-12:
+        if p.sat_high is not None and lim.q_max - m < p.sat_high <= lim.q_max + snap:
             changes["sat_high"] = lim.q_max - m
-        if p.sat_low is not None and lim.q_min - 1e-12 <= p.sat_low < lim.q_min + m:
+        if p.sat_low is not None and lim.q_min - snap <= p.sat_low < lim.q_min + m:
             changes["sat_low"] = lim.q_min + m
+        for key, value in changes.items():
+            notes.append(f"{joint} {key} {math.degrees(getattr(p, key)):.3f} deg placed at "
+                         f"{math.degrees(value):.3f} deg, {math.degrees(m):g} deg inside the comfort limit")
         out[joint] = p.with_(**changes) if changes else p
-    return out
+    return out, notes
 
 
 def settle_time(params: dict[str, TrajectoryParams], n_period: int, rate_hz: int,
@@ -302,7 +309,7 @@ def build_routine(
         thresholds = tuple(0.5 * s for s in SCALES.lsb)  # type: ignore[assignment]
     h = 1.0 / rate
     params, n_p = common_params(fit, rate, limits.omega_tolerance)
-    params = hold_levels(params, limits)
+    params, notes = hold_levels(params, limits)
     tau_s = settle_time(params, n_p, rate, thresholds)
     n_w = round(tau_s * rate)
     i0 = start_sample(params, limits, n_w, n_p, rate)
@@ -387,5 +394,7 @@ def build_routine(
         "joint_time_offset_s": {j: params[j].t_shift for j in EXPORT_JOINTS},
         "omega_fitted": {j: fit[j].omega for j in EXPORT_JOINTS},
         "bottom_time_s": t_b,
+        "adjustments": notes + ([f"warm-up joined at tau = {i0 * h:.2f} s: the paper's warm-up before it leaves "
+                                 "the comfort range or a motion limit"] if i0 else []),
     }
     return routine

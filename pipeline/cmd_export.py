@@ -59,6 +59,7 @@ def register(app: typer.Typer) -> None:
             "memory_bytes": doc["memory_bytes"],
             "quantisation_bound": result.bound,
             "gate": doc["gate"],
+            "adjustments": result.routine.structure.get("adjustments", []),
         }
         if as_json:
             typer.echo(json.dumps(summary, indent=1, default=str))
@@ -68,5 +69,7 @@ def register(app: typer.Typer) -> None:
             f"wrote {result.out_dir}: {result.routine.duration_s:.1f} s routine, tables at "
             f"{result.tables.table_rate_hz} Hz, {mem['total']} B of {mem['budget']} B"
         )
+        for note in result.routine.structure.get("adjustments", []):
+            typer.echo(f"  note: {note}")
         for joint, b in result.bound.items():
             typer.echo(f"  {joint}: quantisation bound q {b['q_deg']:.4f} deg, qd {b['qd_deg_s']:.4f} deg/s")

@@ -155,3 +155,16 @@ def test_the_recorded_coordination_of_knee_and_ankle_is_kept():
     u = seg.u0 + np.arange(seg.length) / routine.rate_hz
     shifted = evaluate(u - 0.5, routine.params["ankle"].with_(t_shift=0.0))[0]
     assert np.max(np.abs(routine.samples["ankle"][seg.start:seg.start + seg.length, 0] - shifted)) < 1e-3
+
+
+def test_holds_at_the_comfort_limit_are_placed_inside_it_and_beyond_it_refused_later():
+    from export.routine import hold_levels
+
+    ankle = PAPER_EXERCISES["exercise2"]["ankle"]
+    near = {"ankle": ankle.with_(sat_high=math.radians(2.05))}
+    far = {"ankle": ankle.with_(sat_high=math.radians(2.5))}
+    placed, notes = hold_levels(near, LIMITS)
+    assert placed["ankle"].sat_high == pytest.approx(math.radians(1.8))
+    assert notes == ["ankle sat_high 2.050 deg placed at 1.800 deg, 0.2 deg inside the comfort limit"]
+    kept, notes = hold_levels(far, LIMITS)
+    assert kept["ankle"].sat_high == far["ankle"].sat_high and notes == []
