@@ -239,12 +239,14 @@ def link_figure(rec: Recording) -> Figure:
 
 
 def routine_figure(routine: Mapping[str, Mapping[str, np.ndarray]],
-                   limits: Mapping[str, tuple[float, float] | None]) -> Figure | None:
+                   limits: Mapping[str, tuple[float, float] | None], *, refused: bool = False) -> Figure | None:
     """The exported routine per joint (``{"knee": {"t": ..., "q": ...}}``) with its comfort range."""
     joints = [j for j in JOINT_ORDER if j in routine]
     if not joints:
         return None
-    fig, axes = _figure(len(joints), "Exported routine and the limits it was checked against")
+    title = ("Routine REFUSED by the safety gate (not exported), and the limits" if refused
+             else "Exported routine (as the firmware evaluates it) and the limits it was checked against")
+    fig, axes = _figure(len(joints), title)
     for ax, joint in zip(axes, joints):
         _line(ax, routine[joint]["t"], np.degrees(routine[joint]["q"]), color="tab:red", linewidth=1.0)
         lim = limits.get(joint)

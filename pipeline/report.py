@@ -242,7 +242,7 @@ def _figure_set(report: SessionReport) -> dict[str, Any]:
         "cycles": F.cycles_figure(report.fit),
         "comparison": F.comparison_figure(report.fit),
         "link": F.link_figure(report.rec),
-        "routine": F.routine_figure(routine, limits),
+        "routine": F.routine_figure(routine, limits, refused=not (report.export or {}).get("dir")),
         "tracking": F.tracking_figure(sig),
         "error": F.error_figure(sig),
         "estimates": F.estimates_figure(sig),

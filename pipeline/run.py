@@ -194,6 +194,28 @@ def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
     return {joint: {"t": np.asarray(t)[::step], "q": q_d[::step, i]} for i, joint in enumerate(("knee", "ankle"))}
 
 
+def refused_routine(fit_file: Path, config_file: str | Path | None,
+                    every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
+    """The routine the safety gate refused, evaluated continuously, for the report's figure.
+
+    Nothing was written, so there is no table to read back: the routine is rebuilt as the
+    exporter builds it (its default repetitions) and drawn where it leaves the limits.
+    Empty when it cannot even be built.
+    """
+    from export.errors import ExportError
+    from export.fitinput import load_fit
+    from export.motion import motion_limits
+    from export.routine import build_routine
+
+    try:
+        fit, _provenance = load_fit(fit_file)
+        routine = build_routine(fit, motion_limits(load_config(config_file)))
+    except ExportError:
+        return {}
+    t = np.arange(0.0, routine.duration_s, every_s)
+    return {joint: {"t": t, "q": values[0]} for joint, values in routine.continuous(t).items()}
+
+
 def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
     """Closed-loop verification of a fit's smooth reference: (JSON, signals, passed, reasons)."""
     from export.verify import verify_fit
@@ -243,7 +265,8 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     export_info = {"dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
                    "limits": comfort_limits(cfg["limits"]),
                    "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
-                   "routine": routine_of(export_dir, _control_rate(export_dir)),
+                   "routine": (routine_of(export_dir, _control_rate(export_dir)) if export_dir
+                               else refused_routine(out / "fit.json", config_file)),
                    "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
                    "summary": (checked.gate or {}).get("checks"),
                    "thresholds": {k: v for k, v in cfg["verification"].items() if not isinstance(v, dict)}}

@@ -76,7 +76,7 @@ def test_config_show_bad_clinic_file_is_exit_2(tmp_path):
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    t, angles = generate("exercise1", duration_s=140.0, seed=5, preroll_s=3.0)
+    t, angles = generate("exercise1", duration_s=140.0, seed=1, preroll_s=3.0)
     meta = {"patient_id": "P-001", "exercise": "exercise1", "synthetic": True, "start_utc": "2026-02-01T09:00:00Z"}
     return write_session(tmp_path_factory.mktemp("cli") / "s", Recording("x", t, angles), meta)
 

@@ -67,23 +67,36 @@ def embedded_pngs(page: Page) -> list[bytes]:
     return pngs
 
 
+FAST_CLINIC = "[verification.scenarios.monte_carlo]\npatients = 2\n"
+ALL_FIGURES = {"demonstration", "residuals", "cycles", "comparison", "link", "routine", "tracking", "error",
+               "estimates"}
+
+
+@pytest.fixture(scope="module")
+def clinic_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("clinic")
+    (folder / "fast.toml").write_text(FAST_CLINIC)
+    (folder / "tight.toml").write_text(FAST_CLINIC + "[verification]\nrms_max_deg = 1e-9\n")
+    return folder
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    t, angles = generate("exercise2", duration_s=40.0, seed=11)
-    meta = {"patient_id": "P-042", "session_id": "S<1>&", "exercise": "exercise2", "synthetic": True,
+    t, angles = generate("exercise1", duration_s=140.0, seed=1, preroll_s=3.0)
+    meta = {"patient_id": "P-042", "session_id": "S<1>&", "exercise": "exercise1", "synthetic": True,
             "start_utc": "2026-01-05T10:00:00Z",
             "gaps": [{"t_s": 12.5, "samples_missing": 5, "note": "<script>alert(1)</script>"}]}
     return write_session(tmp_path_factory.mktemp("rep") / "s", Recording("x", t, angles), meta)
 
 
 @pytest.fixture(scope="module")
-def processed(session, tmp_path_factory):
+def processed(session, tmp_path_factory, clinic_files):
     need("fitting.session_fit")
     need("export.verify")
     need("export.exporter")
     from pipeline.run import process_session
 
-    return process_session(session, tmp_path_factory.mktemp("out") / "S1")
+    return process_session(session, tmp_path_factory.mktemp("out") / "S1", config_file=clinic_files / "fast.toml")
 
 
 def test_full_report_parses_and_embeds_every_figure_also_written_as_png(processed):
@@ -91,15 +104,15 @@ def test_full_report_parses_and_embeds_every_figure_also_written_as_png(processe
     pngs = embedded_pngs(page)
     files = sorted((processed.out_dir / "figures").glob("*.png"))
     names = {f.stem for f in files}
-    expected = {"demonstration", "residuals", "cycles", "comparison", "link", "routine", "tracking", "error", "estimates"}
-    assert names == expected
-    assert len(pngs) == len(files) == len(expected)
+    assert names == ALL_FIGURES
+    assert len(pngs) == len(files) == len(ALL_FIGURES)
     assert sorted(pngs) == sorted(f.read_bytes() for f in files)
     text = " ".join(page.text)
     for heading in ("Figure 7", "Residuals", "Repetitions", "Model comparison", "CPM", "Link quality",
                     "Exported routine", "Figures 8 and 9", "Verdict"):
         assert heading in text
-    assert ("PASS" in text) == processed.passed
+    assert processed.passed, processed.reasons
+    assert "PASS" in text and "FAIL" not in text
     assert "(deg)" in text
     assert "src='http" not in processed.report.read_text() and "<link" not in processed.report.read_text()
 
@@ -118,6 +131,20 @@ def test_outputs_beside_the_report(processed):
     assert verification["pass"] is processed.passed
     assert {p.name for p in (processed.out_dir / "export").iterdir()} >= {
         "trajectory.h", "trajectory.c", "trajectory.bin", "trajectory.json"}
+
+
+def test_a_refused_export_still_reports_every_figure_and_why(session, tmp_path, clinic_files):
+    need("export.verify")
+    need("export.exporter")
+    from pipeline.run import process_session
+
+    res = process_session(session, tmp_path / "tight", config_file=clinic_files / "tight.toml")
+    assert not res.passed and res.export_dir is None and not (tmp_path / "tight" / "export").exists()
+    page = parse(res.report.read_text(encoding="utf-8"))
+    text = " ".join(page.text)
+    assert "FAIL" in text and "refused by the safety gate" in text and "rms" in text.lower()
+    assert {f.stem for f in (tmp_path / "tight" / "figures").glob("*.png")} == ALL_FIGURES
+    assert len(embedded_pngs(page)) == len(ALL_FIGURES)
 
 
 def test_fitted_curve_follows_the_recording(session):
