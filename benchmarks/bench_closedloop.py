@@ -184,25 +184,29 @@ def main() -> None:
     ref = reference(n)
     rows = []
     first, total = cold_numba()
-    rows.append(("numba, cold first call (cache on)", DURATION, first, f"interpreter + import + call {total:.2f} s"))
+    rows.append(("numba, cold first call (cache on)", DURATION, first, None, f"interpreter + import + call {total:.2f} s"))
     numba_run(ref, gains, leg, theta0)
-    warm = min(_timed(lambda: numba_run(ref, gains, leg, theta0)) for _ in range(3))
-    rows.append(("numba, warm (best of 3)", DURATION, warm, ""))
+    warm, warm_cpu = _timed_best(lambda: numba_run(ref, gains, leg, theta0), 5)
+    rows.append(("numba, warm (best of 5)", DURATION, warm, warm_cpu, ""))
     m = int(args.span_s * RATE)
     short = tuple(x[:m] for x in ref)
     res_short = simulate_batch(*short, [Plant.constant(leg, torque_limits(leg))], gains, theta0, limits=LIMITS, log_every=1)
     q_numba = res_short.logs["q"][0]
     t_py = _timed(lambda: _store("py", python_run(ref, gains, leg, theta0, m)))
     dev_py = np.max(np.abs(_STORE["py"] - q_numba))
-    rows.append((f"plain Python floats ({args.span_s:g} s run, extrapolated)", args.span_s, t_py, f"max |q - q_numba| {dev_py:.1e} rad"))
+    rows.append((f"plain Python floats ({args.span_s:g} s run, extrapolated)", args.span_s, t_py, _CPU[-1],
+                 f"max |q - q_numba| {dev_py:.1e} rad"))
     t_mj = _timed(lambda: _store("mj", mujoco_run(ref, gains, leg, theta0, m)))
     dev_mj = np.max(np.abs(_STORE["mj"] - q_numba))
-    rows.append((f"MuJoCo + Python controller ({args.span_s:g} s run, extrapolated)", args.span_s, t_mj, f"max |q - q_numba| {dev_mj:.1e} rad"))
-    print(f"Exercise 1, {DURATION:g} s at {RATE:g} Hz ({n} control steps), one session")
-    print(f"{'simulation':58} {'time for 500 s':>15} {'x real time':>12}  note")
-    for name, span, sec, note in rows:
+    rows.append((f"MuJoCo + Python controller ({args.span_s:g} s run, extrapolated)", args.span_s, t_mj, _CPU[-1],
+                 f"max |q - q_numba| {dev_mj:.1e} rad"))
+    load = os.getloadavg()[0]
+    print(f"Exercise 1, {DURATION:g} s at {RATE:g} Hz ({n} control steps), one session; load average {load:.1f}")
+    print(f"{'simulation':58} {'wall for 500 s':>15} {'x real time':>12} {'x RT (CPU time)':>16}  note")
+    for name, span, sec, cpu, note in rows:
         t500 = sec * DURATION / span
-        print(f"{name:58} {t500:13.3f} s {DURATION / t500:12.0f}  {note}")
+        cpu_rt = f"{DURATION / (cpu * DURATION / span):16.0f}" if cpu else f"{'':16}"
+        print(f"{name:58} {t500:13.3f} s {DURATION / t500:12.0f} {cpu_rt}  {note}")
     plants, _ = monte_carlo_patients(None, cfg["exoskeleton"], {"patients": args.patients, "seed": 1})
     numba_run(short, gains, leg, theta0, plants[:2])
     t_mc = _timed(lambda: numba_run(ref, gains, leg, theta0, plants))
@@ -219,9 +223,19 @@ def _store(key: str, value: np.ndarray) -> None:
 
 
 def _timed(fn) -> float:
-    t0 = time.perf_counter()
+    """Wall time of ``fn()``; the CPU time of the same call is kept in ``_CPU[-1]``."""
+    c0, t0 = time.process_time(), time.perf_counter()
     fn()
+    _CPU.append(time.process_time() - c0)
     return time.perf_counter() - t0
+
+
+_CPU: list[float] = []
+
+
+def _timed_best(fn, repeats: int) -> tuple[float, float]:
+    runs = [(_timed(fn), _CPU[-1]) for _ in range(repeats)]
+    return min(r[0] for r in runs), min(r[1] for r in runs)
 
 
 if __name__ == "__main__":

@@ -67,13 +67,25 @@ def test_exercise2_regression(exercise2):
 
 
 def test_exercise2_with_the_papers_seven_parameters(exercise2):
+    """The paper's set tracks, but three directions of theta_hat never move: m2 is not estimated.
+
+    For n with Y n = 0 at every state (columns 4 = 6, 5 = 7, 1 = l1^2 col4 + l1 col2),
+    n^T Gamma^-1 theta_hat' = (Y n)^T s = 0, so n^T Gamma^-1 theta_hat stays at its start.
+    """
     _, (q, qd, qdd) = exercise2
     gains = gains_from_config({**CFG["controller"], "regressor": "paper"})
     theta0 = initial_estimate(LEG, gains, CFG["controller"])
-    res = simulate_batch(q, qd, qdd, [Plant.constant(LEG, TAU)], gains, theta0, limits=LIMITS, skip_s=20.0)
+    res = simulate_batch(q, qd, qdd, [Plant.constant(LEG, TAU)], gains, theta0, limits=LIMITS,
+                         skip_s=20.0, log_every=1000)
     st = res.stats[0]
     rms = np.degrees(np.sqrt(st[K.ST_SSE:K.ST_SSE + 2] / st[K.ST_NAFTER]))
     assert st[K.ST_FINITE] == 1.0 and np.all(rms < 0.01)
+    l1 = LEG.l1
+    null = np.array([[0, 0, 0, 1, 0, -1, 0], [0, 0, 0, 0, 1, 0, -1], [1, -l1, 0, -l1**2, 0, 0, 0]], float)
+    drift = (res.logs["theta_hat"][0] - theta0) / gains.gamma @ null.T
+    assert np.max(np.abs(drift)) < 1e-9
+    final_m2 = res.logs["theta_hat"][0][-1, 0]
+    assert abs(final_m2 - LEG.m2) > 0.1  # the individual mass stays wrong
 
 
 def test_lyapunov_non_increasing_in_continuous_time():
