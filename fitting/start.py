@@ -315,7 +315,8 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
         fits.append((_solve(Xk, qe, hi, lo, 3, free0), ts_k, ramp_seen))
     linear = np.array([f.sse if f.beta[-1] > 0 else np.inf for f, _, _ in fits])
     costs = np.full(len(ks), np.inf)
-    refine = set(np.argsort(linear[:-1])[:LOCAL_GN_CANDIDATES].tolist()) | {len(ks) - 1}
+    seen = [i for i in range(len(ks) - 1) if fits[i][2]]  # the others equal the settled candidate
+    refine = {seen[j] for j in np.argsort(linear[seen])[:LOCAL_GN_CANDIDATES]} | {len(ks) - 1}
     for i in refine:  # the best few by the linear fit, and the settled one
         fit, ts_k, ramp_seen = fits[i]
         costs[i] = _local_cost(early_model, fit.beta, omega, ts_k, form, ramp_seen, hi, lo)

@@ -182,3 +182,20 @@ def test_bad_input_messages() -> None:
         fit_joint(ts, short)
     with pytest.raises(InputError, match="form"):
         fit_joint(t, q, form="printed")
+
+
+@pytest.mark.parametrize("exercise", ["exercise1", "exercise2"])
+def test_converges_on_a_simulated_human_demonstration(exercise: str) -> None:
+    from capture.demonstration import generate
+
+    t, angles = generate(exercise, seed=21, preroll_s=2.0)
+    nominal = PAPER_EXERCISES[exercise]["knee"]
+    for joint in ("knee", "ankle"):
+        fit = fit_joint(t, angles[joint], joint=joint)
+        assert fit.converged, fit.message
+        assert abs(fit.params.omega / nominal.omega - 1) < 0.05  # the therapist drifts by +-5 %
+        assert fit.r2 > 0.6
+        # the paper's single sine cannot follow the drift: above the noise floor, correlated residuals
+        assert fit.rmse > 1.5 * np.sqrt(SIGMA**2 + LSB**2 / 12)
+        assert fit.residual_acf["lag1"] > 0.5
+        assert all(v is None or (np.isfinite(v) and v > 0) for v in fit.stderr.values())
