@@ -292,21 +292,20 @@ class BraceSimulator:
         at_decoder = FrameDecoder(api_mode=self.radio.api_mode)
         out = bytearray()
         start = time.monotonic()
-        line_free = start
+        line_free = last_write = start
         k = 0
         while not self._stop.is_set():
             now = time.monotonic()
             brace_s = (now - start) * opts.speed
-            if (
-                faults.disconnect_after_s is not None
-                and brace_s >= faults.disconnect_after_s
-                and not out  # the cable is pulled between two frames: exact accounting
-            ):
+            cut = faults.disconnect_after_s is not None and brace_s >= faults.disconnect_after_s
+            if cut and not out and now - last_write >= _SETTLE_S:
+                # the cable is pulled between two frames, every byte written delivered:
+                # exact accounting
                 self.injected["disconnected"] = True
                 self.injected["disconnected_at_s"] = faults.disconnect_after_s
                 self._close()
                 return
-            if not out and k < len(self._packets):
+            if not cut and not out and k < len(self._packets):
                 pkt = self._packets[k]
                 if pkt.due_s <= brace_s and line_free <= now:
                     out += self._packet_bytes(pkt)
@@ -314,9 +313,10 @@ class BraceSimulator:
                     k += 1
                     if opts.baud:
                         line_free = max(line_free, now) + len(out) * 10.0 / self.radio.baud
-            if k >= len(self._packets) and not out and not self.done.is_set():
-                self.done.set()
-            timeout = self._next_wait(k, start, now, line_free, bool(out))
+            if k >= len(self._packets) and not out and now - last_write >= _SETTLE_S:
+                self.done.set()  # (the pty moves written bytes to the slave side a bit later)
+            free_at = max(line_free, last_write + _SETTLE_S) if cut else line_free
+            timeout = self._next_wait(k, start, now, free_at, bool(out))
             rlist, wlist, _ = select.select(
                 [self._master], [self._master] if out else [], [], timeout
             )
@@ -331,6 +331,7 @@ class BraceSimulator:
                     written = 0
                 del out[:written]
                 self.sent["bytes"] += written
+                last_write = time.monotonic()
 
     def _next_wait(self, k: int, start: float, now: float, line_free: float, busy: bool) -> float:
         """Seconds until something is due: the next packet, the disconnect (at most 50 ms)."""
@@ -338,7 +339,8 @@ class BraceSimulator:
         if not busy and k < len(self._packets):
             waits.append(max(start + self._packets[k].due_s / self.options.speed, line_free) - now)
         if not busy and self.options.faults.disconnect_after_s is not None:
-            waits.append(start + self.options.faults.disconnect_after_s / self.options.speed - now)
+            cut_at = start + self.options.faults.disconnect_after_s / self.options.speed
+            waits.append(max(cut_at, line_free) - now)
         return max(0.0, min(waits))
 
     def _answer(self, decoder: FrameDecoder) -> bytes:
@@ -418,5 +420,8 @@ class BraceSimulator:
         return b"\x7e" + (escape(bad) if mode == 2 else bad)
 
 
+#: Seconds between the last write and ``done``: the kernel hands bytes written to
+#: a pty master to the slave side asynchronously (a few ms, more on a busy machine).
+_SETTLE_S = 0.1
 #: Line-noise byte values: anything but the start delimiter (so the fault is exactly "garbage").
 _NOISE = tuple(b for b in range(256) if b != 0x7E)
