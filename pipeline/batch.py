@@ -192,7 +192,7 @@ def _fit_all(paths: list[Path], workers: int | None) -> tuple[list[dict[str, Any
 
 def verify_one(fit: dict[str, Any], config_file: str | Path | None) -> dict[str, Any]:
     """Closed-loop verification of one session's fit (its smooth reference); the JSON."""
-    from pipeline.run import verify_session
+    from pipeline.checks import verify_session
 
     verification, _signals, _passed, _why = verify_session({"sessions": [fit]}, load_config(config_file))
     return verification

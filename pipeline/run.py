@@ -25,6 +25,7 @@ import numpy as np
 
 from capture.config import comfort_limits, load_config
 from capture.session import Recording, atomic_write_text, read_recording
+from pipeline.checks import control_rate, export_and_verify, refused_routine, routine_of
 from pipeline.errors import PipelineError
 from pipeline.report import SessionReport, write_index, write_session_report
 
@@ -124,106 +125,6 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
     return fit_recording(rec, joints=joints, form=form).to_dict()
 
 
-@dataclass
-class Checked:
-    """Outcome of :func:`export_and_verify`."""
-
-    export_dir: Path | None
-    gate: dict[str, Any] | None
-    verification: Any  # export.verify.VerificationResult, or None
-    reasons: list[str]
-    verified_on: str
-
-    @property
-    def passed(self) -> bool:
-        """Exported (the gate passed, verification included) and nothing else failed."""
-        return self.export_dir is not None and not self.reasons
-
-
-def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
-                      config_file: str | Path | None) -> Checked:
-    """Export the fit through the safety gate, keeping the gate's closed-loop verification.
-
-    The gate verifies the table itself, evaluated as the firmware will; that result
-    (with its signals, for the paper's Figures 8 and 9) is the session's verification.
-    When an earlier check of the gate fails, the verification is not reached there, so
-    the fit's smooth reference is verified instead (:func:`export.verify.verify_fit`),
-    for the report.
-    """
-    from export.errors import SafetyError
-    from export.exporter import export_routine
-    from export.verify import verify_fit, verify_reference
-
-    seen: list[Any] = []
-
-    def verifier(*args: Any, **kwargs: Any) -> Any:
-        seen.append(verify_reference(*args, **kwargs))
-        return seen[-1]
-
-    try:
-        result = export_routine(fit_file, export_dir, config_file=config_file, verifier=verifier)
-        gate, reasons, exported = result.report.to_json(), [], Path(result.out_dir)
-    except SafetyError as exc:
-        report = getattr(exc, "report", None)
-        gate = report.to_json() if report is not None else None
-        reasons = list(report.failures) if report is not None else [str(exc)]
-        reasons = [f"safety gate: {r}" for r in reasons]
-        exported = None
-    if seen:
-        return Checked(exported, gate, seen[-1], reasons, "the exported table")
-    fit_json = json.loads(Path(fit_file).read_text(encoding="utf-8"))
-    res = verify_fit(fit_json, session_index=0, config=config)
-    reasons += [f"closed-loop verification (fitted reference): {r}" for r in res.reasons]
-    return Checked(exported, gate, res, reasons, "the fitted reference (the gate stopped before it)")
-
-
-def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
-               every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
-    """The exported routine per joint (``{"knee": {"t", "q"}}``), as the firmware evaluates it.
-
-    Read back from ``trajectory.bin`` (:func:`export.tables.load_table_reference`) and
-    thinned to one point every ``every_s`` seconds for plotting.
-    """
-    if export_dir is None:
-        return {}
-    from export.tables import load_table_reference
-
-    t, q_d, _qd, _qdd = load_table_reference(export_dir, control_rate_hz)
-    step = max(1, int(round(every_s * control_rate_hz)))
-    q_d = np.asarray(q_d, dtype=float)
-    return {joint: {"t": np.asarray(t)[::step], "q": q_d[::step, i]} for i, joint in enumerate(("knee", "ankle"))}
-
-
-def refused_routine(fit_file: Path, config_file: str | Path | None,
-                    every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
-    """The routine the safety gate refused, evaluated continuously, for the report's figure.
-
-    Nothing was written, so there is no table to read back: the routine is rebuilt as the
-    exporter builds it (its default repetitions) and drawn where it leaves the limits.
-    Empty when it cannot even be built.
-    """
-    from export.errors import ExportError
-    from export.fitinput import load_fit
-    from export.motion import motion_limits
-    from export.routine import build_routine
-
-    try:
-        fit, _provenance = load_fit(fit_file)
-        routine = build_routine(fit, motion_limits(load_config(config_file)))
-    except ExportError:
-        return {}
-    t = np.arange(0.0, routine.duration_s, every_s)
-    return {joint: {"t": t, "q": values[0]} for joint, values in routine.continuous(t).items()}
-
-
-def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
-    """Closed-loop verification of a fit's smooth reference: (JSON, signals, passed, reasons)."""
-    from export.verify import verify_fit
-
-    res = verify_fit(fit_json, session_index=0, config=config)
-    return res.to_json(), dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
-
-
 def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
                     form: str = "intended") -> SessionResult:
     """Fit, export (through the safety gate), verify and report one recorded session.
@@ -265,7 +166,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     export_info = {"dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
                    "limits": comfort_limits(cfg["limits"]),
                    "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
-                   "routine": (routine_of(export_dir, _control_rate(export_dir)) if export_dir
+                   "routine": (routine_of(export_dir, control_rate(export_dir)) if export_dir
                                else refused_routine(out / "fit.json", config_file)),
                    "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
                    "summary": (checked.gate or {}).get("checks"),
@@ -275,17 +176,6 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     timings["report"] = time.perf_counter() - t0
     return SessionResult(Path(session), out, report, checked.passed, checked.reasons, fit, verification,
                          export_dir, timings)
-
-
-def _control_rate(export_dir: Path | None) -> float:
-    if export_dir is None:
-        return 1000.0
-    doc = json.loads((export_dir / "trajectory.json").read_text(encoding="utf-8"))
-    for key in ("control_rate_hz",):
-        for table in (doc, doc.get("header", {}), doc.get("tables", {}), doc.get("rates", {})):
-            if isinstance(table, dict) and isinstance(table.get(key), (int, float)):
-                return float(table[key])
-    return 1000.0
 
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
