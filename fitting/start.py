@@ -198,7 +198,7 @@ def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
     period = 2.0 * np.pi / omega
     shift = float(np.arctan2(ca, sa)) / omega
     fallback = (omega, shift, hi, lo, np.asarray(beta, dtype=float))
-    sel = np.flatnonzero(t + shift > np.sqrt(12.0 / a))
+    sel = np.flatnonzero(t > t[0] + np.sqrt(12.0 / a))
     if len(sel) < 16 or t[sel[-1]] - t[sel[0]] < 2.0 * period:
         sel = np.arange(len(t))
     sel = sel[:: max(1, len(sel) // SETTLED_TARGET_LEN)]
@@ -250,7 +250,7 @@ def start_values(
     _, a1, b1 = np.linalg.lstsq(X1, qd, rcond=None)[0]
     ts0 = float(np.arctan2(b1, a1)) / omega
     # holds are found on the settled part (the ramps over), where the model is linear
-    settled = td + ts0 > np.sqrt(12.0 / ramp_a)
+    settled = td > td[0] + np.sqrt(12.0 / ramp_a)  # as if the onset were at the recording's start
     if settled.sum() < 3 or np.ptp(td[settled]) < 2.0 * period:
         settled = np.ones(len(td), dtype=bool)
     Xs = X1[settled]
@@ -291,10 +291,11 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     (within 2 noise variances) go to the smallest |t_shift|.
     """
     T = float(t[-1] - t[0])
-    k_min = int(np.ceil((-min(0.5 * T, max(2.0 * period, 20.0)) - ts0) / period))
-    k_set = int(np.ceil((SETTLE_TAU - t[0] - ts0) / period))
+    rest_max = min(0.5 * T, max(2.0 * period, 20.0))  # the longest rest before the onset considered
+    k_min = int(np.ceil((-t[0] - rest_max - ts0) / period))  # model time at t[0] >= -rest_max
+    k_set = int(np.ceil((SETTLE_TAU - t[0] - ts0) / period))  # model time at t[0] >= SETTLE_TAU
     ks = np.arange(min(k_min, k_set), k_set + 1)
-    early = t < t[0] + max(SETTLE_TAU + 2.0 * period, -(ts0 + ks[0] * period)) + 15.0
+    early = t < t[0] + rest_max + SETTLE_TAU + max(2.0 * period, 15.0)
     idx = np.flatnonzero(early)
     first = idx[t[idx] < t[0] + ONSET_DENSE_S]  # the amplitude ramp lives here: every sample
     rest = idx[len(first):]

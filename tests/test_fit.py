@@ -199,3 +199,11 @@ def test_converges_on_a_simulated_human_demonstration(exercise: str) -> None:
         assert fit.rmse > 1.5 * np.sqrt(SIGMA**2 + LSB**2 / 12)
         assert fit.residual_acf["lag1"] > 0.5
         assert all(v is None or (np.isfinite(v) and v > 0) for v in fit.stderr.values())
+
+
+def test_clock_not_starting_at_zero_and_rest_before_onset() -> None:
+    t = np.arange(1000.0, 1100.0, 0.01)  # the recorder's clock started long before
+    p = PAPER_EXERCISES["exercise2"]["knee"].with_(Ci=0.3, t_shift=-1003.0)  # 3 s of rest, then the onset
+    fit = fit_joint(t, record(p, t, seed=12))
+    assert fit.converged
+    assert_close(fit, p, ("B", "C", "Ci", "omega", "t_shift", "sat_high"))
