@@ -115,6 +115,7 @@ class ClippedModel:
             if held_lo is not None:
                 mc[held_lo] = lo
         self._st = (B, C, Ci, w, ts, tau, i1, i2, s, c, e1, e2, held_hi, held_lo)
+        self.held_hi, self.held_lo = held_hi, held_lo  # boolean masks, or None without that level
         self.model = mc
 
     def residual(self, v: dict[str, float | None]) -> np.ndarray:

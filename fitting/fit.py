@@ -4,17 +4,26 @@ Stages (each a few milliseconds on 50 000 samples):
 
 1. checks (:class:`fitting.errors.InputError` for NaN/inf, time not increasing,
    a joint that does not move, fewer than two cycles);
-2. spectral start and 1-D omega search by variable projection
-   (:mod:`fitting.spectral`);
-3. holds, time shift and linear parameters at that omega (:mod:`fitting.start`);
-4. lmfit (MINPACK Levenberg-Marquardt, analytic Jacobian from
-   :mod:`fitting.clipmodel`) on every sample of the clipped model, for the final
-   estimate and the standard errors (covariance scaled by the reduced chi-square).
+2. spectral start (Hann-windowed FFT with parabolic interpolation, or
+   Lomb-Scargle for uneven samples) and a 1-D omega search by variable
+   projection (:mod:`fitting.spectral`);
+3. start values at that omega (:mod:`fitting.start`): holds detected on the
+   settled part (clip-aware linear fits), a Gauss-Newton of the settled clipped
+   sine, then the onset: t_shift is known from the phase only modulo the period,
+   the ramps pick the multiple (or show that the recording holds no onset);
+4. Gauss-Newton on a decimated copy and on all samples, then lmfit (MINPACK
+   Levenberg-Marquardt, analytic Jacobian of :mod:`fitting.clipmodel`) on every
+   sample of the clipped model: the final estimate and the standard errors
+   (covariance scaled by the reduced chi-square).
 
-Ci is reported with ``stderr["Ci"] = None`` and fixed by convention when the
-recording holds no trace of the onset (the ramps settled before it started): it
-is then not identifiable. The convention: intended form Ci = B (a trajectory that
-starts at its mid-range); paper form Ci = 0 (the settled offset A (1 + Ci) is B).
+Identifiability. Once the ramps have settled (exp(-0.02 tau^2) ~ 0 after about
+20 s, exp(-2 tau^3) after about 2 s) Ci and the multiple of the period in t_shift
+show only through the onset. When the recording holds no trace of it, Ci is
+reported with ``stderr["Ci"] = None`` and fixed by convention: intended form
+Ci = B (a trajectory that starts at its mid-range), paper form Ci = 0 (the
+settled offset A (1 + Ci) is then B); t_shift is the smallest value for which the
+ramps are over at the first sample. The paper form is also degenerate along
+B = Ci (A = 0), where Ci is fixed the same way.
 """
 
 from __future__ import annotations
@@ -182,7 +191,7 @@ def _drop_empty_holds(res: lmfit.minimizer.MinimizerResult, model: ClippedModel,
     changed = False
     v = _values(res.params)
     model.residual(v)
-    held_hi, held_lo = model._st[12], model._st[13]
+    held_hi, held_lo = model.held_hi, model.held_lo
     if s.sat_high is not None and int(np.sum(held_hi)) < 1:
         s.sat_high, changed = None, True
     if s.sat_low is not None and int(np.sum(held_lo)) < 1:
