@@ -176,3 +176,32 @@ def test_demo_fast_end_to_end(tmp_path):
         assert len(embedded) == len(pngs) == 9
     again = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
     assert again.exit_code == 2 and "already holds" in again.output
+
+
+def test_batch_command_writes_the_table_and_summary_and_says_what_failed(session, tmp_path):
+    need("fitting.batch")
+    need("export.verify")
+    fast = tmp_path / "fast.toml"
+    fast.write_text(FAST_CLINIC)
+    result = runner.invoke(app, ["batch", str(session.parent), "--out", str(tmp_path / "b"), "--format", "csv",
+                                 "--config", str(fast)])
+    import pandas as pd
+
+    table = pd.read_csv(tmp_path / "b" / "sessions.csv")
+    assert set(table["joint"]) == {"knee", "ankle"}
+    assert result.exit_code == (0 if table["verified"].all() else 1), result.output
+    assert "1 sessions fitted and verified" in result.output
+    assert f"table: {tmp_path / 'b' / 'sessions.csv'}" in result.output
+    assert (tmp_path / "b" / "summary.html").exists()
+    tight = tmp_path / "tight.toml"
+    tight.write_text(FAST_CLINIC + "[verification]\nrms_max_deg = 1e-9\n")
+    result = runner.invoke(app, ["batch", str(session.parent), "--out", str(tmp_path / "t"), "--config", str(tight)])
+    assert result.exit_code == 1, result.output
+    assert "1 failed verification" in result.output and "verification failed" in result.output
+
+
+def test_batch_command_bad_input_is_exit_2(tmp_path):
+    result = runner.invoke(app, ["batch", str(tmp_path), "--out", str(tmp_path / "b")])
+    assert result.exit_code == 2 and "no session" in result.output
+    result = runner.invoke(app, ["batch", str(tmp_path), "--format", "xlsx"])
+    assert result.exit_code == 2 and "--format" in result.output
