@@ -32,8 +32,8 @@ from pipeline.report import SessionReport, write_index, write_session_report
 #: (exercise, speed factor, motion seconds or None for the paper's length) of the demo.
 #: Exercise 1 is 500 s of motion: at 50x it streams in 10 s; exercise 2 (100 s) at 10x.
 DEMO_PLAN = (("exercise1", 50.0, None), ("exercise2", 10.0, None))
-#: The test suite's fast mode: shorter sessions, still several cycles of each exercise.
-FAST_PLAN = (("exercise1", 50.0, 150.0), ("exercise2", 20.0, 40.0))
+#: The test suite's fast mode: exercise 1 shortened to 150 s (three cycles), exercise 2 whole at 50x.
+FAST_PLAN = (("exercise1", 50.0, 150.0), ("exercise2", 50.0, None))
 #: A radio link as it is in a clinic: a few packets lost, corrupted or preceded by noise
 #: (per-packet probabilities), so that the report's link section has something to show.
 DEMO_FAULTS = {"drop": 0.002, "corrupt": 0.002, "garbage": 0.002}
