@@ -19,6 +19,7 @@ from pipeline.cliutil import STATE
 COMMAND_MODULES = (
     "pipeline.cmd_fit",
     "pipeline.cmd_capture",
+    "pipeline.cmd_simulate",
     "pipeline.cmd_verify",
     "pipeline.cmd_export",
     "pipeline.cmd_run",
