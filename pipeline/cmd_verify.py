@@ -15,7 +15,7 @@ from pipeline.errors import PipelineError
 
 HELP = (
     "Simulate the paper's adaptive PD controller on the 2-DOF knee/ankle model tracking a "
-    "reference, and check it against the thresholds of [verification]. PATH is a fit "
+    "reference, and check it against the thresholds of the configuration's verification section. PATH is a fit "
     "document (the JSON of `elltio fit`) or an exported table directory (`elltio export`). "
     "Scenarios: the nominal patient, the lower leg's mass changed mid-run by +/-1 kg, and a "
     "seeded Monte-Carlo over patients.\n\nExit status: 0 pass; 1 a check failed; 2 bad input."
