@@ -74,17 +74,20 @@ class SessionResult:
     verification: dict[str, Any] | None = None
     export_dir: Path | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
+    link: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """One line of the index page."""
         v = self.verification or {}
-        row: dict[str, Any] = {"session": self.fit.get("session_id") or self.session.name,
+        row: dict[str, Any] = {"session": self.fit.get("session_id") or self.out_dir.name,
                                "exercise": self.fit.get("exercise"), "verdict": "PASS" if self.passed else "FAIL"}
         for joint, jv in (v.get("joints") or {}).items():
             if isinstance(jv, Mapping) and "rms_deg" in jv:
                 row[f"{joint}_rms_deg"] = jv["rms_deg"]
+        row.update(self.link)
         row["reasons"] = "; ".join(self.reasons)
-        row["report"] = str(self.report.relative_to(self.out_dir.parent)) if self.out_dir.parent in self.report.parents else str(self.report)
+        parent = self.out_dir.parent
+        row["report"] = str(self.report.relative_to(parent)) if parent in self.report.parents else str(self.report)
         return row
 
 
@@ -174,8 +177,11 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
                                                      export_info, checked.passed, checked.reasons))
     timings["report"] = time.perf_counter() - t0
+    gaps = [g for g in rec.meta.get("gaps") or [] if isinstance(g, dict)]
+    link = {"samples": int(rec.t.size), "gaps": len(gaps),
+            "samples_lost": int(sum(int(g.get("samples_missing") or 0) for g in gaps))}
     return SessionResult(Path(session), out, report, checked.passed, checked.reasons, fit, verification,
-                         export_dir, timings)
+                         export_dir, timings, link)
 
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,

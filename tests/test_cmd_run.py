@@ -205,3 +205,29 @@ def test_batch_command_bad_input_is_exit_2(tmp_path):
     assert result.exit_code == 2 and "no session" in result.output
     result = runner.invoke(app, ["batch", str(tmp_path), "--format", "xlsx"])
     assert result.exit_code == 2 and "--format" in result.output
+
+
+class _Stream:
+    def __init__(self, tty):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_draws_on_a_terminal_only():
+    from pipeline.cmd_run import ProgressBar
+
+    term, pipe = _Stream(True), _Stream(False)
+    for stream in (term, pipe):
+        bar = ProgressBar("sessions", stream)
+        for done in range(1, 4):
+            bar(done, 3)
+    assert pipe.text == ""
+    assert "sessions [" in term.text and term.text.endswith("3/3\n") and term.text.count("\r") == 3
