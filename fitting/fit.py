@@ -38,10 +38,11 @@ from fitting.clipmodel import NAMES, ClippedModel
 from fitting.errors import InputError
 from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
 from fitting.spectral import refine_omega, spectral_omega
-from fitting.start import CI_UNIDENTIFIED_STD, Start, start_values
+from fitting.start import CI_UNIDENTIFIED_STD, SETTLE_TAU, Start, start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
+HOLD_MIN_FRACTION = 0.01  # a hold found late must hold this fraction of the settled samples
 GN_DECIMATED_LEN = 8000  # samples of the coarse Gauss-Newton stage (skipped when n < 2x this)
 
 
@@ -202,6 +203,55 @@ def _drop_empty_holds(res: lmfit.minimizer.MinimizerResult, model: ClippedModel,
     return changed
 
 
+def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
+    """Look again for a shallow hold the start missed (a top flattened by a few percent).
+
+    A shallow hold is absorbed by a smaller amplitude, so no residual mean
+    betrays it. A trial level is put just inside the fitted extreme and fitted
+    by Gauss-Newton on a decimated copy; only when that lowers the cost by more
+    than one parameter's worth (``max(25, 3 ln n)`` noise variances, scaled to
+    the full data) is the full fit redone with the hold, and kept if it wins there
+    too and holds at least :data:`HOLD_MIN_FRACTION` of the samples after the ramps
+    (a level that only clips the onset, e.g. a rest at a limit, is not a hold).
+    """
+    if getattr(s, side) is not None:
+        return res
+    v0 = _values(res.params)
+    r = model.residual(v0)
+    sse, n = float(r @ r), len(r)
+    s2 = sse / max(n - res.nvarys, 1)
+    thr = max(25.0, 3.0 * np.log(n))
+    high = side == "sat_high"
+    v = dict(v0)
+    v[side] = float(model.model.max() - 2 * np.sqrt(s2)) if high else float(model.model.min() + 2 * np.sqrt(s2))
+    names = [k for k in res.params if res.params[k].vary] + [side]
+    stride = max(1, n // GN_DECIMATED_LEN)
+    coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
+    rc0 = coarse.residual(v0)
+    v, _ = coarse.gauss_newton(v, names)
+    rc = coarse.residual(v)
+    held = coarse.held_hi if high else coarse.held_lo
+    if held is None or int(held.sum()) < 3 or (float(rc0 @ rc0) - float(rc @ rc)) * stride / s2 < thr:
+        model.residual(v0)
+        return res
+    trial = Start(**{**s.__dict__})
+    for k in ("B", "C", "Ci", "omega", "t_shift", side):
+        setattr(trial, k, float(v[k]))
+    res2 = _least_squares(model, trial, form)
+    v2 = _values(res2.params)
+    r2 = model.residual(v2)
+    held = model.held_hi if high else model.held_lo
+    if held is not None:  # a hold belongs to the periodic motion: count it after the ramps only
+        settled = model.t + float(v2["t_shift"]) > SETTLE_TAU
+        held = held & settled
+        enough = int(held.sum()) >= max(3, int(HOLD_MIN_FRACTION * int(settled.sum())))
+    if held is not None and enough and (sse - float(r2 @ r2)) / s2 > thr:
+        setattr(s, side, float(res2.params[side].value))
+        return res2
+    model.residual(v0)
+    return res
+
+
 def fit_joint(
     t: np.ndarray,
     q: np.ndarray,
@@ -247,6 +297,8 @@ def fit_joint(
     res = _least_squares(model, start, form)
     if _drop_empty_holds(res, model, start):
         res = _least_squares(model, start, form)
+    for side in ("sat_high", "sat_low"):
+        res = _recheck_hold(model, res, start, form, side)
     if start.ci_free and _ci_unidentified(res):
         start.ci_free = False  # fixed by convention (see the module docstring)
         for k in ("B", "C", "omega", "t_shift", "sat_high", "sat_low"):

@@ -207,3 +207,12 @@ def test_clock_not_starting_at_zero_and_rest_before_onset() -> None:
     fit = fit_joint(t, record(p, t, seed=12))
     assert fit.converged
     assert_close(fit, p, ("B", "C", "Ci", "omega", "t_shift", "sat_high"))
+
+
+def test_shallow_hold_is_found() -> None:
+    # the top is flattened over ~6 % of each cycle only: absorbed by a smaller C unless modelled
+    t = np.arange(0.0, 120.0, 0.01)
+    p = TrajectoryParams(B=0.5, C=0.4, Ci=0.3, omega=2 * np.pi / 8.0, t_shift=1.0, sat_high=0.89)
+    fit = fit_joint(t, record(p, t, seed=3))
+    assert fit.params.sat_low is None
+    assert_close(fit, p, ("C", "B", "sat_high", "omega"))
