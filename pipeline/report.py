@@ -222,10 +222,12 @@ def verification_html(verification: Mapping[str, Any] | None) -> str:
     """Per-joint closed-loop results and the scenarios."""
     if not verification:
         return "<p class='fail'>not verified</p>"
+    on = verification.get("verified_on")
+    head = f"<p>Simulated on {esc(on)}; pass: <b>{fmt(verification.get('pass'))}</b>.</p>" if on else ""
     joints = verification.get("joints") or {}
     keys = list(dict.fromkeys(k for v in joints.values() if isinstance(v, Mapping) for k, x in v.items()
                               if x is None or isinstance(x, (int, float, bool, str))))
-    out = table(["joint"] + keys, [[j] + [v.get(k) for k in keys] for j, v in joints.items()])
+    out = head + table(["joint"] + keys, [[j] + [v.get(k) for k in keys] for j, v in joints.items()])
     scen = verification.get("scenarios")
     if scen:
         out += "<h3>scenarios</h3>" + kv_table(scen)

@@ -161,7 +161,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file)
     verification = checked.verification.to_json()
     verification["verified_on"] = checked.verified_on
-    verification["gate"] = checked.gate
+    verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
     write_json(out / "verification.json", verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
