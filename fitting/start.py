@@ -25,12 +25,15 @@ from fitting.model import Form
 
 START_TARGET_LEN = 1500
 SETTLED_TARGET_LEN = 4000
-EARLY_REST_LEN = 600
-LOCAL_GN_ITER = 4  # Gauss-Newton steps per onset candidate
+EARLY_REST_LEN = 800
+LOCAL_GN_ITER = 6  # Gauss-Newton steps per onset candidate
 LOCAL_GN_CANDIDATES = 2  # onset candidates refined (the best by the linear fit), besides the settled one  # samples after the first seconds when comparing onsets  # samples of the settled-part Gauss-Newton
 CI_UNIDENTIFIED_STD = 0.25  # rad: Ci is fixed when its standard error would exceed this
 HOLD_MIN_SAMPLES = 3
-ONSET_MIN_GAIN = 25.0  # noise variances a ramp must explain to count as an observed onset
+ONSET_MIN_GAIN = 25.0  # noise variances a ramp must explain (early window) to count as an observed onset
+ONSET_AMBIGUOUS_GAIN = 5.0  # between this and ONSET_MIN_GAIN: decided on a recording-wide copy
+ONSET_FULL_GAIN = 12.0  # ... where the onset must win by this many noise variances (about ln N)
+ONSET_CHECK_LEN = 6000  # samples of that copy besides the first seconds
 ONSET_DENSE_S = 5.0  # s: the first seconds are kept undecimated when comparing onsets
 SETTLE_TAU = 45.0  # s: e1 < exp(-40) after this (a = 0.02)
 
@@ -295,11 +298,11 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     k_min = int(np.ceil((-t[0] - rest_max - ts0) / period))  # model time at t[0] >= -rest_max
     k_set = int(np.ceil((SETTLE_TAU - t[0] - ts0) / period))  # model time at t[0] >= SETTLE_TAU
     ks = np.arange(min(k_min, k_set), k_set + 1)
-    early = t < t[0] + rest_max + SETTLE_TAU + max(2.0 * period, 15.0)
+    early = t < t[0] + SETTLE_TAU + max(2.0 * period, rest_max) + 15.0
     idx = np.flatnonzero(early)
     first = idx[t[idx] < t[0] + ONSET_DENSE_S]  # the amplitude ramp lives here: every sample
     rest = idx[len(first):]
-    idx = np.concatenate([first[:: max(1, len(first) // 300)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
+    idx = np.concatenate([first[:: max(1, len(first) // 1000)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
     te, qe = t[idx], q[idx]
     settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
     free0 = np.ones(len(te), dtype=bool)  # held as the settled fit predicts
@@ -324,12 +327,39 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     settled = float(costs[-1])
     s2 = float(np.min(costs)) / max(len(qe) - 4, 1)
     ramp = costs[:-1]
-    if len(ramp) == 0 or not np.min(ramp) + ONSET_MIN_GAIN * s2 < settled:
-        return float(ts0 + k_set * period), False
+    ts_settled = float(ts0 + k_set * period)
+    if len(ramp) == 0 or not np.isfinite(np.min(ramp)):
+        return ts_settled, False
+    gain = (settled - float(np.min(ramp))) / s2
     tied = ks[:-1][ramp <= np.min(ramp) + 2.0 * s2]
     shifts = ts0 + tied * period
     ts = float(shifts[np.argmin(np.abs(shifts))])
+    if gain < ONSET_MIN_GAIN:
+        if gain < ONSET_AMBIGUOUS_GAIN:
+            return ts_settled, False
+        # ambiguous on the early window: there the settled candidate can bend its phase
+        # towards the onset; decide on a copy spanning the recording, which pins the phase
+        i_best = int(np.argmin(ramp))
+        fit, _, _ = fits[i_best]
+        if not _onset_wins(t, q, fit.beta, omega, ts, ts_settled, form, a, b, hi, lo):
+            return ts_settled, False
     return ts, _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0)
+
+
+def _onset_wins(t, q, beta, omega, ts, ts_settled, form, a, b, hi, lo) -> bool:
+    """Onset candidate against the settled one on every sample of the first seconds
+    plus a decimated copy of the whole recording (Gauss-Newton for both); the onset
+    must lower the cost by :data:`ONSET_FULL_GAIN` noise variances."""
+    dense = np.flatnonzero(t < t[0] + ONSET_DENSE_S)
+    rest = np.arange(len(dense), len(t))
+    idx = np.concatenate([dense, rest[:: max(1, len(rest) // ONSET_CHECK_LEN)]])
+    model = ClippedModel(np.ascontiguousarray(t[idx]), np.ascontiguousarray(q[idx]), form, a, b)
+    c_onset = _local_cost(model, beta, omega, ts, form, True, hi, lo)
+    B, _, C = _unpack(beta, form, True)
+    flat = np.array([B, C])
+    c_settled = _local_cost(model, flat, omega, ts_settled, form, False, hi, lo)
+    s2 = min(c_onset, c_settled) / max(len(idx) - 5, 1)
+    return bool(c_onset + ONSET_FULL_GAIN * s2 < c_settled)
 
 
 def _local_cost(model, beta, omega, ts, form, ramp_seen, hi, lo) -> float:
