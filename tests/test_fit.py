@@ -216,3 +216,13 @@ def test_shallow_hold_is_found() -> None:
     fit = fit_joint(t, record(p, t, seed=3))
     assert fit.params.sat_low is None
     assert_close(fit, p, ("C", "B", "sat_high", "omega"))
+
+
+def test_faint_onset_of_a_held_ankle_is_found() -> None:
+    # B = Ci and the hold hides most of the amplitude ramp: about 50 noise variances of evidence
+    p = PAPER_EXERCISES["exercise1"]["ankle"]
+    t = np.arange(0.0, 500.0, 0.01)
+    for seed in (0, 1, 2):
+        fit = fit_joint(t, record(p, t, seed=seed), joint="ankle")
+        assert fit.stderr["Ci"] is not None
+        assert_close(fit, p, ("t_shift", "omega", "C"))
