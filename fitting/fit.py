@@ -203,6 +203,27 @@ def _drop_empty_holds(res: lmfit.minimizer.MinimizerResult, model: ClippedModel,
     return changed
 
 
+def _flattened(m: np.ndarray, r: np.ndarray, high: bool, s2: float) -> bool:
+    """Screen for a shallow hold: near the model's extreme, do the residuals fall with the model?
+
+    Residuals (model - data) regressed on the model's depth into its top
+    (bottom) 5 %: a flattened extreme leaves the data ever further inside the
+    model towards the extreme (t-statistic beyond 5); a pure sine leaves none.
+    """
+    span = float(m.max() - m.min())
+    x = m - (m.max() - 0.05 * span) if high else (m.min() + 0.05 * span) - m
+    band = x > 0
+    if int(band.sum()) < 10:
+        return False
+    xb, rb = x[band], r[band] * (1.0 if high else -1.0)
+    xc = xb - xb.mean()
+    sxx = float(xc @ xc)
+    if sxx <= 0:
+        return False
+    slope = float(xc @ rb) / sxx
+    return slope / np.sqrt(s2 / sxx) > 5.0  # r = model - data grows towards the extreme
+
+
 def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
     """Look again for a shallow hold the start missed (a top flattened by a few percent).
 
@@ -222,13 +243,16 @@ def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
     s2 = sse / max(n - res.nvarys, 1)
     thr = max(25.0, 3.0 * np.log(n))
     high = side == "sat_high"
+    if not _flattened(model.model, r, high, s2):
+        return res
     v = dict(v0)
     v[side] = float(model.model.max() - 2 * np.sqrt(s2)) if high else float(model.model.min() + 2 * np.sqrt(s2))
-    names = [k for k in res.params if res.params[k].vary] + [side]
+    base_names = [k for k in res.params if res.params[k].vary]
     stride = max(1, n // GN_DECIMATED_LEN)
     coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
-    rc0 = coarse.residual(v0)
-    v, _ = coarse.gauss_newton(v, names)
+    v_base, _ = coarse.gauss_newton(v0, base_names)  # both sides at their optimum on the copy
+    rc0 = coarse.residual(v_base)
+    v, _ = coarse.gauss_newton(v, base_names + [side])
     rc = coarse.residual(v)
     held = coarse.held_hi if high else coarse.held_lo
     if held is None or int(held.sum()) < 3 or (float(rc0 @ rc0) - float(rc @ rc)) * stride / s2 < thr:
