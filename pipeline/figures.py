@@ -16,6 +16,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from capture.session import Recording
 from fitting.model import TrajectoryParams, clipped
@@ -155,7 +156,9 @@ def cycles_figure(fit: Mapping[str, Any]) -> Figure | None:
     fig = new_figure(10.0, 0.6 + 2.3 * len(joints), wspace=0.45)
     fig.suptitle("Repetitions: period, amplitude and holds per cycle")
     for row, joint in enumerate(joints):
-        rows = per_cycle(fit["joints"][joint]["cycles"])
+        cycles = fit["joints"][joint]["cycles"]
+        rows = per_cycle(cycles)
+        cv = {k: (v or {}).get("cv") for k, v in (cycles.get("consistency") or {}).items() if isinstance(v, Mapping)}
         n = np.arange(1, len(rows) + 1)
         get = lambda key, scale=1.0: [scale * r[key] if r.get(key) is not None else math.nan for r in rows]  # noqa: E731
         ax = fig.add_subplot(len(joints), 3, 3 * row + 1)
@@ -169,8 +172,11 @@ def cycles_figure(fit: Mapping[str, Any]) -> Figure | None:
         ax.plot(n, get("hold_low_s"), "v-", color="tab:olive", label="hold at bottom")
         ax.set_ylabel(f"{joint} hold (s)")
         ax.legend(fontsize=7)
-        for k in range(3):
+        for k, key in enumerate(("period_s", "amplitude_rad", "hold_high_s")):
             fig.axes[3 * row + k].set_xlabel("cycle")
+            if cv.get(key) is not None:
+                fig.axes[3 * row + k].set_title(f"CV {100 * cv[key]:.1f} % (settled cycles)", fontsize=8, loc="right")
+            fig.axes[3 * row + k].xaxis.set_major_locator(MaxNLocator(integer=True))
     return fig
 
 
