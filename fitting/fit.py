@@ -38,10 +38,11 @@ from fitting.clipmodel import NAMES, ClippedModel
 from fitting.errors import InputError
 from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
 from fitting.spectral import refine_omega, spectral_omega
-from fitting.start import CI_UNIDENTIFIED_STD, SETTLE_TAU, Start, start_values
+from fitting.start import Start, start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
+RAMPS_OVER_TAU = 15.0  # s of model time: the offset ramp below 1 % (exp(-0.02 tau^2)), the amplitude ramp long over
 HOLD_MIN_FRACTION = 0.01  # a hold found late must hold this fraction of the settled samples
 GN_DECIMATED_LEN = 8000  # samples of the coarse Gauss-Newton stage (skipped when n < 2x this)
 
@@ -166,13 +167,16 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
 
 
 def _ci_unidentified(res: lmfit.minimizer.MinimizerResult) -> bool:
-    """No error bars, or a Ci standard error beyond :data:`fitting.start.CI_UNIDENTIFIED_STD`.
+    """The fit walked off along Ci: no error bars, or B or Ci beyond a turn (2 pi rad).
 
     The paper form is degenerate along B = Ci (A = 0: the offset term A (1 + Ci - e1)
-    vanishes for any Ci), where the fit can walk off; so can Ci without an onset.
+    vanishes for any Ci), where the fit can walk off. A merely weak Ci (a start
+    hidden by a hold: any Ci beyond the level gives the same data) is kept, with
+    its large standard error reported as it is.
     """
-    se = res.params["Ci"].stderr if res.errorbars else None
-    return se is None or not np.isfinite(se) or se > CI_UNIDENTIFIED_STD
+    if not res.errorbars or res.params["Ci"].stderr is None:
+        return True
+    return not (abs(res.params["Ci"].value) < 2 * np.pi and abs(res.params["B"].value) < 2 * np.pi)
 
 
 def _acf(r: np.ndarray, t: np.ndarray, omega: float) -> dict[str, float]:
@@ -243,7 +247,10 @@ def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
     s2 = sse / max(n - res.nvarys, 1)
     thr = max(25.0, 3.0 * np.log(n))
     high = side == "sat_high"
-    if not _flattened(model.model, r, high, s2):
+    late = model.t + float(v0["t_shift"]) > RAMPS_OVER_TAU  # the periodic part, ramps over
+    if int(late.sum()) < 10:
+        late = np.ones(n, dtype=bool)
+    if not _flattened(model.model[late], r[late], high, s2):
         return res
     v = dict(v0)
     v[side] = float(model.model.max() - 2 * np.sqrt(s2)) if high else float(model.model.min() + 2 * np.sqrt(s2))
@@ -266,7 +273,9 @@ def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
     r2 = model.residual(v2)
     held = model.held_hi if high else model.held_lo
     if held is not None:  # a hold belongs to the periodic motion: count it after the ramps only
-        settled = model.t + float(v2["t_shift"]) > SETTLE_TAU
+        settled = model.t + float(v2["t_shift"]) > RAMPS_OVER_TAU
+        if int(settled.sum()) < 10:
+            settled = np.ones(n, dtype=bool)
         held = held & settled
         enough = int(held.sum()) >= max(3, int(HOLD_MIN_FRACTION * int(settled.sum())))
     if held is not None and enough and (sse - float(r2 @ r2)) / s2 > thr:

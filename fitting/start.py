@@ -258,6 +258,9 @@ def start_values(
         settled = np.ones(len(td), dtype=bool)
     Xs = X1[settled]
     qs = qd[settled]
+    short = bool(settled.all())
+    if short:  # no settled part: a column for the settling offset (onset at the first sample)
+        Xs = np.column_stack([X1, np.exp(-ramp_a * (td - td[0]) ** 2)])
     base = _solve(Xs, qs, None, None, 0)
     prior_lo, prior_hi = comfort if comfort is not None else (None, None)
     hold = _detect_hold(Xs, qs, base, "high", None, prior_hi)
@@ -268,7 +271,8 @@ def start_values(
     if hold is not None:
         base = hold
     hi, lo = base.hi, base.lo
-    omega, ts0, hi, lo, settled_beta = _settled_fit(t, q, omega, base.beta, hi, lo, form, ramp_a, ramp_b)
+    sine_beta = base.beta[:3]  # offset, sin, cos (without the settling column of a short one)
+    omega, ts0, hi, lo, settled_beta = _settled_fit(t, q, omega, sine_beta, hi, lo, form, ramp_a, ramp_b)
     period = 2.0 * np.pi / omega
     ts, ci_free = _pick_shift(t, q, omega, ts0, period, form, ramp_a, ramp_b, hi, lo, settled_beta)
     X, _ = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
