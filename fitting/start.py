@@ -26,7 +26,7 @@ from fitting.model import Form
 START_TARGET_LEN = 1500
 SETTLED_TARGET_LEN = 4000
 EARLY_REST_LEN = 800
-LOCAL_GN_ITER = 6  # Gauss-Newton steps per onset candidate
+LOCAL_GN_ITER = 3  # Gauss-Newton steps per onset candidate
 LOCAL_GN_CANDIDATES = 2  # onset candidates refined (the best by the linear fit), besides the settled one  # samples after the first seconds when comparing onsets  # samples of the settled-part Gauss-Newton
 CI_UNIDENTIFIED_STD = 0.25  # rad: Ci is fixed when its standard error would exceed this
 HOLD_MIN_SAMPLES = 3
