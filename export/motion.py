@@ -58,6 +58,9 @@ class MotionLimits:
     hold_margin, hold_snap
         A hold level less than ``hold_margin`` inside or ``hold_snap`` beyond its comfort
         limit is placed ``hold_margin`` inside it (rad).
+    comfort_snap
+        A fitted end without a hold that passes its comfort limit by at most this much
+        gets a hold ``hold_margin`` inside the limit (rad); see :func:`export.routine.hold_levels`.
     raw
         The ``limits`` section as read (for provenance).
     """
@@ -73,6 +76,7 @@ class MotionLimits:
     omega_tolerance: float
     hold_margin: float
     hold_snap: float
+    comfort_snap: float
     final_hold_s: float
     raw: dict[str, Any]
 
@@ -145,6 +149,7 @@ def motion_limits(config: dict[str, dict[str, Any]] | None = None) -> MotionLimi
         omega_tolerance=_number(motion, "omega_tolerance", "motion"),
         hold_margin=math.radians(_number(motion, "hold_margin_deg", "motion", positive=False)),
         hold_snap=math.radians(_number(motion, "hold_snap_deg", "motion", positive=False)),
+        comfort_snap=math.radians(_number(motion, "comfort_snap_deg", "motion", positive=False)),
         final_hold_s=_number(motion, "final_hold_s", "motion", positive=False),
         raw=limits,
     )

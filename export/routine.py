@@ -41,12 +41,11 @@ import numpy as np
 from export.errors import InputError
 from export.fades import fade, fade_duration, model_peaks
 from export.motion import EXPORT_JOINTS, MotionLimits, Piece
+from export.holds import SETTLED_AT_S, hold_levels
 from fitting.model import TrajectoryParams, evaluate
 
 #: Scan this long (model time) for the ramps to settle before giving up.
 MAX_SETTLE_S = 600.0
-#: Evaluate the settled form this far out (s): exp(-0.02 t^2) underflows to 0 there.
-SETTLED_AT_S = 4000.0
 
 
 @dataclass(frozen=True)
@@ -171,34 +170,6 @@ def common_params(
     # (t_shift_j - t_shift_knee), i.e. the coordination recorded in the session.
     ref = fit["knee"].t_shift
     return {j: fit[j].with_(t_shift=fit[j].t_shift - ref, omega=omega) for j in EXPORT_JOINTS}, n_period
-
-
-def hold_levels(params: dict[str, TrajectoryParams], limits: MotionLimits
-                ) -> tuple[dict[str, TrajectoryParams], list[str]]:
-    """Place a hold at its comfort limit ``hold_margin`` inside it; returns params and notes.
-
-    The paper holds the ankle at 2 deg, exactly its comfort limit: the closed loop's tracking
-    error (about 0.06 deg after the verification's sudden 1 kg mass change) then takes the
-    simulated joint past the limit. A fitted hold level counts as "at the limit" when it is
-    within ``hold_margin`` inside or ``hold_snap`` beyond it (fitting noise: a synthetic
-    demonstration of exercise 1 fits the ankle's hold at 2.007 deg). A hold further beyond
-    is left as fitted, for the gate to refuse: an unsafe fit is never made safe quietly.
-    Every move is listed in the notes (and in ``trajectory.json``).
-    """
-    out, notes = {}, []
-    m, snap = limits.hold_margin, limits.hold_snap
-    for joint, p in params.items():
-        lim = limits.joints[joint]
-        changes: dict[str, float] = {}
-        if p.sat_high is not None and lim.q_max - m < p.sat_high <= lim.q_max + snap:
-            changes["sat_high"] = lim.q_max - m
-        if p.sat_low is not None and lim.q_min - snap <= p.sat_low < lim.q_min + m:
-            changes["sat_low"] = lim.q_min + m
-        for key, value in changes.items():
-            notes.append(f"{joint} {key} {math.degrees(getattr(p, key)):.3f} deg placed at "
-                         f"{math.degrees(value):.3f} deg, {math.degrees(m):g} deg inside the comfort limit")
-        out[joint] = p.with_(**changes) if changes else p
-    return out, notes
 
 
 def settle_time(params: dict[str, TrajectoryParams], n_period: int, rate_hz: int,

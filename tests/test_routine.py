@@ -168,3 +168,18 @@ def test_holds_at_the_comfort_limit_are_placed_inside_it_and_beyond_it_refused_l
     assert notes == ["ankle sat_high 2.050 deg placed at 1.800 deg, 0.2 deg inside the comfort limit"]
     kept, notes = hold_levels(far, LIMITS)
     assert kept["ankle"].sat_high == far["ankle"].sat_high and notes == []
+
+
+def test_a_swing_touching_the_limit_without_a_fitted_hold_is_held_and_a_larger_one_is_not():
+    from export.routine import hold_levels
+
+    knee = PAPER_EXERCISES["exercise2"]["knee"].with_(sat_high=None)  # swings to 63.0 deg
+    touching = {"knee": knee.with_(C=math.radians(60.8) - knee.B)}
+    placed, notes = hold_levels(touching, LIMITS)
+    assert placed["knee"].sat_high == pytest.approx(math.radians(59.8))
+    assert len(notes) == 1 and "swings to 60.800 deg with no fitted hold" in notes[0]
+    beyond = {"knee": knee.with_(C=math.radians(64.0) - knee.B)}
+    kept, notes = hold_levels(beyond, LIMITS)
+    assert kept["knee"].sat_high is None and notes == []
+    routine_q = evaluate(np.linspace(50, 80, 3001), placed["knee"])[0]
+    assert routine_q.max() < math.radians(60.0)
