@@ -44,7 +44,14 @@ def _num(value: Any, where: str, optional: bool = False) -> float | None:
     return float(value)
 
 
-def _params_from_fit(joint: dict[str, Any], where: str) -> TrajectoryParams:
+def params_from_entry(joint: dict[str, Any], where: str) -> TrajectoryParams:
+    """Model parameters from one joint entry of a fit document (radians, rad/s, seconds).
+
+    Raises
+    ------
+    InputError
+        A field missing or not a finite number (the message names ``where`` and the field).
+    """
     if not isinstance(joint, dict):
         raise InputError(f"{where}: expected a table of parameters, got {joint!r}")
     for key in ("B", "C", "Ci", "omega"):
@@ -122,7 +129,7 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
     for joint in EXPORT_JOINTS:
         if joint not in joints:
             raise InputError(f"{where}.joints.{joint}: missing (the exoskeleton drives {list(EXPORT_JOINTS)})")
-        fit[joint] = _params_from_fit(joints[joint], f"{where}.joints.{joint}")
+        fit[joint] = params_from_entry(joints[joint], f"{where}.joints.{joint}")
     provenance = {
         "kind": "fit",
         "fit_file": str(path), "fit_sha256": sha256_file(path),

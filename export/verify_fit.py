@@ -8,52 +8,31 @@
   session without either joint is refused.
 - Duration: ``[verification] duration_s`` when positive, otherwise the paper's
   duration of the session's exercise (500 s / 100 s), otherwise 100 s.
-- The reference is :func:`fitting.model.evaluate` at the controller's rate.
+- When both the knee and the ankle are fitted, the reference is the routine that
+  ``elltio export`` would build from the session (:func:`export.routine.build_routine`:
+  approach from rest, warm-up, repetitions covering the duration, stop), in its
+  continuous form at the controller's rate: what the exoskeleton would run. The
+  paper's raw trajectory is not verified as such: for exercise 2 its warm-up takes
+  the knee to -13 deg, outside the comfort range, and the routine does not run it.
+- Otherwise (a joint static or missing) it is :func:`fitting.model.evaluate` of each
+  fitted joint at the controller's rate.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 import numpy as np
 
 from export.errors import InputError
+from export.fitinput import params_from_entry
+from export.motion import motion_limits
 from export.refcheck import JOINT_NAMES
+from export.routine import build_routine
 from fitting.model import EXERCISE_DURATION_S, TrajectoryParams, evaluate
 
 DEFAULT_DURATION_S = 100.0
-_REQUIRED = ("B", "C", "Ci", "omega")
-
-
-def _optional_float(value: Any, where: str, key: str) -> float | None:
-    if value is None:
-        return None
-    try:
-        return float(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{where}: field {key!r} must be a number or null, got {value!r}") from exc
-
-
-def joint_params(joint: Mapping[str, Any], where: str) -> TrajectoryParams:
-    """:class:`TrajectoryParams` from a fit's joint entry (radians, seconds)."""
-    missing = [k for k in _REQUIRED if k not in joint]
-    if missing:
-        raise InputError(f"{where}: missing field(s) {missing}; expected {list(_REQUIRED)} (radians, rad/s)")
-    values = {}
-    for key in _REQUIRED + ("t_shift",):
-        v = _optional_float(joint.get(key, 0.0), where, key)
-        values[key] = 0.0 if v is None else v
-    form = str(joint.get("form", "intended"))
-    if form not in ("intended", "paper"):
-        raise InputError(f"{where}: field 'form' must be 'intended' or 'paper', got {form!r}")
-    if not values["omega"] > 0:
-        raise InputError(f"{where}: field 'omega' must be > 0 rad/s, got {values['omega']!r}")
-    return TrajectoryParams(
-        B=values["B"], C=values["C"], Ci=values["Ci"], omega=values["omega"], t_shift=values["t_shift"],
-        sat_low=_optional_float(joint.get("sat_low"), where, "sat_low"),
-        sat_high=_optional_float(joint.get("sat_high"), where, "sat_high"),
-        form=form,  # type: ignore[arg-type]
-    )
 
 
 def _duration(session: Mapping[str, Any], vcfg: Mapping[str, Any]) -> float:
@@ -85,21 +64,45 @@ def reference_from_fit(
         raise InputError(f"{src}: no 'knee' or 'ankle' in 'joints'; nothing to verify")
     rate = float(config["controller"].get("rate_hz", 1000.0))
     duration = _duration(session, config["verification"])
-    t = np.arange(int(round(duration * rate))) / rate
-    arrays = [np.zeros((t.size, 2)) for _ in range(3)]
+    body = session.get("body") if isinstance(session.get("body"), Mapping) else None
+    held: dict[str, float] = {}
     notes: list[str] = []
-    for j, name in enumerate(JOINT_NAMES):
+    params: dict[str, TrajectoryParams] = {}
+    for name in JOINT_NAMES:
         entry = joints.get(name)
         if entry is None:
+            held[name] = 0.0
             notes.append(f"{name}: not in the fit, held at 0 rad")
-            continue
-        if not isinstance(entry, Mapping):
+        elif not isinstance(entry, Mapping):
             raise InputError(f"{src}: joint {name!r} must be an object, got {entry!r}")
-        if entry.get("static"):
-            arrays[0][:, j] = float(entry.get("mean", 0.0))
+        elif entry.get("static"):
+            held[name] = float(entry.get("mean", 0.0))
             notes.append(f"{name}: static in the fit, held at its mean")
-            continue
-        q, qd, qdd = evaluate(t, joint_params(entry, f"{src}: joint {name!r}"))
-        arrays[0][:, j], arrays[1][:, j], arrays[2][:, j] = q, qd, qdd
-    body = session.get("body") if isinstance(session.get("body"), Mapping) else None
+        else:
+            params[name] = params_from_entry(entry, f"{src}: joint {name!r}")
+    if not held:
+        t, arrays, more = _routine_reference(params, duration, rate, config)
+        return t, arrays[0], arrays[1], arrays[2], notes + more, body
+    t = np.arange(int(round(duration * rate))) / rate
+    arrays = [np.zeros((t.size, 2)) for _ in range(3)]
+    for j, name in enumerate(JOINT_NAMES):
+        if name in held:
+            arrays[0][:, j] = held[name]
+        else:
+            arrays[0][:, j], arrays[1][:, j], arrays[2][:, j] = evaluate(t, params[name])
     return t, arrays[0], arrays[1], arrays[2], notes, body
+
+
+def _routine_reference(
+    params: dict[str, TrajectoryParams], duration: float, rate: float, config: Mapping[str, Any]
+) -> tuple[np.ndarray, list[np.ndarray], list[str]]:
+    """The continuous routine ``elltio export`` builds, repetitions covering ``duration``."""
+    repetitions = max(2, math.ceil(duration * params["knee"].omega / (2 * math.pi)))
+    routine = build_routine(params, motion_limits(dict(config)), repetitions=repetitions, sets=1)
+    t = np.arange(int(round(routine.duration_s * rate))) / rate
+    values = routine.continuous(t)
+    arrays = [np.stack([values[name][k] for name in JOINT_NAMES], axis=1) for k in range(3)]
+    notes = [f"verified the routine elltio export builds: {repetitions} repetitions, "
+             f"{routine.duration_s:.1f} s from rest to rest"]
+    notes += list(routine.structure.get("adjustments", []))
+    return t, arrays, notes

@@ -196,3 +196,16 @@ def test_cli_verify_exported_table_directory(tmp_path):
     doc = json.loads(result.stdout)
     assert doc["pass"] is True and doc["joints"]["knee"]["max_deg"] < 0.5
     assert doc["scenarios"]["monte_carlo"]["patients"] == 2
+
+
+def test_verify_fit_checks_the_routine_export_would_run():
+    """The paper's raw exercise-2 warm-up leaves the comfort range; the routine does not run it."""
+    doc = _fit_doc("exercise2")
+    raw = _smooth(np.arange(0, 10, 0.001), "exercise2")[0]
+    assert np.degrees(raw[:, 0].min()) < -10.0
+    res = verify_fit(doc, config=_config(20.0), scenarios=("nominal",))
+    assert res.passed, res.reasons
+    assert any("routine elltio export builds" in n for n in res.details["notes"])
+    q_d = res.signals["q_d"]
+    assert q_d[0] == pytest.approx([0.0, 0.0]) and q_d[-1] == pytest.approx([0.0, 0.0], abs=1e-9)
+    assert q_d[:, 0].min() >= 0.0 and q_d[:, 0].max() <= np.radians(60.0)
