@@ -165,23 +165,33 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     write_json(out / "verification.json", verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    export_dir = checked.export_dir
-    export_info = {"dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
-                   "limits": comfort_limits(cfg["limits"]),
-                   "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
-                   "routine": (routine_of(export_dir, control_rate(export_dir)) if export_dir
-                               else refused_routine(out / "fit.json", config_file)),
-                   "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
-                   "summary": (checked.gate or {}).get("checks"),
-                   "thresholds": {k: v for k, v in cfg["verification"].items() if not isinstance(v, dict)}}
+    export_info = _export_info(checked, cfg, out / "fit.json", config_file)
     report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
                                                      export_info, checked.passed, checked.reasons))
     timings["report"] = time.perf_counter() - t0
-    gaps = [g for g in rec.meta.get("gaps") or [] if isinstance(g, dict)]
-    link = {"samples": int(rec.t.size), "gaps": len(gaps),
-            "samples_lost": int(sum(int(g.get("samples_missing") or 0) for g in gaps))}
     return SessionResult(Path(session), out, report, checked.passed, checked.reasons, fit, verification,
-                         export_dir, timings, link)
+                         checked.export_dir, timings, _link_summary(rec))
+
+
+def _export_info(checked: Any, cfg: dict[str, Any], fit_file: Path, config_file: str | Path | None) -> dict[str, Any]:
+    """What the report shows of the export: files, routine, and every limit it was checked against."""
+    export_dir = checked.export_dir
+    return {
+        "dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
+        "limits": comfort_limits(cfg["limits"]),
+        "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
+        "routine": (routine_of(export_dir, control_rate(export_dir)) if export_dir
+                    else refused_routine(fit_file, config_file)),
+        "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
+        "summary": (checked.gate or {}).get("checks"),
+        "thresholds": {k: v for k, v in cfg["verification"].items() if not isinstance(v, dict)},
+    }
+
+
+def _link_summary(rec: Recording) -> dict[str, Any]:
+    gaps = [g for g in rec.meta.get("gaps") or [] if isinstance(g, dict)]
+    return {"samples": int(rec.t.size), "gaps": len(gaps),
+            "samples_lost": int(sum(int(g.get("samples_missing") or 0) for g in gaps))}
 
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
