@@ -16,7 +16,7 @@ import html
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -124,17 +124,17 @@ def fit_table(fit: Mapping[str, Any]) -> str:
     rows = []
     for joint, jf in fit.get("joints", {}).items():
         if jf.get("static"):
-            rows.append([joint, "static", _deg(jf.get("mean")), None, None, None, None, None, None, None])
+            rows.append([joint, "static", _deg(jf.get("mean")), None, None, None, None, None, None, None, None])
             continue
         se = jf.get("stderr") or {}
         omega = float(jf["omega"])
         rows.append([
             joint, "paper's model", _deg(jf["B"]), _deg(jf["C"]), _deg(jf["Ci"]),
             f"{omega:.5g} ± {float(se.get('omega') or 0):.2g}", 2 * math.pi / omega if omega else None,
-            _deg(jf.get("sat_high")), _deg(jf.get("rmse")), jf.get("r2"),
+            _deg(jf.get("sat_low")), _deg(jf.get("sat_high")), _deg(jf.get("rmse")), jf.get("r2"),
         ])
     return table(["joint", "model", "B (deg)", "C (deg)", "Ci (deg)", "omega (rad/s)", "period (s)",
-                  "hold at (deg)", "RMSE (deg)", "R²"], rows)
+                  "hold low (deg)", "hold high (deg)", "RMSE (deg)", "R²"], rows)
 
 
 def cycles_html(fit: Mapping[str, Any]) -> str:
@@ -299,7 +299,7 @@ def write_session_report(out_dir: str | Path, report: SessionReport) -> Path:
     return path
 
 
-def write_index(path: str | Path, title: str, rows: list[dict[str, Any]], notes: list[str] = ()) -> Path:
+def write_index(path: str | Path, title: str, rows: list[dict[str, Any]], notes: Sequence[str] = ()) -> Path:
     """A summary page: one row per session with its verdict and a link to its report."""
     header = list(dict.fromkeys(k for r in rows for k in r if k != "report"))
     body = []
