@@ -302,9 +302,17 @@ def _summary(state: _Capture, snap: dict[str, Any], final: dict[str, Any], stopp
         duplicates=rec["duplicates"], late=rec["late"],
         gaps=snap["meta"]["gaps"], outages=snap["meta"]["link_outages"], stopped=stopped,
         zero_count=None if cal is None else dict(cal.zero_count),
-        drift_ppm=snap["meta"]["clock"].get("drift_ppm"), recovered=recovered,
+        drift_ppm=_drift_ppm(final, snap["meta"]["clock"]), recovered=recovered,
         error=None if error is None else str(error), time_backwards=rec["time_backwards"],
     )
+
+
+def _drift_ppm(meta: dict[str, Any], clock: dict[str, Any]) -> float | None:
+    """The brace clock's drift, or None for a simulator faster than real time (nothing to read)."""
+    simulator = meta.get("simulator") or {}
+    if simulator.get("speed", 1.0) != 1.0:
+        return None
+    return clock.get("drift_ppm")
 
 
 def capture_simulated(
@@ -347,6 +355,10 @@ def capture_simulated(
         if isinstance(faults, dict):
             faults = Faults(**faults)
         opts = dict(sim_options or {}, speed=speed, api_mode=api_mode, seed=seed)
+        # The simulated line runs at the speed factor too (115200 baud x speed), so that
+        # a speed-up is not silently capped by the line rate (a 5-sample frame every 50 ms
+        # fills 16 % of 115200 baud: beyond about 6x real time the line would be the limit).
+        opts.setdefault("baud", int(115200 * max(1.0, speed)))
         if faults is not None:
             opts["faults"] = faults
         simulator = BraceSimulator.from_exercise(exercise, duration_s, **opts)
