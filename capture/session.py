@@ -37,6 +37,17 @@ TIME_COLUMN = "t_s"
 #: A human joint angle never exceeds this in magnitude (rad); larger values in a
 #: ``_rad`` column are degrees written under the wrong name.
 MAX_PLAUSIBLE_RAD = math.pi
+#: The paper's Table 1: the volunteer's body parameters (SI units), the session's ``body``
+#: field names, and the default patient wherever a session gives none.
+TABLE1_BODY: dict[str, float] = {
+    "height_m": 1.600,
+    "mass_kg": 38.0,
+    "waist_diameter_m": 0.650,
+    "hip_height_m": 0.910,
+    "knee_height_m": 0.490,
+    "foot_length_m": 0.262,
+    "foot_width_m": 0.098,
+}
 _PATIENT_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 
 

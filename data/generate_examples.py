@@ -29,7 +29,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from capture.demonstration import LSB_RAD, generate  # noqa: E402
-from capture.session import Recording, write_session  # noqa: E402
+from capture.session import TABLE1_BODY, Recording, write_session  # noqa: E402
 
 GENERATOR_VERSION = 1
 RATE_HZ = 100.0
@@ -37,16 +37,6 @@ NOISE_RAD = 0.01
 FREQ_DRIFT = 0.05
 AMP_DRIFT = 0.10
 PREROLL_S = 2.0
-#: The paper's Table 1 (the volunteer's body parameters).
-BODY = {
-    "height_m": 1.600,
-    "mass_kg": 38.0,
-    "waist_diameter_m": 0.650,
-    "hip_height_m": 0.910,
-    "knee_height_m": 0.490,
-    "foot_length_m": 0.262,
-    "foot_width_m": 0.098,
-}
 #: exercise -> (seed, motion length in seconds)
 EXAMPLES = {"exercise1": (2017, 500.0), "exercise2": (2018, 100.0)}
 PATIENT_ID = "P0001"
@@ -63,7 +53,7 @@ def session_meta(exercise: str, seed: int, duration_s: float) -> dict:
             f"Synthetic demonstration of the paper's {exercise} by a simulated human therapist "
             "(capture.demonstration.generate); not a recording of a person."
         ),
-        "body": dict(BODY),
+        "body": dict(TABLE1_BODY),
         "brace": {"rate_hz": RATE_HZ, "lsb_rad": LSB_RAD, "counts_per_rev": 512, "gear_ratio": 1.0},
         "calibration": {
             "start_s": 0.0,

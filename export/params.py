@@ -27,18 +27,10 @@ import math
 from typing import Any, Mapping
 
 from capture.config import load_config
+from capture.session import TABLE1_BODY
 from export.dynamics import GRAVITY, LegParameters
 from export.errors import InputError
 
-TABLE1_BODY: dict[str, float] = {
-    "height_m": 1.600,
-    "mass_kg": 38.0,
-    "waist_diameter_m": 0.650,
-    "hip_height_m": 0.910,
-    "knee_height_m": 0.490,
-    "foot_length_m": 0.262,
-    "foot_width_m": 0.098,
-}
 WINTER = {
     "shank_mass_fraction": 0.046,
     "foot_mass_fraction": 0.014,

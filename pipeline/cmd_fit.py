@@ -6,14 +6,12 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import Any, Optional
-
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 
 from capture.session import JOINTS, atomic_write_bytes, atomic_write_text
-from pipeline.cliutil import handle_errors
+from pipeline.cliutil import handle_errors, json_safe
 from pipeline.errors import EXIT_BAD_INPUT, PipelineError
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
@@ -45,24 +43,13 @@ def parse_joints(text: str | None) -> list[str] | None:
     return list(dict.fromkeys(names))
 
 
-def _clean(value: Any) -> Any:
-    """JSON-safe copy: NaN and inf become null."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    return value
-
-
 if TYPE_CHECKING:  # the fitting stage (lmfit, scipy, pandas) loads only when a command runs
     from fitting.batch import BatchResult
 
 
 def result_json(result: BatchResult) -> str:
     """The command's JSON document: ``{"sessions": [...], "failures": [...]}``."""
-    return json.dumps(_clean(result.to_dict()), indent=2, allow_nan=False) + "\n"
+    return json.dumps(json_safe(result.to_dict()), indent=2, allow_nan=False) + "\n"
 
 
 def write_output(path: Path, result: BatchResult) -> None:

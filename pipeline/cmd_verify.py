@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any, Optional
 
 import typer
 
 from capture.config import load_config
-from pipeline.cliutil import handle_errors
+from pipeline.cliutil import handle_errors, json_safe
 from pipeline.errors import PipelineError
 
 HELP = (
@@ -20,16 +19,6 @@ HELP = (
     "Scenarios: the nominal patient, the lower leg's mass changed mid-run by +/-1 kg, and a "
     "seeded Monte-Carlo over patients.\n\nExit status: 0 pass; 1 a check failed; 2 bad input."
 )
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    return value
 
 
 def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
@@ -58,7 +47,7 @@ def short_json(result: Any) -> dict[str, Any]:
     data = result.to_json()
     keep = ("rms_deg", "max_deg", "peak_torque_nm", "torque_limit_nm", "torque_margin_nm", "limit_violations")
     data["joints"] = {n: {k: j[k] for k in keep} for n, j in data["joints"].items()}
-    return _clean({k: data[k] for k in ("pass", "joints", "scenarios", "reasons", "parameters", "lyapunov")})
+    return json_safe({k: data[k] for k in ("pass", "joints", "scenarios", "reasons", "parameters", "lyapunov")})
 
 
 def _print_table(result: Any) -> None:
