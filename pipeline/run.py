@@ -248,13 +248,21 @@ def _capture_one(out: Path, exercise: str, speed: float, duration: float | None,
     return Path(summary.directory), summary.text()
 
 
-def _process_all(sessions: list[Path], config_file: str | Path | None, workers: int) -> list[SessionResult]:
-    """Process sessions, in parallel processes when ``workers > 1`` (one per session at most)."""
-    if workers <= 1 or len(sessions) <= 1:
+def warm_up() -> None:
+    """Import the stages and load the closed-loop kernels (numba's cache) in a worker."""
+    from export.verify import verify_reference
+
+    t = np.arange(2000) * 1e-3
+    still = np.zeros((t.size, 2))
+    verify_reference(t, still, still, still, scenarios=("nominal",))
+
+
+def _process_all(sessions: list[Path], config_file: str | Path | None, pool: Any) -> list[SessionResult]:
+    """Process sessions, in the worker pool when there is one."""
+    if pool is None:
         return [process_session(d, d.parent, config_file=config_file) for d in sessions]
-    with worker_pool(min(workers, len(sessions))) as pool:
-        futures = [pool.submit(process_session, d, d.parent, config_file=config_file) for d in sessions]
-        return [f.result() for f in futures]
+    futures = [pool.submit(process_session, d, d.parent, config_file=config_file) for d in sessions]
+    return [f.result() for f in futures]
 
 
 def worker_pool(workers: int) -> Any:
@@ -308,15 +316,24 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
     say = progress or (lambda _msg: None)
     cfg = load_config(config_file)
     start = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=len(steps)) as pool:
-        futures = [pool.submit(_capture_one, out, ex, speed, dur, seed + i, cfg)
-                   for i, (ex, speed, dur) in enumerate(steps)]
-        captured = [f.result() for f in futures]
-    capture_s = time.perf_counter() - start
-    say(f"captured {len(captured)} sessions through a pseudo-terminal in {capture_s:.1f} s")
-    for _session_dir, text in captured:
-        say(text)
-    results = _process_all([d for d, _text in captured], config_file, workers)
+    # The workers start (imports, kernels) while the captures stream: those wait on the pty.
+    workers = min(workers, len(steps))
+    procs = worker_pool(workers) if workers > 1 else None
+    try:
+        for _ in range(workers if procs else 0):
+            procs.submit(warm_up)
+        with ThreadPoolExecutor(max_workers=len(steps)) as threads:
+            futures = [threads.submit(_capture_one, out, ex, speed, dur, seed + i, cfg)
+                       for i, (ex, speed, dur) in enumerate(steps)]
+            captured = [f.result() for f in futures]
+        capture_s = time.perf_counter() - start
+        say(f"captured {len(captured)} sessions through a pseudo-terminal in {capture_s:.1f} s")
+        for _session_dir, text in captured:
+            say(text)
+        results = _process_all([d for d, _text in captured], config_file, procs)
+    finally:
+        if procs is not None:
+            procs.shutdown()
     for res in results:
         say(f"{res.out_dir.name}: {'PASS' if res.passed else 'FAIL'} "
             + " ".join(f"{k} {v:.1f}s" for k, v in res.timings_s.items()))
