@@ -21,17 +21,20 @@ the onset (tau = 0) every column is 0 except the offset ones. Held samples
 for the rest. ``tests/test_fit.py`` checks the columns against central differences.
 
 The ramps only matter early: e1 < exp(-40) once tau > sqrt(40 / a) (45 s for the
-paper's a) and e2 once tau > (40 / b)^(1/3), so they are computed on that prefix only.
+paper's a) and e2 once tau > (40 / b)^(1/3), so they are computed before that only.
+The passes over the samples are the numba kernels of :mod:`fitting.kernels`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from fitting import kernels
 from fitting.model import Form
 
 RAW = ("B", "C", "Ci", "omega", "t_shift")
 NAMES = RAW + ("sat_high", "sat_low")
+_INDEX = {k: i for i, k in enumerate(NAMES)}
 _EXP_CUT = 40.0
 STEP_TOL = 0.01  # Gauss-Newton stops when every step is below this fraction of its standard error
 COST_TOL = 1e-3  # ... or when the cost changes by less than this many noise variances
@@ -39,6 +42,9 @@ COST_TOL = 1e-3  # ... or when the cost changes by less than this many noise var
 
 class ClippedModel:
     """Residual ``clip(m(t)) - q`` and its Jacobian for a set of varying parameters.
+
+    Every evaluation is one pass of a :mod:`fitting.kernels` kernel over the
+    samples; :meth:`residual` and :meth:`jacobian` return fresh arrays.
 
     Parameters
     ----------
@@ -51,123 +57,84 @@ class ClippedModel:
     """
 
     def __init__(self, t: np.ndarray, q: np.ndarray, form: Form, ramp_a: float, ramp_b: float) -> None:
-        self.t, self.q, self.form = t, q, form
-        self.a, self.b = ramp_a, ramp_b
-        self.cut1 = np.sqrt(_EXP_CUT / ramp_a)
-        self.cut2 = (_EXP_CUT / ramp_b) ** (1.0 / 3.0)
+        self.t = np.ascontiguousarray(t, dtype=float)
+        self.q = np.ascontiguousarray(q, dtype=float)
+        self.form = form
+        self.a, self.b = float(ramp_a), float(ramp_b)
+        self.cut1 = float(np.sqrt(_EXP_CUT / ramp_a))
+        self.cut2 = float((_EXP_CUT / ramp_b) ** (1.0 / 3.0))
+        self._paper = form == "paper"
         self._key: tuple | None = None
         self._jac_key: tuple | None = None
         self._jac = np.empty((0, 0))
+        self._raw = self.model = np.empty(0)
+        self._levels: tuple[float | None, float | None] = (None, None)
         self.nfev = 0
-        n = len(t)
-        self.dt = float(t[-1] - t[0]) / (n - 1)
-        grid = t[0] + self.dt * np.arange(n)
-        self.uniform = bool(np.max(np.abs(t - grid)) <= 1e-9 * self.dt)
+        n = len(self.t)
+        self.dt = float(self.t[-1] - self.t[0]) / (n - 1)
+        grid = self.t[0] + self.dt * np.arange(n)
+        self.uniform = bool(np.max(np.abs(self.t - grid)) <= 1e-9 * self.dt)
 
-    def _sincos(self, w: float, ts: float, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """sin and cos of ``w tau``; on a uniform grid by angle addition over blocks.
-
-        ``w (t0 + ts) + w dt (L j + l)``: trig of ~n/L block starts and L offsets,
-        combined as ``sin(a + b) = sin a cos b + cos a sin b`` (4 times fewer
-        transcendental calls than np.sin + np.cos; exact to rounding).
-        """
-        if not self.uniform:
-            ph = w * tau
-            return np.sin(ph), np.cos(ph)
-        n, L = len(self.t), 256
-        nb = -(-n // L)
-        a = w * (self.t[0] + ts) + (w * self.dt * L) * np.arange(nb)
-        b = (w * self.dt) * np.arange(L)
-        sa, ca, sb, cb = np.sin(a)[:, None], np.cos(a)[:, None], np.sin(b), np.cos(b)
-        s = (sa * cb + ca * sb).ravel()[:n]
-        c = (ca * cb - sa * sb).ravel()[:n]
-        i0 = int(np.searchsorted(self.t, -ts, side="right"))  # before the onset: tau = 0
-        if i0:
-            s[:i0], c[:i0] = 0.0, 1.0
-        return s, c
+    def _args(self, v: dict[str, float | None]) -> tuple:
+        hi, lo = v.get("sat_high"), v.get("sat_low")
+        p = np.array([float(v[k]) for k in RAW] + [hi if hi is not None else 0.0,  # type: ignore[arg-type]
+                                                    lo if lo is not None else 0.0])
+        return (p, hi is not None, lo is not None, self._paper, self.uniform, self.dt,
+                self.a, self.b, self.cut1, self.cut2)
 
     def _core(self, v: dict[str, float | None]) -> None:
         key = tuple(v.get(k) for k in NAMES)
         if key == self._key:
             return
-        self._key = key
+        n = len(self.t)
+        raw, mc, r = np.empty(n), np.empty(n), np.empty(n)
+        self.sse = kernels.evaluate(self.t, self.q, *self._args(v), raw, mc, r)
         self.nfev += 1
-        t, a, b = self.t, self.a, self.b
-        B, C, Ci, w, ts = (float(v[k]) for k in RAW)  # type: ignore[arg-type]
-        tau = np.maximum(t + ts, 0.0)
-        i1 = int(np.searchsorted(t, self.cut1 - ts))
-        i2 = int(np.searchsorted(t, self.cut2 - ts))
-        s, c = self._sincos(w, ts, tau)
-        e1 = np.exp(-a * tau[:i1] ** 2)
-        e2 = np.exp(-b * tau[:i2] ** 3)
-        A = B - Ci
-        m = (B if self.form == "intended" else A * (1.0 + Ci)) + C * s
-        m[:i1] -= A * e1
-        m[:i2] -= C * e2 * s[:i2]
-        hi, lo = v.get("sat_high"), v.get("sat_low")
-        held_hi = m > hi if hi is not None else None
-        held_lo = m < lo if lo is not None else None
-        mc = m
-        if held_hi is not None or held_lo is not None:
-            mc = m.copy()
-            if held_hi is not None:
-                mc[held_hi] = hi
-            if held_lo is not None:
-                mc[held_lo] = lo
-        self._st = (B, C, Ci, w, ts, tau, i1, i2, s, c, e1, e2, held_hi, held_lo)
-        self.held_hi, self.held_lo = held_hi, held_lo  # boolean masks, or None without that level
-        self.model = mc
+        self._key = key
+        self._raw, self.model, self._r = raw, mc, r  # the clipped model and its residual
+        self._levels = (v.get("sat_high"), v.get("sat_low"))
+
+    @property
+    def held_hi(self) -> np.ndarray | None:
+        """Samples held at ``sat_high`` at the last evaluation (None without that level)."""
+        hi = self._levels[0]
+        return None if hi is None else self._raw > hi
+
+    @property
+    def held_lo(self) -> np.ndarray | None:
+        """Samples held at ``sat_low`` at the last evaluation (None without that level)."""
+        lo = self._levels[1]
+        return None if lo is None else self._raw < lo
 
     def residual(self, v: dict[str, float | None]) -> np.ndarray:
         """``clip(m) - q`` at the parameter values ``v``."""
         self._core(v)
-        return self.model - self.q
+        return self._r
+
+    def cost(self, v: dict[str, float | None]) -> float:
+        """Sum of squared residuals at ``v`` (nothing stored)."""
+        self.nfev += 1
+        return float(kernels.cost(self.t, self.q, *self._args(v)))
+
+    def normal_equations(self, v: dict[str, float | None]) -> tuple[float, np.ndarray, np.ndarray]:
+        """``(cost, J^T J, J^T r)`` over all of :data:`NAMES` (7 x 7, 7), the Jacobian never stored."""
+        H, g = np.empty((7, 7)), np.empty(7)
+        sse = kernels.normal_equations(self.t, self.q, *self._args(v), H, g)
+        self.nfev += 1
+        return float(sse), H, g
 
     def jacobian(self, v: dict[str, float | None], names: list[str]) -> np.ndarray:
         """Jacobian rows ``d residual / d name`` (shape ``(len(names), n)``, col_deriv layout).
 
         Cached for the last parameter values (scipy's leastsq asks twice at the start).
         """
-        self._core(v)
-        if self._jac_key == (self._key, tuple(names)):
+        key = (tuple(v.get(k) for k in NAMES), tuple(names))
+        if self._jac_key == key:
             return self._jac
-        B, C, Ci, w, ts, tau, i1, i2, s, c, e1, e2, held_hi, held_lo = self._st
-        a, b, n = self.a, self.b, len(self.t)
-        A = B - Ci
-        J = np.zeros((len(names), n))
-        paper = self.form == "paper"
-        for r, name in enumerate(names):
-            row = J[r]
-            if name == "B":
-                row[:] = 1.0 + (Ci if paper else 0.0)
-                row[:i1] -= e1
-            elif name == "Ci":
-                if paper:
-                    row[:] = B - 2.0 * Ci - 1.0
-                row[:i1] += e1
-            elif name == "C":
-                row[:] = s
-                row[:i2] -= e2 * s[:i2]
-            elif name == "omega":
-                row[:] = C * tau * c
-                row[:i2] -= C * e2 * tau[:i2] * c[:i2]
-            elif name == "t_shift":
-                row[:] = C * w * c
-                row[:i1] += 2.0 * a * A * tau[:i1] * e1
-                tp = tau[:i2]
-                row[:i2] += C * (3.0 * b * tp**2 * e2 * s[:i2] - e2 * w * c[:i2])
-        free = None
-        for held in (held_hi, held_lo):
-            if held is not None:
-                free = ~held if free is None else free & ~held
-        if free is not None:
-            J *= free
-        for r, name in enumerate(names):
-            if name == "sat_high":
-                J[r] = held_hi
-            elif name == "sat_low":
-                J[r] = held_lo
-        self._jac_key, self._jac = (self._key, tuple(names)), J
+        cols = np.array([_INDEX[k] for k in names], dtype=np.int64)
+        J = np.empty((len(names), len(self.t)))
+        kernels.jacobian(self.t, *self._args(v), cols, J)
+        self._jac_key, self._jac = key, J
         return J
 
     def gauss_newton(
@@ -175,27 +142,27 @@ class ClippedModel:
     ) -> tuple[dict[str, float | None], bool]:
         """Damped Gauss-Newton (Levenberg-Marquardt on the normal equations).
 
-        Cheap iterations (``J J^T`` is p x p) that bring the start to the
-        optimum, so that the final lmfit pass needs a single step. Stops when
-        the next step is below :data:`STEP_TOL` of every parameter's standard error
-        (from the diagonal of ``J J^T``, i.e. ignoring correlations), or when an
-        accepted step below 10 times that lowers the cost by less than
-        :data:`COST_TOL` noise variances (the hard clip makes the cost piecewise
-        smooth: Gauss-Newton can wobble at that level).
+        Cheap iterations (one fused pass over the samples gives the cost,
+        ``J^T J`` and ``J^T r``) that bring the start to the optimum, so that the
+        final lmfit pass needs a single step. Stops when the next step is below
+        :data:`STEP_TOL` of every parameter's standard error (from the diagonal
+        of ``J^T J``, i.e. ignoring correlations), or when an accepted step below
+        10 times that lowers the cost by less than :data:`COST_TOL` noise
+        variances (the hard clip makes the cost piecewise smooth: Gauss-Newton
+        can wobble at that level).
 
         Returns
         -------
         values, converged
         """
         v = dict(v)
-        r = self.residual(v)
-        cost = float(r @ r)
-        dof = max(len(r) - len(names), 1)
+        idx = np.array([_INDEX[k] for k in names])
+        sub = np.ix_(idx, idx)
+        cost, H7, g7 = self.normal_equations(v)
+        dof = max(len(self.t) - len(names), 1)
         lam = 1e-4
         for _ in range(max_iter):
-            J = self.jacobian(v, names)
-            H = J @ J.T
-            g = J @ r
+            H, g = H7[sub], g7[idx]
             dd = np.maximum(np.diag(H), 1e-300)
             se = np.sqrt(cost / dof / dd)  # uncorrelated standard errors: the step scale
             while True:
@@ -203,22 +170,19 @@ class ClippedModel:
                     step = -np.linalg.solve(H + lam * np.diag(dd), g)
                 except np.linalg.LinAlgError:
                     return v, False
-                small = bool(np.all(np.abs(step) < STEP_TOL * se))
-                if small:
+                if bool(np.all(np.abs(step) < STEP_TOL * se)):
                     return v, True
                 trial = dict(v)
                 for k, name in enumerate(names):
                     trial[name] = float(v[name]) + float(step[k])  # type: ignore[arg-type]
-                rt = self.residual(trial)
-                ct = float(rt @ rt)
+                ct, Ht, gt = self.normal_equations(trial)
                 if ct < cost:
                     break
                 lam *= 10.0
                 if lam > 1e10:
-                    self.residual(v)
                     return v, bool(np.all(np.abs(step) < 10 * STEP_TOL * se))
             gain = cost - ct
-            v, r, cost, lam = trial, rt, ct, max(lam * 0.1, 1e-12)
+            v, cost, H7, g7, lam = trial, ct, Ht, gt, max(lam * 0.1, 1e-12)
             if gain < COST_TOL * cost / dof and np.all(np.abs(step) < 10 * STEP_TOL * se):
                 return v, True
         return v, False

@@ -36,6 +36,7 @@ import numpy as np
 
 from fitting.clipmodel import NAMES, ClippedModel
 from fitting.errors import InputError
+from fitting.kernels import check_stats
 from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
 from fitting.spectral import refine_omega, spectral_omega
 from fitting.start import Start, start_values
@@ -95,19 +96,16 @@ def _check(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"t and q must be 1-D and of equal length, got shapes {t.shape} and {q.shape}")
     if len(t) < 16:
         raise InputError(f"too few samples: {len(t)}, need at least 16")
-    for name, x in (("t", t), ("q", q)):
-        bad = ~np.isfinite(x)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise InputError(f"{name} has {int(bad.sum())} NaN/inf value(s), first at sample {i}")
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        i = int(np.argmax(dt <= 0))
+    nbt, fbt, nbq, fbq, fni, qmin, qmax, d2 = check_stats(t, q)  # one pass (numba)
+    for name, nbad, first in (("t", nbt, fbt), ("q", nbq, fbq)):
+        if nbad:
+            raise InputError(f"{name} has {int(nbad)} NaN/inf value(s), first at sample {int(first)}")
+    if fni >= 0:
         raise InputError(
-            f"time does not increase at sample {i + 1}: t = {t[i]:.6g} s then {t[i + 1]:.6g} s"
+            f"time does not increase at sample {fni}: t = {t[fni - 1]:.6g} s then {t[fni]:.6g} s"
         )
-    ptp = float(np.ptp(q))
-    sigma = float(np.sqrt(np.mean(np.diff(q, 2) ** 2) / 6.0))
+    ptp = float(qmax - qmin)
+    sigma = float(np.sqrt(d2 / (len(q) - 2) / 6.0))
     if ptp < max(MIN_MOTION_RAD, 10.0 * sigma):
         raise InputError(f"joint does not move: peak-to-peak {ptp:.4g} rad")
     return t, q

@@ -10,7 +10,7 @@ within about 4-6 % of the truth, so the fit starts here:
 2. :func:`refine_omega`: variable projection. For a fixed omega the settled
    model ``B + a sin(wt) + b cos(wt)`` (plus an offset-ramp column) is linear,
    so the residual sum of squares is a function of omega alone. It is scanned
-   on a grid of +-2 FFT bins (vectorised over the grid) and polished with a
+   on a grid of +-2 FFT bins (one numba pass per grid point) and polished with a
    bounded scalar search. Clipping keeps a signal periodic with the same
    period, so this stage needs no clip model (the estimator adds it next).
 """
@@ -23,6 +23,8 @@ import numpy as np
 from scipy import fft as sfft
 from scipy.optimize import minimize_scalar
 from scipy.signal import lombscargle
+
+from fitting.kernels import vp_cost
 
 FFT_TARGET_LEN = 4096  # evenly sampled data are block-averaged to about this many samples
 LS_TARGET_LEN = 1000  # uneven data: Lomb-Scargle on about this many samples
@@ -136,43 +138,14 @@ def spectral_peak(t: np.ndarray, q: np.ndarray) -> SpectralPeak:
     return SpectralPeak(omega, amp, phase, off, "fft" if uniform else "lomb-scargle")
 
 
-def _vp_cost(td: np.ndarray, qd: np.ndarray, ramp: np.ndarray, omegas: np.ndarray) -> np.ndarray:
-    """Residual sum of squares of [1, ramp, sin, cos] fitted at each omega (vectorised).
+def _vp_cost(td: np.ndarray, qd: np.ndarray, ramp: np.ndarray, omegas: np.ndarray, uniform: bool) -> np.ndarray:
+    """Residual sum of squares of [1, ramp, sin, cos] fitted at each omega.
 
-    The 4 x 4 normal equations of every grid point are built from matrix
-    products of the (grid x samples) sine and cosine tables. An evenly spaced
-    grid is tabulated by rotation, ``exp(i (w + dw) t) = exp(i w t) exp(i dw t)``
-    (two complex exponentials instead of one per grid point).
+    The 4 x 4 normal equations of every grid point are accumulated in one
+    numba pass over the samples (:func:`fitting.kernels.vp_cost`; sines and
+    cosines by block angle addition on an even grid).
     """
-    if len(omegas) > 2 and np.allclose(np.diff(omegas), omegas[1] - omegas[0], rtol=1e-9, atol=0):
-        rot = np.exp(1j * (omegas[1] - omegas[0]) * td)
-        Z = np.empty((len(omegas), len(td)), dtype=complex)
-        Z[0] = np.exp(1j * omegas[0] * td)
-        for g in range(1, len(omegas)):
-            np.multiply(Z[g - 1], rot, out=Z[g])
-        S, Co = Z.imag, Z.real
-    else:
-        ph = np.multiply.outer(omegas, td)
-        S, Co = np.sin(ph), np.cos(ph)
-    G = len(omegas)
-    n = float(len(td))
-    base = np.column_stack([np.ones_like(td), ramp, qd])  # n x 3
-    SB, CB = S @ base, Co @ base  # G x 3: sums of S, S ramp, S q (and for C)
-    XtX = np.empty((G, 4, 4))
-    XtX[:, 0, 0] = n
-    XtX[:, 0, 1] = XtX[:, 1, 0] = ramp.sum()
-    XtX[:, 1, 1] = ramp @ ramp
-    XtX[:, 0, 2] = XtX[:, 2, 0] = SB[:, 0]
-    XtX[:, 0, 3] = XtX[:, 3, 0] = CB[:, 0]
-    XtX[:, 1, 2] = XtX[:, 2, 1] = SB[:, 1]
-    XtX[:, 1, 3] = XtX[:, 3, 1] = CB[:, 1]
-    XtX[:, 2, 2] = np.einsum("gn,gn->g", S, S)
-    XtX[:, 3, 3] = n - XtX[:, 2, 2]
-    XtX[:, 2, 3] = XtX[:, 3, 2] = np.einsum("gn,gn->g", S, Co)
-    Xty = np.column_stack([np.full(G, qd.sum()), np.full(G, ramp @ qd), SB[:, 2], CB[:, 2]])
-    XtX += np.eye(4) * (1e-12 * np.trace(XtX, axis1=1, axis2=2) / 4)[:, None, None]
-    beta = np.linalg.solve(XtX, Xty[..., None])[..., 0]
-    return float(qd @ qd) - np.einsum("gi,gi->g", beta, Xty)
+    return vp_cost(td, qd, ramp, np.ascontiguousarray(omegas, dtype=float), uniform)
 
 
 def refine_omega(t: np.ndarray, q: np.ndarray, omega0: float, ramp_a: float) -> float:
@@ -193,19 +166,20 @@ def refine_omega(t: np.ndarray, q: np.ndarray, omega0: float, ramp_a: float) -> 
     """
     per_period = 2.0 * np.pi / omega0 * (len(t) - 1) / float(t[-1] - t[0])  # samples per period
     stride = int(max(1, min(len(t) // SEARCH_TARGET_LEN, per_period // 12)))
-    td, qd = t[::stride], q[::stride]
+    td, qd = np.ascontiguousarray(t[::stride]), np.ascontiguousarray(q[::stride])
     ramp = np.exp(-ramp_a * (td - td[0]) ** 2)
+    uniform = is_uniform(td, 1e-9)
     bin_w = 2.0 * np.pi / float(t[-1] - t[0])
     lo = max(omega0 - SEARCH_HALF_WIDTH_BINS * bin_w, 0.5 * bin_w)
     hi = omega0 + SEARCH_HALF_WIDTH_BINS * bin_w
     grid = np.arange(lo, hi + 1e-12, SEARCH_STEP_BINS * bin_w)
-    cost = _vp_cost(td, qd, ramp, grid)
+    cost = _vp_cost(td, qd, ramp, grid, uniform)
     k = int(np.argmin(cost))
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
     if b <= a:
         return float(grid[k])
     res = minimize_scalar(
-        lambda w: float(_vp_cost(td, qd, ramp, np.array([w]))[0]),
+        lambda w: float(_vp_cost(td, qd, ramp, np.array([w]), uniform)[0]),
         bounds=(a, b),
         method="bounded",
         options={"xatol": 1e-4 * bin_w},

@@ -94,12 +94,24 @@ def test_start_values_without_holds() -> None:
     assert s.sat_high is None and s.sat_low is None
 
 
-def test_block_trig_matches_numpy() -> None:
-    t = np.arange(0.0, 500.0, 0.01)
-    m = ClippedModel(t, np.zeros_like(t), "intended", 0.02, 2.0)
-    assert m.uniform
-    for w, ts in ((0.1428, 3.0), (1.02, -7.5)):
-        tau = np.maximum(t + ts, 0.0)
-        s, c = m._sincos(w, ts, tau)
-        assert np.max(np.abs(s - np.sin(w * tau))) < 1e-12
-        assert np.max(np.abs(c - np.cos(w * tau))) < 1e-12
+def test_kernel_model_matches_numpy_on_even_and_uneven_grids() -> None:
+    """The numba kernels (block angle addition, split ramp/settled parts) against fitting.model.clipped."""
+    rng = np.random.default_rng(3)
+    grids = (np.arange(0.0, 500.0, 0.01), np.sort(rng.uniform(2.0, 300.0, 5000)))
+    for t in grids:
+        q = rng.normal(0.0, 0.01, t.size)
+        for form in ("intended", "paper"):
+            for w, ts, hi, lo in ((0.1428, 3.0, 1.05, None), (1.02, -7.5, 0.95, 0.25), (0.3, 60.0, None, None)):
+                p = TrajectoryParams(B=0.7, C=0.45, Ci=0.2, omega=w, t_shift=ts, sat_high=hi, sat_low=lo, form=form)
+                m = ClippedModel(t, q, form, p.ramp_a, p.ramp_b)
+                v = {"B": p.B, "C": p.C, "Ci": p.Ci, "omega": w, "t_shift": ts, "sat_high": hi, "sat_low": lo}
+                r = m.residual(v)
+                assert np.max(np.abs(r - (clipped(t, p) - q))) < 1e-12
+                assert m.cost(v) == pytest.approx(float(r @ r), rel=1e-12)
+                names = [k for k in v if v[k] is not None]
+                J = m.jacobian(v, names)
+                sse, H, g = m.normal_equations(v)
+                idx = [list(v).index(k) for k in names]
+                assert sse == pytest.approx(float(r @ r), rel=1e-12)
+                np.testing.assert_allclose(H[np.ix_(idx, idx)], J @ J.T, rtol=1e-10, atol=1e-9)
+                np.testing.assert_allclose(g[idx], J @ r, rtol=1e-8, atol=1e-9)
