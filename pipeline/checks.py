@@ -16,6 +16,21 @@ import numpy as np
 from capture.config import load_config
 
 
+#: The paper's prescriptions (repetitions per set, sets, rest between sets in s). Exercise 1:
+#: "3 sets of 15 repetitions and resting 30 seconds between each set"; exercise 2: "3 set of
+#: 20 seconds each one and resting 10 seconds", i.e. 3 repetitions of its 6.155 s period.
+PRESCRIPTIONS: dict[str, tuple[int, int, float]] = {"exercise1": (15, 3, 30.0), "exercise2": (3, 3, 10.0)}
+#: Without a prescription: the exporter's defaults (10 repetitions, one set).
+DEFAULT_PRESCRIPTION = (10, 1, 30.0)
+
+
+def prescription_for(exercise: str | None, given: tuple[int, int, float] | None = None) -> tuple[int, int, float]:
+    """(repetitions, sets, rest_s): as given, else the paper's for the exercise, else the exporter's."""
+    if given is not None:
+        return given
+    return PRESCRIPTIONS.get(str(exercise), DEFAULT_PRESCRIPTION)
+
+
 @dataclass
 class Checked:
     """Outcome of :func:`export_and_verify`."""
@@ -33,14 +48,15 @@ class Checked:
 
 
 def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
-                      config_file: str | Path | None) -> Checked:
+                      config_file: str | Path | None,
+                      prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION) -> Checked:
     """Export the fit through the safety gate, keeping the gate's closed-loop verification.
 
     The gate verifies the table itself, evaluated as the firmware will; that result
     (with its signals, for the paper's Figures 8 and 9) is the session's verification.
     When an earlier check of the gate fails, the verification is not reached there, so
     the fit's smooth reference is verified instead (:func:`export.verify.verify_fit`),
-    for the report.
+    for the report. ``prescription`` is (repetitions per set, sets, rest between sets in s).
     """
     from export.errors import SafetyError
     from export.exporter import export_routine
@@ -53,7 +69,9 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
         return seen[-1]
 
     try:
-        result = export_routine(fit_file, export_dir, config_file=config_file, verifier=verifier)
+        reps, sets, rest = prescription
+        result = export_routine(fit_file, export_dir, repetitions=reps, sets=sets, rest_s=rest,
+                                config_file=config_file, verifier=verifier)
         gate, reasons, exported = result.report.to_json(), [], Path(result.out_dir)
     except SafetyError as exc:
         report = getattr(exc, "report", None)
@@ -87,11 +105,12 @@ def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
 
 
 def refused_routine(fit_file: Path, config_file: str | Path | None,
+                    prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION,
                     every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
     """The routine the safety gate refused, evaluated continuously, for the report's figure.
 
     Nothing was written, so there is no table to read back: the routine is rebuilt as the
-    exporter builds it (its default repetitions) and drawn where it leaves the limits.
+    exporter builds it (same prescription) and drawn where it leaves the limits.
     Empty when it cannot even be built.
     """
     from export.errors import ExportError
@@ -101,7 +120,8 @@ def refused_routine(fit_file: Path, config_file: str | Path | None,
 
     try:
         fit, _provenance = load_fit(fit_file)
-        routine = build_routine(fit, motion_limits(load_config(config_file)))
+        reps, sets, rest = prescription
+        routine = build_routine(fit, motion_limits(load_config(config_file)), repetitions=reps, sets=sets, rest_s=rest)
     except ExportError:
         return {}
     t = np.arange(0.0, routine.duration_s, every_s)

@@ -110,6 +110,11 @@ def run(
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record (with --port)."),
     patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (with --port)."),
     exercise: Optional[str] = typer.Option(None, "--exercise", help="Exercise name (with --port)."),
+    repetitions: Optional[int] = typer.Option(
+        None, "--repetitions", help="Repetitions per set (default: the paper's prescription for exercise1 "
+        "and exercise2, else 10)."),
+    sets: int = typer.Option(1, "--sets", help="Sets (with --repetitions)."),
+    rest: float = typer.Option(30.0, "--rest", help="Rest between sets, seconds (with --repetitions)."),
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
 ) -> None:
     """The whole flow on a real brace (--port) or on a recorded session (--session)."""
@@ -117,11 +122,13 @@ def run(
 
     if (port is None) == (session is None):
         raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
+    plan = None if repetitions is None else (repetitions, sets, rest)
     target = out or _stamp("run")
     if session is not None:
-        res = run_session(session, target, config_file=config)
+        res = run_session(session, target, config_file=config, prescription=plan)
     else:
-        res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise, config_file=config)
+        res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise, config_file=config,
+                       prescription=plan)
     _say_session(res)
     typer.echo(f"report: {res.report}")
     if not res.passed:

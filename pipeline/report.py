@@ -206,6 +206,10 @@ def export_html(export: Mapping[str, Any] | None) -> str:
     files = export.get("files") or []
     if files:
         parts.append("<p>files: " + ", ".join(f"<code>{esc(Path(f).name)}</code>" for f in files) + "</p>")
+    if export.get("prescription"):
+        parts.append("<h3>prescription</h3>" + kv_table(export["prescription"]))
+    if export.get("routine_summary"):
+        parts.append("<h3>the exported routine (trajectory.json)</h3>" + kv_table(export["routine_summary"]))
     limits = export.get("limits") or {}
     rows = [[j, _deg(v[0]), _deg(v[1])] for j, v in limits.items() if v is not None]
     parts.append("<h3>comfort range checked</h3>" + table(["joint", "min (deg)", "max (deg)"], rows))

@@ -25,7 +25,7 @@ import numpy as np
 
 from capture.config import comfort_limits, load_config
 from capture.session import Recording, atomic_write_text, read_recording
-from pipeline.checks import control_rate, export_and_verify, refused_routine, routine_of
+from pipeline.checks import control_rate, export_and_verify, prescription_for, refused_routine, routine_of
 from pipeline.errors import PipelineError
 from pipeline.report import SessionReport, write_index, write_session_report
 
@@ -34,6 +34,8 @@ from pipeline.report import SessionReport, write_index, write_session_report
 DEMO_PLAN = (("exercise1", 50.0, None), ("exercise2", 10.0, None))
 #: The test suite's fast mode: exercise 1 shortened to 150 s (three cycles), exercise 2 whole at 50x.
 FAST_PLAN = (("exercise1", 50.0, 150.0), ("exercise2", 50.0, None))
+#: The fast mode's routine: 2 sets of 2 repetitions, 10 s rest (the demo: the paper's prescriptions).
+FAST_PRESCRIPTION = (2, 2, 10.0)
 #: A radio link as it is in a clinic: a few packets lost, corrupted or preceded by noise
 #: (per-packet probabilities), so that the report's link section has something to show.
 DEMO_FAULTS = {"drop": 0.002, "corrupt": 0.002, "garbage": 0.002}
@@ -129,7 +131,7 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
 
 
 def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
-                    form: str = "intended") -> SessionResult:
+                    form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
     """Fit, export (through the safety gate), verify and report one recorded session.
 
     Parameters
@@ -143,6 +145,10 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
         A clinic TOML file over the defaults in ``data/``.
     form
         The trajectory reading fitted (``"intended"`` by default).
+    prescription
+        (repetitions per set, sets, rest between sets in s) of the exported routine;
+        default: the paper's for its exercises (:data:`pipeline.checks.PRESCRIPTIONS`),
+        else the exporter's.
 
     Raises
     ------
@@ -158,14 +164,15 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     write_json(out / "fit.json", {"sessions": [fit]})
     timings["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file)
+    plan = prescription_for(fit.get("exercise"), prescription)
+    checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan)
     verification = checked.verification.to_json()
     verification["verified_on"] = checked.verified_on
     verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
     write_json(out / "verification.json", verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    export_info = _export_info(checked, cfg, out / "fit.json", config_file)
+    export_info = _export_info(checked, cfg, out / "fit.json", config_file, plan)
     report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
                                                      export_info, checked.passed, checked.reasons))
     timings["report"] = time.perf_counter() - t0
@@ -173,15 +180,19 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
                          checked.export_dir, timings, _link_summary(rec))
 
 
-def _export_info(checked: Any, cfg: dict[str, Any], fit_file: Path, config_file: str | Path | None) -> dict[str, Any]:
+def _export_info(checked: Any, cfg: dict[str, Any], fit_file: Path, config_file: str | Path | None,
+                 plan: tuple[int, int, float]) -> dict[str, Any]:
     """What the report shows of the export: files, routine, and every limit it was checked against."""
     export_dir = checked.export_dir
+    doc = json.loads((export_dir / "trajectory.json").read_text(encoding="utf-8")) if export_dir else {}
     return {
+        "prescription": {"repetitions_per_set": plan[0], "sets": plan[1], "rest_s": plan[2]},
+        "routine_summary": {k: doc.get(k) for k in ("routine", "memory_bytes", "quantisation_bound") if k in doc},
         "dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
         "limits": comfort_limits(cfg["limits"]),
         "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
         "routine": (routine_of(export_dir, control_rate(export_dir)) if export_dir
-                    else refused_routine(fit_file, config_file)),
+                    else refused_routine(fit_file, config_file, plan)),
         "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
         "summary": (checked.gate or {}).get("checks"),
         "thresholds": {k: v for k, v in cfg["verification"].items() if not isinstance(v, dict)},
@@ -195,13 +206,14 @@ def _link_summary(rec: Recording) -> dict[str, Any]:
 
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
-                form: str = "intended") -> SessionResult:
-    """The whole flow on a recorded session (``elltio run --session``)."""
-    return process_session(session_dir, out_dir, config_file=config_file, form=form)
+                form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
+    """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`."""
+    return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription)
 
 
 def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None, patient_id: str | None = None,
              exercise: str | None = None, config_file: str | Path | None = None,
+             prescription: tuple[int, int, float] | None = None,
              capture_options: Mapping[str, Any] | None = None) -> SessionResult:
     """Record a session from a real brace on ``port``, then the whole flow (``elltio run --port``).
 
@@ -224,12 +236,7 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     if exercise is not None:
         options["exercise"] = exercise
     summary = capture_session(port, out / "session", config=cfg, **options)
-    return process_session(summary.directory, out, config_file=config_file)
-
-
-#: The simulated line's baud rate in the demo: at 50x real time the brace's 100 Hz x 3
-#: joints need about 0.92 Mbit/s (5 samples in a 92-byte frame, 10 bits a byte).
-DEMO_BAUD = 2_000_000
+    return process_session(summary.directory, out, config_file=config_file, prescription=prescription)
 
 
 def _capture_one(out: Path, exercise: str, speed: float, duration: float | None, seed: int,
@@ -242,7 +249,7 @@ def _capture_one(out: Path, exercise: str, speed: float, duration: float | None,
 
     session_dir = out / exercise / "session"
     summary = capture_simulated(session_dir, exercise=exercise, speed=speed, duration_s=duration, seed=seed,
-                                sim_options={"baud": DEMO_BAUD}, faults=dict(DEMO_FAULTS),
+                                faults=dict(DEMO_FAULTS),
                                 patient_id="DEMO-01", config=config,
                                 live=LiveView(out=io.StringIO(), interactive=False))
     return Path(summary.directory), summary.text()
@@ -257,11 +264,13 @@ def warm_up() -> None:
     verify_reference(t, still, still, still, scenarios=("nominal",))
 
 
-def _process_all(sessions: list[Path], config_file: str | Path | None, pool: Any) -> list[SessionResult]:
+def _process_all(sessions: list[Path], config_file: str | Path | None, pool: Any,
+                 prescription: tuple[int, int, float] | None) -> list[SessionResult]:
     """Process sessions, in the worker pool when there is one."""
+    kwargs = {"config_file": config_file, "prescription": prescription}
     if pool is None:
-        return [process_session(d, d.parent, config_file=config_file) for d in sessions]
-    futures = [pool.submit(process_session, d, d.parent, config_file=config_file) for d in sessions]
+        return [process_session(d, d.parent, **kwargs) for d in sessions]
+    futures = [pool.submit(process_session, d, d.parent, **kwargs) for d in sessions]
     return [f.result() for f in futures]
 
 
@@ -294,7 +303,8 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
     out_dir
         Output folder; refused when it already holds a demo (recorded data is never overwritten).
     fast
-        Shorter sessions for the test suite (:data:`FAST_PLAN`).
+        Shorter sessions and routines for the test suite (:data:`FAST_PLAN`,
+        :data:`FAST_PRESCRIPTION`); otherwise the paper's prescriptions are exported.
     plan
         ``(exercise, speed factor, motion seconds or None)`` per session, overriding the default.
     workers
@@ -330,7 +340,7 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
         say(f"captured {len(captured)} sessions through a pseudo-terminal in {capture_s:.1f} s")
         for _session_dir, text in captured:
             say(text)
-        results = _process_all([d for d, _text in captured], config_file, procs)
+        results = _process_all([d for d, _text in captured], config_file, procs, FAST_PRESCRIPTION if fast else None)
     finally:
         if procs is not None:
             procs.shutdown()

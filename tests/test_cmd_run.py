@@ -1,6 +1,7 @@
 """The command line end to end: elltio demo (fast), --help everywhere, config show, exit codes."""
 
 import importlib
+import json
 import tomllib
 from html.parser import HTMLParser
 from pathlib import Path
@@ -127,13 +128,16 @@ def test_run_session_passes_then_fails_with_an_absurd_rms_threshold(session, tmp
     need("export.exporter")
     fast = tmp_path / "fast.toml"
     fast.write_text(FAST_CLINIC)
-    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "ok"), "--config", str(fast)])
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "ok"), "--config", str(fast),
+                                 "--repetitions", "2", "--sets", "2", "--rest", "12"])
     assert result.exit_code == 0, result.output
     assert "PASS" in result.output and "report:" in result.output
+    routine = json.loads((tmp_path / "ok" / "export" / "trajectory.json").read_text())["routine"]
+    assert (routine["repetitions_per_set"], routine["sets"], routine["rest_s"]) == (2, 2, 12.0)
     clinic = tmp_path / "tight.toml"
     clinic.write_text(FAST_CLINIC + "[verification]\nrms_max_deg = 1e-9\n")
     result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "tight"),
-                                 "--config", str(clinic)])
+                                 "--config", str(clinic), "--repetitions", "2"])
     assert result.exit_code == 1, result.output
     assert "FAIL" in result.output and "rms" in result.output.lower()
     assert (tmp_path / "tight" / "report.html").exists()
@@ -174,6 +178,8 @@ def test_demo_fast_end_to_end(tmp_path):
         embedded = [s for s in page.images if s.startswith("data:image/png;base64,")]
         pngs = list((folder / "figures").glob("*.png"))
         assert len(embedded) == len(pngs) == 9
+        routine = json.loads((folder / "export" / "trajectory.json").read_text())["routine"]
+        assert (routine["repetitions_per_set"], routine["sets"]) == (2, 2)
     again = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
     assert again.exit_code == 2 and "already holds" in again.output
 

@@ -96,7 +96,8 @@ def processed(session, tmp_path_factory, clinic_files):
     need("export.exporter")
     from pipeline.run import process_session
 
-    return process_session(session, tmp_path_factory.mktemp("out") / "S1", config_file=clinic_files / "fast.toml")
+    return process_session(session, tmp_path_factory.mktemp("out") / "S1", config_file=clinic_files / "fast.toml",
+                           prescription=(2, 2, 10.0))
 
 
 def test_full_report_parses_and_embeds_every_figure_also_written_as_png(processed):
@@ -138,7 +139,7 @@ def test_a_refused_export_still_reports_every_figure_and_why(session, tmp_path, 
     need("export.exporter")
     from pipeline.run import process_session
 
-    res = process_session(session, tmp_path / "tight", config_file=clinic_files / "tight.toml")
+    res = process_session(session, tmp_path / "tight", config_file=clinic_files / "tight.toml", prescription=(2, 1, 30.0))
     assert not res.passed and res.export_dir is None and not (tmp_path / "tight" / "export").exists()
     page = parse(res.report.read_text(encoding="utf-8"))
     text = " ".join(page.text)

@@ -75,12 +75,14 @@ def test_run_session_fits_exports_verifies_and_reports(clinic, tmp_path, fast_co
     assert res.verification["joints"]["knee"]["rms_deg"] < 1.0
     assert set(res.timings_s) == {"fit", "export_and_verify", "report"}
     assert res.export_dir is not None and (res.export_dir / "trajectory.json").exists()
+    routine = json.loads((res.export_dir / "trajectory.json").read_text())["routine"]
+    assert (routine["repetitions_per_set"], routine["sets"], routine["rest_s"]) == (15, 3, 30.0)  # the paper's
 
 
 def test_a_verification_failure_is_a_result_with_reasons(clinic, tmp_path, tight_config):
     need("export.verify")
     need("export.exporter")
-    res = run_session(clinic / "P-A" / "s0", tmp_path / "out", config_file=tight_config)
+    res = run_session(clinic / "P-A" / "s0", tmp_path / "out", config_file=tight_config, prescription=(2, 1, 30.0))
     assert not res.passed
     assert res.reasons and any("rms" in r.lower() for r in res.reasons)
     assert res.verification["pass"] is False
@@ -101,7 +103,7 @@ def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path, fas
     sim = BraceSimulator.from_exercise("exercise2", 25.0, speed=25.0, seed=8, baud=2_000_000)
     try:
         res = run_port(sim.port, tmp_path / "out", duration_s=6.0, patient_id="P-PTY", exercise="exercise2",
-                       config_file=fast_config,
+                       config_file=fast_config, prescription=(2, 1, 30.0),
                        capture_options={"on_started": sim.start, "live": False,
                                         "stop": lambda: sim.done.is_set()})
     finally:
