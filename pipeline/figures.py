@@ -300,8 +300,10 @@ def tracking_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee",
     return fig
 
 
-def error_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "ankle")) -> Figure | None:
-    """The paper's Figure 9: the tracking error q_d - q and its running RMS, per joint."""
+def error_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "ankle"),
+                 rms_deg: Mapping[str, float] | None = None) -> Figure | None:
+    """The paper's Figure 9: the tracking error q_d - q and its running RMS, per joint
+    (``rms_deg``: the verification's RMS after the adaptation transient, in the titles)."""
     if not signals or "t" not in signals:
         return None
     t = np.asarray(signals["t"], dtype=float)
@@ -317,6 +319,8 @@ def error_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "a
         _line(ax, t, running, color="tab:red", linewidth=1.0, label="RMS so far")
         ax.set_ylabel(f"{joint} error (deg)")
         ax.legend(loc="upper right", fontsize=8)
+        if rms_deg and isinstance(rms_deg.get(joint), (int, float)):
+            ax.set_title(f"RMS after the transient {rms_deg[joint]:.4f} deg", fontsize=9, loc="right")
     axes[-1].set_xlabel("time (s)")
     return fig
 

@@ -250,7 +250,9 @@ def _figure_set(report: SessionReport) -> dict[str, Any]:
         "link": F.link_figure(report.rec),
         "routine": F.routine_figure(routine, limits, refused=not (report.export or {}).get("dir")),
         "tracking": F.tracking_figure(sig),
-        "error": F.error_figure(sig),
+        "error": F.error_figure(sig, rms_deg={j: v.get("rms_deg") for j, v in
+                                              ((report.verification or {}).get("joints") or {}).items()
+                                              if isinstance(v, Mapping)}),
         "estimates": F.estimates_figure(sig),
     }
     return {k: v for k, v in figs.items() if v is not None}
