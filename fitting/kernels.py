@@ -13,7 +13,9 @@ clipped sine, computed branch-free so that the compiler vectorises it.
 Trigonometry on an even grid: by angle addition in blocks of :data:`TRIG_BLOCK`
 samples, ``sin(p0 + k w dt) = sin p0 cos(k w dt) + cos p0 sin(k w dt)`` with one
 direct sin/cos per block and a table of the ``k w dt`` (exact to rounding, no
-error accumulates). Uneven samples get direct calls.
+error accumulates). On uneven samples a block that is evenly spaced (a decimated
+stretch) is rotated from its first sample (``(s, c) <- (s cd + c sd, c cd - s sd)``,
+error below 1e-13 over a block); other blocks get direct calls.
 
 Parameter vector ``p`` (float64, length 7) in the order of
 :data:`fitting.clipmodel.NAMES`: B, C, Ci, omega, t_shift, sat_high, sat_low;
@@ -60,11 +62,25 @@ def _block_trig(t, b0, kmax, ts, w, uniform, cb, sb, ss, cc):
         for k in range(kmax):
             ss[k] = S0 * cb[k] + C0 * sb[k]
             cc[k] = C0 * cb[k] - S0 * sb[k]
-    else:
-        for k in range(kmax):
-            ph = w * (t[b0 + k] + ts)
-            ss[k] = math.sin(ph)
-            cc[k] = math.cos(ph)
+    else:  # uneven overall; a block that is evenly spaced is rotated from its first sample
+        h = t[b0 + 1] - t[b0] if kmax > 1 else 0.0
+        even = h > 0.0
+        for k in range(2, kmax):
+            if abs(t[b0 + k] - t[b0] - k * h) > 1e-9 * h:
+                even = False
+                break
+        if even:
+            ph = w * (t[b0] + ts)
+            s, c = math.sin(ph), math.cos(ph)
+            cd, sd = math.cos(w * h), math.sin(w * h)
+            for k in range(kmax):
+                ss[k], cc[k] = s, c
+                s, c = s * cd + c * sd, c * cd - s * sd
+        else:
+            for k in range(kmax):
+                ph = w * (t[b0 + k] + ts)
+                ss[k] = math.sin(ph)
+                cc[k] = math.cos(ph)
 
 
 @njit(cache=True, inline="always")
@@ -513,3 +529,108 @@ def check_stats(t, q):
             e = qi - 2.0 * q[i - 1] + q[i - 2]
             d2 += e * e
     return nbt, fbt, nbq, fbq, fni, qmin, qmax, d2
+
+
+@njit(cache=True)
+def _lsq_rows(X, q, free):
+    """Least squares of ``X beta = q`` on the rows ``free`` (normal equations; lstsq if singular)."""
+    p = X.shape[1]
+    M = np.zeros((p, p))
+    y = np.zeros(p)
+    nf = 0
+    for i in range(X.shape[0]):
+        if free[i]:
+            nf += 1
+            for j in range(p):
+                xj = X[i, j]
+                y[j] += xj * q[i]
+                for k in range(j, p):
+                    M[j, k] += xj * X[i, k]
+    for j in range(p):
+        for k in range(j):
+            M[j, k] = M[k, j]
+    beta, ok = _solve_small(M, y)
+    if ok and nf >= p:
+        return beta
+    rows = np.flatnonzero(free)
+    return np.linalg.lstsq(X[rows], q[rows])[0]
+
+
+@njit(cache=True)
+def _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m):
+    """``m = clip(X beta)`` (low wins) and its sum of squared residuals."""
+    sse = 0.0
+    for i in range(X.shape[0]):
+        v = 0.0
+        for j in range(X.shape[1]):
+            v += X[i, j] * beta[j]
+        if has_hi and v > hi:
+            v = hi
+        if has_lo and v < lo:
+            v = lo
+        m[i] = v
+        d = v - q[i]
+        sse += d * d
+    return sse
+
+
+@njit(cache=True)
+def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
+    """Least squares of the clipped linear model ``clip(X beta)`` (see :func:`fitting.start._solve`).
+
+    Returns
+    -------
+    (beta, model, sse, hi, lo, n_held)
+    """
+    n = X.shape[0]
+    beta = _lsq_rows(X, q, free)
+    m = np.empty(n)
+    cost = _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m)
+    mt = np.empty(n)
+    raw = np.empty(n)
+    prev = np.zeros(n, dtype=np.bool_)
+    have_prev = False
+    for _ in range(iters):
+        nh = nl = 0
+        sh = sl = 0.0
+        for i in range(n):
+            v = 0.0
+            for j in range(X.shape[1]):
+                v += X[i, j] * beta[j]
+            raw[i] = v
+            h = has_hi and v > hi
+            lw = has_lo and v < lo
+            free[i] = not (h or lw)
+            if h:
+                nh += 1
+                sh += q[i]
+            if lw:
+                nl += 1
+                sl += q[i]
+        new_hi = sh / nh if nh >= hold_min else hi
+        new_lo = sl / nl if nl >= hold_min else lo
+        target = _lsq_rows(X, q, free)
+        lam, accepted = 1.0, False
+        while lam > 0.05:
+            trial = beta + lam * (target - beta)
+            c = _clip_cost(X, q, trial, has_hi, new_hi, has_lo, new_lo, mt)
+            if c <= cost:
+                beta, cost, hi, lo, accepted = trial, c, new_hi, new_lo, True
+                m[:] = mt
+                break
+            lam *= 0.5
+        same = have_prev and np.array_equal(free, prev)
+        if not accepted or (lam == 1.0 and same):
+            break
+        prev[:] = free
+        have_prev = True
+    n_held = 0
+    for i in range(n):
+        v = 0.0
+        for j in range(X.shape[1]):
+            v += X[i, j] * beta[j]
+        if has_hi and v > hi:
+            n_held += 1
+        if has_lo and v < lo:
+            n_held += 1
+    return beta, m, cost, hi, lo, n_held

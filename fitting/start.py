@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fitting.clipmodel import ClippedModel
+from fitting.kernels import clipped_lsq
 from fitting.model import Form
 
 START_TARGET_LEN = 1500
@@ -87,23 +88,6 @@ class _Lin:
     n_held: int
 
 
-def _lstsq(X: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Least squares by the normal equations (small, well-scaled columns), lstsq if singular."""
-    try:
-        return np.linalg.solve(X.T @ X, X.T @ q)
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(X, q, rcond=None)[0]
-
-
-def _clipped_sse(X, q, beta, hi, lo) -> tuple[float, np.ndarray]:
-    m = X @ beta
-    if hi is not None:
-        m = np.minimum(m, hi)
-    if lo is not None:
-        m = np.maximum(m, lo)
-    return float(np.sum((m - q) ** 2)), m
-
-
 def _solve(
     X: np.ndarray, q: np.ndarray, hi: float | None, lo: float | None, iters: int,
     free: np.ndarray | None = None,
@@ -113,39 +97,24 @@ def _solve(
     Gauss-Newton on the piecewise-linear problem: solve on the samples the
     current model leaves free, set each level to the mean of the data it holds,
     and accept the step only with a line search on the clipped cost (plain
-    alternation can oscillate when a column lives only on held samples).
+    alternation can oscillate when a column lives only on held samples). One
+    numba call (:func:`fitting.kernels.clipped_lsq`).
     """
+    q = np.ascontiguousarray(q, dtype=float)
     if free is None:  # first guess of the free samples: from the data
         free = np.ones(len(q), dtype=bool)
         if hi is not None:
             free &= q < hi
         if lo is not None:
             free &= q > lo
-    beta = _lstsq(X[free], q[free])
-    cost, m = _clipped_sse(X, q, beta, hi, lo)
-    prev_free = None
-    for _ in range(iters):
-        raw = X @ beta
-        held_hi = raw > hi if hi is not None else np.zeros(len(q), bool)
-        held_lo = raw < lo if lo is not None else np.zeros(len(q), bool)
-        free = ~(held_hi | held_lo)
-        new_hi = float(q[held_hi].mean()) if held_hi.sum() >= HOLD_MIN_SAMPLES else hi
-        new_lo = float(q[held_lo].mean()) if held_lo.sum() >= HOLD_MIN_SAMPLES else lo
-        target = _lstsq(X[free], q[free])
-        lam, accepted = 1.0, False
-        while lam > 0.05:
-            trial = beta + lam * (target - beta)
-            c, mt = _clipped_sse(X, q, trial, new_hi, new_lo)
-            if c <= cost:
-                beta, cost, m, hi, lo, accepted = trial, c, mt, new_hi, new_lo, True
-                break
-            lam *= 0.5
-        if not accepted or (lam == 1.0 and np.array_equal(free, prev_free)):
-            break  # no progress, or the held set is stable (the solve is then exact)
-        prev_free = free
-    raw = X @ beta
-    n_held = int(np.sum(raw > hi) if hi is not None else 0) + int(np.sum(raw < lo) if lo is not None else 0)
-    return _Lin(beta, m, cost, hi, lo, n_held)
+    else:
+        free = free.copy()
+    beta, m, sse, new_hi, new_lo, n_held = clipped_lsq(
+        np.ascontiguousarray(X, dtype=float), q, hi is not None, 0.0 if hi is None else float(hi),
+        lo is not None, 0.0 if lo is None else float(lo), iters, free, HOLD_MIN_SAMPLES,
+    )
+    return _Lin(beta, m, float(sse), None if hi is None else float(new_hi),
+                None if lo is None else float(new_lo), int(n_held))
 
 
 def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float | None) -> _Lin | None:

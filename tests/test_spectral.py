@@ -97,7 +97,8 @@ def test_start_values_without_holds() -> None:
 def test_kernel_model_matches_numpy_on_even_and_uneven_grids() -> None:
     """The numba kernels (block angle addition, split ramp/settled parts) against fitting.model.clipped."""
     rng = np.random.default_rng(3)
-    grids = (np.arange(0.0, 500.0, 0.01), np.sort(rng.uniform(2.0, 300.0, 5000)))
+    grids = (np.arange(0.0, 500.0, 0.01), np.sort(rng.uniform(2.0, 300.0, 5000)),
+             np.concatenate([np.arange(0.0, 5.0, 0.01), np.arange(5.0, 300.0, 0.37)]))  # evenly spaced stretches
     for t in grids:
         q = rng.normal(0.0, 0.01, t.size)
         for form in ("intended", "paper"):
