@@ -28,6 +28,7 @@ import numpy as np
 from capture.config import load_config
 from export.binfmt import tables_to_json, to_bytes
 from export.cgen import header_text, source_text
+from export.envelope import check_envelope
 from export.errors import InputError, SafetyError
 from export.fitinput import load_fit, load_params
 from export.gate import GateFailure, GateReport, Verifier, model_diagnostics, run_gate
@@ -241,6 +242,7 @@ def export_routine(
         For unusable inputs.
     """
     config = load_config(config_file)
+    check_envelope(config)
     limits = motion_limits(config)
     if (fit_json is None) == (params_file is None):
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")

@@ -22,6 +22,7 @@ import numpy as np
 from capture.config import comfort_limits, load_config
 from export.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, simulate_batch
 from export.dynamics import LegParameters
+from export.envelope import check_envelope
 from export.errors import InputError
 from export.params import leg_parameters
 from export.refcheck import JOINT_NAMES, check_reference, check_shapes
@@ -136,6 +137,7 @@ def verify_reference(
         raise InputError(f"verify: unknown scenario(s) {unknown}; expected some of {list(SCENARIOS)}")
     t, q_d, qd_d, qdd_d, dt = check_shapes(t, q_d, qd_d, qdd_d)
     cfg = _full_config(config)
+    check_envelope(cfg)
     vcfg = cfg["verification"]
     ref_checks = check_reference(t, q_d, qd_d, qdd_d, vcfg.get("reference_checks"))
     gains = replace(gains_from_config(cfg["controller"]), rate_hz=1.0 / float(dt))
