@@ -58,6 +58,8 @@ def reference_from_fit(
     if not 0 <= session_index < len(sessions):
         raise InputError(f"fit: session index {session_index} out of range (0..{len(sessions) - 1})")
     session = sessions[session_index]
+    if not isinstance(session, Mapping):
+        raise InputError(f"fit: sessions[{session_index}]: expected an object with 'joints', got {session!r}")
     src = f"fit: session {session_index} ({session.get('source', '?')})"
     joints = session.get("joints")
     if not isinstance(joints, Mapping) or not any(j in joints for j in JOINT_NAMES):

@@ -9,7 +9,7 @@ from typing import Any, Callable, TypeVar
 
 import typer
 
-from pipeline.errors import EXIT_BAD_INPUT, EXIT_DEVICE
+from pipeline.errors import EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_INTERNAL
 
 F = TypeVar("F", bound=Callable[..., Any])
 STATE = {"debug": False}
@@ -25,7 +25,8 @@ def handle_errors(func: F) -> F:
     """Turn the packages' errors into one line on stderr and the documented exit status.
 
     ValueError family (bad input, usage): 2. OSError family (device, link): 3.
-    With ``elltio --debug`` the traceback is shown instead.
+    Anything else is a bug: one line saying so, exit status 70 (never 1, which means
+    a check failed). With ``elltio --debug`` the traceback is shown instead.
     """
 
     @functools.wraps(func)
@@ -39,6 +40,13 @@ def handle_errors(func: F) -> F:
                 raise
             code = EXIT_DEVICE if isinstance(exc, OSError) else EXIT_BAD_INPUT
             raise fail(str(exc) or type(exc).__name__, code) from None
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, not a traceback
+            if STATE["debug"]:
+                raise
+            raise fail(f"internal error ({type(exc).__name__}: {exc}); this is a bug, "
+                       "rerun with --debug for the traceback", EXIT_INTERNAL) from None
 
     return wrapper  # type: ignore[return-value]
 

@@ -6,6 +6,7 @@ EXIT_OK = 0
 EXIT_CHECK_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_DEVICE = 3
+EXIT_INTERNAL = 70  # a bug (EX_SOFTWARE): never confused with a failed check
 
 
 class PipelineError(ValueError):
