@@ -250,6 +250,10 @@ def sample_times(routine: Routine) -> np.ndarray:
     return first
 
 
+#: The firmware counts control ticks in a C ``long`` (at least 32 bits, signed).
+MAX_TICKS = 2**31 - 1
+
+
 def quantise(routine: Routine, control_rate_hz: int, scales: Scales = SCALES,
              ranges: dict[str, tuple[float, float]] | None = None) -> Tables:
     """Round the routine's samples to int16 at ``scales``.
@@ -297,7 +301,13 @@ def quantise(routine: Routine, control_rate_hz: int, scales: Scales = SCALES,
     D = control_rate_hz // routine.rate_hz
     structure = {"sets": int(st["sets"]), "repetitions_per_set": int(st["repetitions_per_set"]),
                  "rest_ticks": int(round(st["rest_s"] * routine.rate_hz)) * D}
-    return Tables(tuple(routine.joints), routine.rate_hz, control_rate_hz, scales, data, segments, structure)
+    tables = Tables(tuple(routine.joints), routine.rate_hz, control_rate_hz, scales, data, segments, structure)
+    if tables.total_ticks > MAX_TICKS:
+        raise SafetyError(
+            f"routine length: {tables.total_ticks} control ticks ({tables.total_ticks / control_rate_hz:.0f} s) "
+            f"exceed the firmware's signed 32-bit tick counter ({MAX_TICKS} ticks) by {tables.total_ticks - MAX_TICKS}"
+        )
+    return tables
 
 
 def _peaks(routine: Routine, joint: str) -> tuple[float, float, float]:

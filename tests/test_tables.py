@@ -167,3 +167,12 @@ def test_a_hold_at_the_comfort_limit_is_never_rounded_past_it():
     inward = quantise(routine, 1000, ranges={"ankle": (limits.joints["ankle"].q_min, hi)})
     _, q, _, _ = reference(inward)
     assert q[:, 1].max() <= hi
+
+
+def test_a_routine_longer_than_the_firmware_tick_counter_is_refused(monkeypatch, ex2):
+    import export.tables as tables_module
+
+    routine = ex2[0]
+    monkeypatch.setattr(tables_module, "MAX_TICKS", 1000)
+    with pytest.raises(SafetyError, match="exceed the firmware's signed 32-bit tick counter"):
+        tables_module.quantise(routine, LIMITS.control_rate_hz)
