@@ -25,6 +25,7 @@ import numpy as np
 
 from capture.config import comfort_limits, load_config
 from capture.session import Recording, atomic_write_text, read_recording
+from pipeline.batch import run_batch  # noqa: F401  (re-exported: the batch flow lives in pipeline.batch)
 from pipeline.checks import control_rate, export_and_verify, prescription_for, refused_routine, routine_of
 from pipeline.errors import PipelineError
 from pipeline.report import SessionReport, write_index, write_session_report
