@@ -156,21 +156,17 @@ class ClippedModel:
         values, converged
         """
         v = dict(v)
-        idx = np.array([_INDEX[k] for k in names])
-        sub = np.ix_(idx, idx)
+        idx = np.array([_INDEX[k] for k in names], dtype=np.int64)
         cost, H7, g7 = self.normal_equations(v)
         dof = max(len(self.t) - len(names), 1)
         lam = 1e-4
         for _ in range(max_iter):
-            H, g = H7[sub], g7[idx]
-            dd = np.maximum(np.diag(H), 1e-300)
-            se = np.sqrt(cost / dof / dd)  # uncorrelated standard errors: the step scale
+            s2 = cost / dof  # the step scale: uncorrelated standard errors sqrt(s2 / H_jj)
             while True:
-                try:
-                    step = -np.linalg.solve(H + lam * np.diag(dd), g)
-                except np.linalg.LinAlgError:
+                step, ok, small, small10 = kernels.damped_step(H7, g7, idx, lam, s2, STEP_TOL)
+                if not ok:
                     return v, False
-                if bool(np.all(np.abs(step) < STEP_TOL * se)):
+                if small:
                     return v, True
                 trial = dict(v)
                 for k, name in enumerate(names):
@@ -180,9 +176,9 @@ class ClippedModel:
                     break
                 lam *= 10.0
                 if lam > 1e10:
-                    return v, bool(np.all(np.abs(step) < 10 * STEP_TOL * se))
+                    return v, small10
             gain = cost - ct
             v, cost, H7, g7, lam = trial, ct, Ht, gt, max(lam * 0.1, 1e-12)
-            if gain < COST_TOL * cost / dof and np.all(np.abs(step) < 10 * STEP_TOL * se):
+            if gain < COST_TOL * cost / dof and small10:
                 return v, True
         return v, False

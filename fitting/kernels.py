@@ -634,3 +634,33 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
         if has_lo and v < lo:
             n_held += 1
     return beta, m, cost, hi, lo, n_held
+
+
+@njit(cache=True)
+def damped_step(H7, g7, idx, lam, s2, tol):
+    """One Levenberg-Marquardt step on the parameters ``idx`` of the 7 x 7 normal equations.
+
+    Solves ``(H + lam diag(H)) step = -g``. Returns ``(step, ok, small, small10)``:
+    ``ok`` False when the system is singular, ``small`` when every ``|step|`` is
+    below ``tol`` times its uncorrelated standard error ``sqrt(s2 / H_jj)``,
+    ``small10`` the same against ``10 tol``.
+    """
+    k = idx.shape[0]
+    H = np.empty((k, k))
+    g = np.empty(k)
+    se = np.empty(k)
+    for a in range(k):
+        d = max(H7[idx[a], idx[a]], 1e-300)
+        se[a] = math.sqrt(s2 / d)
+        g[a] = -g7[idx[a]]
+        for b in range(k):
+            H[a, b] = H7[idx[a], idx[b]]
+        H[a, a] += lam * d
+    step, ok = _solve_small(H, g)
+    small = small10 = ok
+    for a in range(k):
+        if not abs(step[a]) < tol * se[a]:
+            small = False
+        if not abs(step[a]) < 10.0 * tol * se[a]:
+            small10 = False
+    return step, ok, small, small10
