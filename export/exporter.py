@@ -166,6 +166,25 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def check_out_dir(out_dir: str | Path) -> Path:
+    """Check ``--out`` before any work: a new or table-only directory in a writable place.
+
+    Returns the parent directory. Raises :class:`InputError` (exit status 2) otherwise.
+    """
+    out_dir = Path(out_dir)
+    parent = out_dir.resolve().parent
+    existing = next((p for p in (parent, *parent.parents) if p.exists()), None)
+    if existing is None or not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError(f"{out_dir}: --out is not in a writable directory ({existing} cannot be written)")
+    if out_dir.exists():
+        if not out_dir.is_dir():
+            raise InputError(f"{out_dir}: --out must be a directory, it is a file")
+        extra = sorted(set(os.listdir(out_dir)) - set(FILES))
+        if extra:
+            raise InputError(f"{out_dir}: exists and holds other files {extra}; refusing to replace it")
+    return parent
+
+
 def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     """Write all files into a temporary sibling directory, then rename it to ``out_dir``.
 
@@ -173,14 +192,11 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     else is refused (nothing of the user's is deleted). On any error nothing is left.
     """
     out_dir = Path(out_dir)
-    parent = out_dir.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise InputError(f"{out_dir}: --out must be a directory, it is a file")
-        extra = sorted(set(os.listdir(out_dir)) - set(FILES))
-        if extra:
-            raise InputError(f"{out_dir}: exists and holds other files {extra}; refusing to replace it")
+    parent = check_out_dir(out_dir)
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
     try:
         for name in FILES:
@@ -241,6 +257,8 @@ def export_routine(
     InputError
         For unusable inputs.
     """
+    if out_dir is not None:
+        check_out_dir(out_dir)
     config = load_config(config_file)
     check_envelope(config)
     limits = motion_limits(config)

@@ -203,3 +203,17 @@ def test_a_malformed_parameter_file_names_the_field(tmp_path):
     assert res.exit_code == 2 and "[ankle].Ci_deg: missing" in res.output
     res = RUNNER.invoke(app, ["export", "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "exactly one" in res.output
+
+
+def test_an_out_directory_that_cannot_be_written_is_bad_input(tmp_path):
+    from export.exporter import check_out_dir
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    with pytest.raises(InputError, match="--out must be a directory"):
+        check_out_dir(blocker)
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("x")
+    with pytest.raises(InputError, match="holds other files"):
+        check_out_dir(tmp_path / "mine")
+    assert check_out_dir(tmp_path / "new" / "table") == (tmp_path / "new").resolve()
