@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 
 import export.exporter as exporter
 from export.binfmt import read_bin, tables_from_json
+from export.errors import InputError
 from export.gate import GateFailure
 from export.tables import load_table_reference
 from fitting.model import PAPER_EXERCISES
