@@ -36,7 +36,7 @@ import numpy as np
 
 from fitting.clipmodel import NAMES, ClippedModel
 from fitting.errors import InputError
-from fitting.kernels import check_stats
+from fitting.kernels import check_stats, flattened_tstat
 from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
 from fitting.spectral import refine_omega, spectral_omega
 from fitting.start import Start, start_values
@@ -205,25 +205,17 @@ def _drop_empty_holds(res: lmfit.minimizer.MinimizerResult, model: ClippedModel,
     return changed
 
 
-def _flattened(m: np.ndarray, r: np.ndarray, high: bool, s2: float) -> bool:
+def _flattened(model: ClippedModel, r: np.ndarray, ts: float, high: bool, s2: float) -> bool:
     """Screen for a shallow hold: near the model's extreme, do the residuals fall with the model?
 
     Residuals (model - data) regressed on the model's depth into its top
-    (bottom) 5 %: a flattened extreme leaves the data ever further inside the
-    model towards the extreme (t-statistic beyond 5); a pure sine leaves none.
+    (bottom) 5 %, on the periodic part (model time past :data:`RAMPS_OVER_TAU`):
+    a flattened extreme leaves the data ever further inside the model towards
+    the extreme (t-statistic beyond 5); a pure sine leaves none. One numba pass
+    (:func:`fitting.kernels.flattened_tstat`).
     """
-    span = float(m.max() - m.min())
-    x = m - (m.max() - 0.05 * span) if high else (m.min() + 0.05 * span) - m
-    band = x > 0
-    if int(band.sum()) < 10:
-        return False
-    xb, rb = x[band], r[band] * (1.0 if high else -1.0)
-    xc = xb - xb.mean()
-    sxx = float(xc @ xc)
-    if sxx <= 0:
-        return False
-    slope = float(xc @ rb) / sxx
-    return slope / np.sqrt(s2 / sxx) > 5.0  # r = model - data grows towards the extreme
+    tstat, _ = flattened_tstat(model.model, r, model.t, ts, RAMPS_OVER_TAU, high)
+    return tstat / np.sqrt(s2) > 5.0  # r = model - data grows towards the extreme
 
 
 def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
@@ -245,10 +237,7 @@ def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
     s2 = sse / max(n - res.nvarys, 1)
     thr = max(25.0, 3.0 * np.log(n))
     high = side == "sat_high"
-    late = model.t + float(v0["t_shift"]) > RAMPS_OVER_TAU  # the periodic part, ramps over
-    if int(late.sum()) < 10:
-        late = np.ones(n, dtype=bool)
-    if not _flattened(model.model[late], r[late], high, s2):
+    if not _flattened(model, r, float(v0["t_shift"]), high, s2):
         return res
     v = dict(v0)
     v[side] = float(model.model.max() - 2 * np.sqrt(s2)) if high else float(model.model.min() + 2 * np.sqrt(s2))

@@ -664,3 +664,48 @@ def damped_step(H7, g7, idx, lam, s2, tol):
         if not abs(step[a]) < 10.0 * tol * se[a]:
             small10 = False
     return step, ok, small, small10
+
+
+@njit(cache=True)
+def flattened_tstat(m, r, t, ts, tau_min, high):
+    """t-statistic of the residuals regressed on the depth into the model's top (bottom) 5 %.
+
+    Only samples with ``t + ts > tau_min`` count (all of them when fewer than
+    10 do). Returns ``(slope / sqrt(1 / sxx), n_band)`` for unit noise variance
+    (divide by the noise sigma), with the residual sign flipped for the bottom;
+    ``(-inf, n_band)`` when the band holds fewer than 10 samples or no spread.
+    """
+    n = m.shape[0]
+    cnt = 0
+    for i in range(n):
+        if t[i] + ts > tau_min:
+            cnt += 1
+    every = cnt < 10
+    mx, mn = -np.inf, np.inf
+    for i in range(n):
+        if every or t[i] + ts > tau_min:
+            mx = max(mx, m[i])
+            mn = min(mn, m[i])
+    span = mx - mn
+    ref = mx - 0.05 * span if high else mn + 0.05 * span
+    sign = 1.0 if high else -1.0
+    nb = 0
+    sx = sxx = sr = sxr = 0.0
+    for i in range(n):
+        if not (every or t[i] + ts > tau_min):
+            continue
+        x = m[i] - ref if high else ref - m[i]
+        if x > 0.0:
+            rb = r[i] * sign
+            nb += 1
+            sx += x
+            sxx += x * x
+            sr += rb
+            sxr += x * rb
+    if nb < 10:
+        return -np.inf, nb
+    cxx = sxx - sx * sx / nb
+    if cxx <= 0.0:
+        return -np.inf, nb
+    slope = (sxr - sx * sr / nb) / cxx
+    return slope * math.sqrt(cxx), nb

@@ -97,8 +97,11 @@ def _fft_peak(t: np.ndarray, q: np.ndarray) -> float:
     mag = np.abs(sfft.rfft(x, nfft))
     k_min = max(1, int(np.ceil(nfft / m)))  # at least one cycle in the record
     k = k_min + int(np.argmax(mag[k_min:]))
-    logm = np.log(mag + 1e-300)
-    return 2.0 * np.pi * (k + _parabolic(logm, k)) / (nfft * dt)
+    if 0 < k < len(mag) - 1:  # the log-magnitude is needed at the peak and its neighbours only
+        frac = _parabolic(np.log(mag[k - 1:k + 2] + 1e-300), 1)
+    else:
+        frac = 0.0
+    return 2.0 * np.pi * (k + frac) / (nfft * dt)
 
 
 def _lomb_peak(t: np.ndarray, q: np.ndarray) -> float:
