@@ -31,7 +31,7 @@ from export.cgen import header_text, source_text
 from export.envelope import check_envelope
 from export.errors import InputError, SafetyError
 from export.fitinput import load_fit, load_params
-from export.gate import GateFailure, GateReport, Verifier, model_diagnostics, run_gate
+from export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from export.motion import MotionLimits, motion_limits
 from export.routine import Routine, build_routine
 from export.tables import Tables, quantisation_bound
@@ -71,7 +71,7 @@ def _estimate_bytes(routine: Routine) -> int:
 
 def plan(
     fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
-    config: dict[str, Any] | None = None, verifier: Verifier | None = None,
+    config: dict[str, Any] | None = None,
     body: dict[str, Any] | None = None,
 ) -> tuple[Routine | None, GateReport, Tables | None]:
     """Build the routine at the highest table rate within the memory budget, then gate it."""
@@ -83,7 +83,7 @@ def plan(
                 break
     except SafetyError as exc:  # a blend that cannot be made safe
         return None, GateReport(passed=False, failures=[str(exc), *model_diagnostics(fit, limits)]), None
-    report, tables = run_gate(routine, limits, config=config, verifier=verifier, body=body)
+    report, tables = run_gate(routine, limits, config=config, body=body)
     return routine, report, tables
 
 
@@ -229,7 +229,6 @@ def export_routine(
     session: str | int | None = None,
     config_file: str | Path | None = None,
     params_file: str | Path | None = None,
-    verifier: Verifier | None = None,
 ) -> ExportResult:
     """Export a fit (or typed parameters) as firmware tables, if and only if the gate passes.
 
@@ -247,8 +246,6 @@ def export_routine(
         Clinic configuration overriding ``data/*.toml``.
     params_file
         A therapist's parameter file (degrees) instead of a fit.
-    verifier
-        Closed-loop verification (default :func:`export.verify.verify_reference`).
 
     Raises
     ------
@@ -266,7 +263,7 @@ def export_routine(
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
-                                   config=config, verifier=verifier, body=provenance.get("body"))
+                                   config=config, body=provenance.get("body"))
     if not report.passed or tables is None or routine is None:
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)

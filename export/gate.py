@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -21,8 +21,8 @@ from export.errors import ExportError, SafetyError
 from export.motion import MotionLimits
 from export.routine import Routine
 from export.tables import Tables, quantise, reference, tick_indices
+from export.verify import verify_reference
 
-Verifier = Callable[..., Any]
 
 
 class GateFailure(SafetyError):
@@ -42,6 +42,8 @@ class GateReport:
     checks: dict[str, Any] = field(default_factory=dict)
     verification: dict[str, Any] | None = None
     timing_s: dict[str, float] = field(default_factory=dict)
+    #: The verification's full result (signals for the paper's Figures 8 and 9), when it ran.
+    verification_result: Any = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""
@@ -124,7 +126,6 @@ def run_gate(
     limits: MotionLimits,
     *,
     config: dict[str, Any] | None = None,
-    verifier: Verifier | None = None,
     leg: Any = None,
     body: dict[str, Any] | None = None,
 ) -> tuple[GateReport, Tables | None]:
@@ -138,8 +139,6 @@ def run_gate(
         Motion and firmware limits.
     config
         The configuration in force (passed to the verification).
-    verifier
-        The closed-loop verification (default :func:`export.verify.verify_reference`).
     leg
         Leg parameters for the verification (default: the verification's own).
     body
@@ -172,25 +171,25 @@ def run_gate(
         report.failures.append("closed-loop verification: not run (earlier checks failed)")
         return report, tables
     t1 = time.perf_counter()
-    report.failures += _verification(report, verifier, t, q, qd, qdd, config, leg, body)
+    report.failures += _verification(report, t, q, qd, qdd, config, leg, body)
     report.timing_s["verification"] = time.perf_counter() - t1
     report.passed = not report.failures
     return report, tables
 
 
-def _verification(report: GateReport, verifier: Verifier | None, t: np.ndarray, q: np.ndarray,
-                  qd: np.ndarray, qdd: np.ndarray, config: Any, leg: Any, body: Any = None) -> list[str]:
-    if verifier is None:
-        try:
-            from export.verify import verify_reference as verifier  # noqa: PLC0415 (built in parallel)
-        except ImportError as exc:
-            return [f"closed-loop verification: unavailable ({exc}); a table is never written unverified"]
+def _verification(report: GateReport, t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
+                  config: Any, leg: Any, body: Any = None) -> list[str]:
+    """Run :func:`export.verify.verify_reference` on the table as the firmware evaluates it.
+
+    It is not replaceable: no caller can substitute another check for it.
+    """
     try:
         extra = {"body": body} if body is not None else {}
-        result = verifier(t, q, qd, qdd, leg=leg, config=config, **extra)
+        result = verify_reference(t, q, qd, qdd, leg=leg, config=config, **extra)
     except ExportError as exc:
         return [f"closed-loop verification refused the reference: {exc}"]
     report.verification = result.to_json()
+    report.verification_result = result
     if result.passed:
         return []
     return [f"closed-loop verification: {r}" for r in (result.reasons or ["failed"])]

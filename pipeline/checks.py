@@ -60,27 +60,21 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
     """
     from export.errors import SafetyError
     from export.exporter import export_routine
-    from export.verify import verify_fit, verify_reference
-
-    seen: list[Any] = []
-
-    def verifier(*args: Any, **kwargs: Any) -> Any:
-        seen.append(verify_reference(*args, **kwargs))
-        return seen[-1]
+    from export.verify import verify_fit
 
     try:
         reps, sets, rest = prescription
         result = export_routine(fit_file, export_dir, repetitions=reps, sets=sets, rest_s=rest,
-                                config_file=config_file, verifier=verifier)
-        gate, reasons, exported = result.report.to_json(), [], Path(result.out_dir)
+                                config_file=config_file)
+        report, reasons, exported = result.report, [], Path(result.out_dir)
     except SafetyError as exc:
         report = getattr(exc, "report", None)
-        gate = report.to_json() if report is not None else None
         reasons = list(report.failures) if report is not None else [str(exc)]
         reasons = [f"safety gate: {r}" for r in reasons]
         exported = None
-    if seen:
-        return Checked(exported, gate, seen[-1], reasons, "the exported table")
+    gate = report.to_json() if report is not None else None
+    if report is not None and report.verification_result is not None:
+        return Checked(exported, gate, report.verification_result, reasons, "the exported table")
     fit_json = json.loads(Path(fit_file).read_text(encoding="utf-8"))
     res = verify_fit(fit_json, session_index=0, config=config)
     reasons += [f"closed-loop verification (fitted reference): {r}" for r in res.reasons]
