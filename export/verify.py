@@ -26,7 +26,7 @@ from export.envelope import check_envelope
 from export.errors import InputError
 from export.params import leg_parameters
 from export.refcheck import JOINT_NAMES, check_reference, check_shapes
-from export.regressor import paper_to_base
+from export.regressor import PARAMETER_NAMES, paper_to_base
 from export.scenarios import mass_change_plants, monte_carlo_patients, nominal_plant
 from export.verify_fit import reference_from_fit
 from export.verify_report import joint_summary, lyapunov_summary, parameter_summary, segment_summary
@@ -179,6 +179,7 @@ def verify_reference(
         out_scen["monte_carlo"] = summary
         reasons += why
     signals = _signals(res, q_d, qd_d, t, log_every, base_true)
+    signals["theta_names"] = PARAMETER_NAMES[gains.kind]
     details = {
         "parameters": params,
         "lyapunov": lyap,

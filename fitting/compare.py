@@ -44,6 +44,11 @@ MAX_HARMONICS = 10
 DEFAULT_MODEL = "paper"
 
 
+def _deg(x_rad: float) -> str:
+    """An angle for people: degrees, labelled."""
+    return f"{math.degrees(x_rad):.3g} deg"
+
+
 @dataclass
 class Comparison:
     """The models' scores on one joint, and which explains the demonstration best."""
@@ -58,29 +63,30 @@ class Comparison:
         """Name of the model with the lowest BIC."""
         return min(self.scores.values(), key=lambda s: s.bic).name
 
-    def explanation(self) -> str:
+    def explanation(self) -> str:  # read by people: in degrees
         """One paragraph for the user: how far the paper's model is from the therapist."""
         paper, best = self.scores["paper"], self.scores[self.best]
         sigma = self.noise_floor_rad
         text = (
-            f"The paper's model leaves {paper.rmse:.3g} rad RMS where the noise floor is "
-            f"{sigma:.3g} rad ({paper.rmse / sigma:.1f}x)." if sigma > 0 else
-            f"The paper's model leaves {paper.rmse:.3g} rad RMS."
+            f"The paper's model leaves {_deg(paper.rmse)} RMS where the noise floor is "
+            f"{_deg(sigma)} ({paper.rmse / sigma:.1f}x)." if sigma > 0 else
+            f"The paper's model leaves {_deg(paper.rmse)} RMS."
         )
         fourier = self.scores.get("fourier")
         if fourier is not None:
             text += (f" A fixed periodic shape (Fourier, K={fourier.detail['K']}) leaves "
-                     f"{fourier.rmse:.3g} rad.")
+                     f"{_deg(fourier.rmse)}.")
         template = self.scores.get("template")
         if template is not None:
             share = 1.0 - (template.rmse / paper.rmse) ** 2 if paper.rmse > 0 else 0.0
-            text += (f" Time-warping each cycle to its own period (template) leaves "
-                     f"{template.rmse:.3g} rad: {100 * share:.0f} % of the paper model's residual "
-                     "variance is the therapist's drift in period (phase), not noise.")
+            text += f" Time-warping each cycle to its own period (template) leaves {_deg(template.rmse)}"
+            text += (f": {100 * share:.0f} % of the paper model's residual variance is the therapist's "
+                     "drift in period (phase), not noise." if share > 0 else
+                     ": no better than the paper's model (the demonstration's period does not drift).")
         scaled = self.scores.get("template_scaled")
-        if scaled is not None and template is not None and paper.rmse > 0:
+        if scaled is not None and template is not None and paper.rmse > 0 and scaled.rmse < template.rmse:
             share = (template.rmse**2 - scaled.rmse**2) / paper.rmse**2
-            text += (f" Fitting each cycle's own amplitude too leaves {scaled.rmse:.3g} rad "
+            text += (f" Fitting each cycle's own amplitude too leaves {_deg(scaled.rmse)} "
                      f"(another {100 * share:.0f} %: amplitude drift, cycle-to-cycle CV "
                      f"{100 * (scaled.detail.get('gain_cv') or 0.0):.1f} %).")
         if self.best != "paper":

@@ -338,14 +338,15 @@ def estimates_figure(signals: Mapping[str, Any]) -> Figure | None:
     theta = theta.reshape(t.size, -1)
     true = np.asarray(signals.get("theta_true_base", []), dtype=float).ravel()
     relative = true.size == theta.shape[1] and np.all(np.abs(true) > 0)
+    names = list(signals.get("theta_names") or [f"theta_hat[{k}]" for k in range(theta.shape[1])])
     for k, column in enumerate(theta.T):
-        _line(axes[0], t, column / true[k] if relative else column, linewidth=0.9, label=f"theta_hat[{k}]")
+        _line(axes[0], t, column / true[k] if relative else column, linewidth=0.9, label=f"estimate of {names[k]}")
     axes[0].legend(fontsize=7, loc="upper right")
     if relative:
         axes[0].axhline(1.0, color="black", linewidth=0.5, linestyle=":")
     axes[0].set_ylabel("estimate / true value" if relative else "theta_hat (SI)")
     if has_v:
         _line(axes[1], t, np.asarray(signals["V"], dtype=float), color="tab:green")
-        axes[1].set_ylabel("V")
+        axes[1].set_ylabel("Lyapunov V (J)")
     axes[-1].set_xlabel("time (s)")
     return fig
