@@ -48,7 +48,7 @@ TABLE1_BODY: dict[str, float] = {
     "foot_length_m": 0.262,
     "foot_width_m": 0.098,
 }
-_PATIENT_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+_PATIENT_ID = re.compile(r"^(?=[^0-9]*[0-9])[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 
 
 @dataclass
@@ -98,7 +98,7 @@ def validate_patient_id(patient_id: str) -> str:
     if not _PATIENT_ID.match(patient_id or ""):
         raise SessionError(
             f"patient ID {patient_id!r}: expected a pseudonymous ID of letters, digits, "
-            "'_' or '-' (1 to 64 characters, no spaces), never a name"
+            "'_' or '-' with at least one digit (1 to 64 characters, no spaces, e.g. P0042), never a name"
         )
     return patient_id
 
@@ -123,8 +123,9 @@ def _column(path: Path, frame: pd.DataFrame, name: str) -> np.ndarray:
     if bad.any():
         row = int(np.argmax(bad))
         raw = frame[name].iloc[row]
+        shown = repr(raw.item() if hasattr(raw, "item") else raw)
         raise SessionError(
-            f"{path}: column {name!r} row {row + 2}: expected a finite number, got {raw!r} "
+            f"{path}: column {name!r} row {row + 2}: expected a finite number, got {shown} "
             f"({int(bad.sum())} such value(s); a truncated file ends this way too)"
         )
     return values
@@ -138,8 +139,29 @@ def _check_time(path: Path, t: np.ndarray) -> None:
         row = int(np.argmax(steps <= 0)) + 1
         raise SessionError(
             f"{path}: column {TIME_COLUMN!r} row {row + 2}: time must increase, "
-            f"got {t[row]!r} after {t[row - 1]!r}"
+            f"got {float(t[row])!r} after {float(t[row - 1])!r}"
         )
+
+
+def _check_column_names(path: Path, frame: pd.DataFrame) -> None:
+    """Refuse a column that names a joint in any other form than ``<joint>_rad`` / ``<joint>_deg``.
+
+    Units are never guessed, and a joint is never dropped silently: ``Knee_Rad`` or
+    ``ankle_radians`` is an error, not an absent joint. Other columns are ignored.
+    """
+    known = {TIME_COLUMN} | {f"{j}_{u}" for j in JOINTS for u in ("rad", "deg")}
+    for name in frame.columns:
+        text = str(name)
+        if text in known:
+            continue
+        joint = next((j for j in JOINTS if j in text.lower()), None)
+        if joint is not None:
+            raise SessionError(
+                f"{path}: column {text!r}: expected {joint + '_rad'!r} (radians) or "
+                f"{joint + '_deg'!r} (degrees); units are never guessed"
+            )
+        if text.strip().lower() in {"t", "time", "t_s", "time_s"}:
+            raise SessionError(f"{path}: column {text!r}: expected the time column named {TIME_COLUMN!r} (seconds)")
 
 
 def frame_to_recording(frame: pd.DataFrame, source: str | Path, meta: dict[str, Any] | None = None) -> Recording:
@@ -156,6 +178,7 @@ def frame_to_recording(frame: pd.DataFrame, source: str | Path, meta: dict[str, 
         raise SessionError(
             f"{path}: missing column {TIME_COLUMN!r} (seconds); found {list(frame.columns)}"
         )
+    _check_column_names(path, frame)
     t = _column(path, frame, TIME_COLUMN)
     _check_time(path, t)
     angles: dict[str, np.ndarray] = {}
@@ -228,6 +251,16 @@ def read_recording(path: str | Path) -> Recording:
     return frame_to_recording(_read_csv(path), path)
 
 
+def _read_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Read once at import (changing the umask is process-wide, so never while threads write).
+_UMASK = _read_umask()
+
+
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write a text file atomically: a temporary file in the same folder, then rename."""
     atomic_write_bytes(path, text.encode("utf-8"))
@@ -239,6 +272,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # as open() would create it (mkstemp makes 0600)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

@@ -80,7 +80,7 @@ def test_missing_path_and_bad_json(tmp_path):
         read_recording(tmp_path / "d")
 
 
-@pytest.mark.parametrize("bad", ["Jane Doe", "", "a/b", "x" * 65])
+@pytest.mark.parametrize("bad", ["Jane Doe", "", "a/b", "x" * 65, "JohnSmith"])
 def test_patient_ids_are_pseudonymous_tokens(bad):
     with pytest.raises(SessionError, match="pseudonymous"):
         validate_patient_id(bad)
@@ -91,3 +91,31 @@ def test_to_frame_uses_contract_columns():
     rec = Recording("x", np.arange(2.0), {"ankle": np.zeros(2), "hip": np.ones(2)})
     assert list(rec.to_frame().columns) == ["t_s", "hip_rad", "ankle_rad"]
     assert isinstance(rec.to_frame(), pd.DataFrame)
+
+
+@pytest.mark.parametrize("column", ["Knee_Rad", "ankle_radians", "hip", "time"])
+def test_a_joint_or_time_column_in_another_form_is_refused_not_dropped(tmp_path, column):
+    path = _csv(tmp_path, f"t_s,knee_rad,{column}\n0,0,0\n0.01,0.1,0\n")
+    with pytest.raises(SessionError, match=f"column '{column}': expected"):
+        read_recording(path)
+
+
+def test_other_columns_are_ignored(tmp_path):
+    rec = read_recording(_csv(tmp_path, "t_s,knee_rad,note\n0,0,a\n0.01,0.1,b\n"))
+    assert rec.joints == ["knee"]
+
+
+def test_messages_show_plain_numbers(tmp_path):
+    with pytest.raises(SessionError) as info:
+        read_recording(_csv(tmp_path, "t_s,knee_rad\n0,0\n0.01,inf\n"))
+    assert "np.float64" not in str(info.value) and "got inf" in str(info.value)
+
+
+def test_written_files_are_readable_as_open_would_make_them(tmp_path):
+    import os
+
+    rec = Recording("x", np.arange(3.0), {"knee": np.zeros(3)})
+    write_session(tmp_path / "s", rec, {})
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "s" / "samples.csv").stat().st_mode & 0o777 == 0o666 & ~mask
