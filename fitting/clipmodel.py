@@ -182,3 +182,34 @@ class ClippedModel:
             if gain < COST_TOL * cost / dof and small10:
                 return v, True
         return v, False
+
+    def polish(
+        self, v: dict[str, float | None], names: list[str], gtol: float, max_iter: int = 4
+    ) -> dict[str, float | None]:
+        """Gauss-Newton steps until MINPACK's gradient test would pass at ``v``.
+
+        The test of ``lmder`` (``gtol``): every Jacobian column's cosine with the
+        residual, ``|J_j^T r| / (|J_j| |r|)``, at most ``gtol``. A weak, correlated
+        parameter (Ci of a held joint) can leave the step test of
+        :meth:`gauss_newton` satisfied and this one not; a few more passes here are
+        far cheaper than the iterations (each a QR of the full Jacobian) the final
+        lmfit pass would otherwise make. Steps are kept only when they lower the cost.
+        """
+        idx = np.array([_INDEX[k] for k in names], dtype=np.int64)
+        cost, H, g = self.normal_equations(v)
+        dof = max(len(self.t) - len(names), 1)
+        for _ in range(max_iter):
+            d = np.sqrt(np.maximum(np.diag(H)[idx], 1e-300))
+            if np.all(np.abs(g[idx]) <= gtol * d * np.sqrt(cost)):
+                break
+            step, ok, _, _ = kernels.damped_step(H, g, idx, 1e-9, cost / dof, STEP_TOL)
+            if not ok:
+                break
+            trial = dict(v)
+            for k, name in enumerate(names):
+                trial[name] = float(v[name]) + float(step[k])  # type: ignore[arg-type]
+            ct, Ht, gt = self.normal_equations(trial)
+            if not ct < cost:
+                break
+            v, cost, H, g = trial, ct, Ht, gt
+        return v

@@ -135,7 +135,9 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
     The lmfit pass (MINPACK ``lmder``, analytic Jacobian) starts at the optimum;
     its gradient test (``gtol``: every Jacobian column's cosine with the
     residual below ``0.01 / sqrt(n)``, i.e. a remaining step of about 1 % of a
-    standard error) lets it stop after one Jacobian. If the test fails it
+    standard error) lets it stop after one Jacobian; the same test is checked
+    first on the fused normal equations (:meth:`ClippedModel.polish`), which
+    takes the Gauss-Newton steps still needed. If the test fails in lmfit it
     simply iterates on. Its covariance, scaled by the reduced chi-square, gives
     the standard errors.
     """
@@ -149,6 +151,8 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
         v, _ = coarse.gauss_newton(v, names)
         model.nfev += coarse.nfev
     v, _ = model.gauss_newton(v, names, max_iter=6)
+    gtol = 0.01 / np.sqrt(n)
+    v = model.polish(v, names, gtol)
     for name in names:
         params[name].value = v[name]
 
@@ -158,7 +162,7 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
     def jac(p: lmfit.Parameters) -> np.ndarray:
         return model.jacobian(_values(p), names)
 
-    res = lmfit.minimize(resid, params, method="leastsq", Dfun=jac, col_deriv=1, gtol=0.01 / np.sqrt(n))
+    res = lmfit.minimize(resid, params, method="leastsq", Dfun=jac, col_deriv=1, gtol=gtol)
     if res.ier == 4:
         res.message = "Fit succeeded (gradient orthogonality test)."
     return res
