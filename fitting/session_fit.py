@@ -46,13 +46,41 @@ class JointResult:
     comparison: Comparison
 
     def to_dict(self) -> dict[str, Any]:
-        """The contract's per-joint dict (radians, rad/s, seconds; degrees only in ``cpm``)."""
+        """The contract's per-joint dict (radians, rad/s, seconds; degrees only in ``cpm``).
+
+        ``stderr`` is corrected for correlated residuals (see :func:`correlated_stderr`);
+        the white-noise values stay beside it as ``stderr_white``.
+        """
         out = self.fit.to_dict()
+        out["stderr_white"] = dict(out["stderr"])
+        out["stderr"], out["stderr_inflation"] = correlated_stderr(out["stderr"], self.fit.residual_acf.get("lag1"))
         out["static"] = False
         out["cycles"] = self.cycles.to_dict()
         out["cpm"] = self.cpm
         out["comparison"] = self.comparison.to_dict()
         return out
+
+
+def correlated_stderr(stderr: dict[str, float | None], lag1: float | None) -> tuple[dict[str, float | None], float]:
+    """Standard errors widened for residuals that are not white.
+
+    lmfit's standard errors assume white residuals. A human demonstration leaves
+    residuals that are mostly slow phase drift (lag-1 autocorrelation 0.99 on the
+    example sessions), and the white-noise errors are then too small by an order of
+    magnitude. The AR(1) approximation multiplies them by ``sqrt((1 + r1) / (1 - r1))``
+    (the variance inflation of a smooth regressor in AR(1) noise, r1 the lag-1
+    autocorrelation, capped at 0.999). It is an approximation: for a demonstration the
+    paper's single sine cannot follow, the fit's parameters are a summary of what the
+    therapist did, and their errors say how stable that summary is, no more.
+
+    Returns
+    -------
+    stderr, factor
+        The widened errors (``None`` kept) and the factor used (1 for white residuals).
+    """
+    r1 = 0.0 if lag1 is None or not np.isfinite(lag1) else float(min(max(lag1, 0.0), 0.999))
+    factor = float(np.sqrt((1.0 + r1) / (1.0 - r1)))
+    return {k: (None if v is None else v * factor) for k, v in stderr.items()}, factor
 
 
 @dataclass

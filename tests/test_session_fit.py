@@ -127,3 +127,13 @@ def test_a_gap_in_the_samples(steady_session):
     assert ankle["n"] == int(keep.sum()) - 200  # the 2 s calibration window left out
     periods = ankle["cycles"]["period_s"]
     assert len(periods) >= 13 and max(abs(p - 6.155) for p in periods) < 0.1
+
+
+def test_stderr_is_widened_for_correlated_residuals_and_not_for_white_ones():
+    from fitting.session_fit import correlated_stderr
+
+    widened, factor = correlated_stderr({"B": 0.01, "sat_low": None}, 0.99)
+    assert factor == pytest.approx(np.sqrt(1.99 / 0.01)) and widened["B"] == pytest.approx(0.01 * factor)
+    assert widened["sat_low"] is None
+    assert correlated_stderr({"B": 0.01}, -0.2) == ({"B": 0.01}, 1.0)
+    assert correlated_stderr({"B": 0.01}, None)[1] == 1.0
