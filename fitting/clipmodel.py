@@ -111,11 +111,6 @@ class ClippedModel:
         self._core(v)
         return self._r
 
-    def cost(self, v: dict[str, float | None]) -> float:
-        """Sum of squared residuals at ``v`` (nothing stored)."""
-        self.nfev += 1
-        return float(kernels.cost(self.t, self.q, *self._args(v)))
-
     def normal_equations(self, v: dict[str, float | None]) -> tuple[float, np.ndarray, np.ndarray]:
         """``(cost, J^T J, J^T r)`` over all of :data:`NAMES` (7 x 7, 7), the Jacobian never stored."""
         H, g = np.empty((7, 7)), np.empty(7)

@@ -36,7 +36,7 @@ import numpy as np
 
 from fitting.clipmodel import NAMES, ClippedModel
 from fitting.errors import InputError
-from fitting.kernels import check_stats, flattened_tstat
+from fitting.lsq_kernels import check_stats, flattened_tstat
 from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
 from fitting.spectral import refine_omega, spectral_omega
 from fitting.start import Start, start_values
@@ -216,7 +216,7 @@ def _flattened(model: ClippedModel, r: np.ndarray, ts: float, high: bool, s2: fl
     (bottom) 5 %, on the periodic part (model time past :data:`RAMPS_OVER_TAU`):
     a flattened extreme leaves the data ever further inside the model towards
     the extreme (t-statistic beyond 5); a pure sine leaves none. One numba pass
-    (:func:`fitting.kernels.flattened_tstat`).
+    (:func:`fitting.lsq_kernels.flattened_tstat`).
     """
     tstat, _ = flattened_tstat(model.model, r, model.t, ts, RAMPS_OVER_TAU, high)
     return tstat / np.sqrt(s2) > 5.0  # r = model - data grows towards the extreme

@@ -108,7 +108,7 @@ def test_kernel_model_matches_numpy_on_even_and_uneven_grids() -> None:
                 v = {"B": p.B, "C": p.C, "Ci": p.Ci, "omega": w, "t_shift": ts, "sat_high": hi, "sat_low": lo}
                 r = m.residual(v)
                 assert np.max(np.abs(r - (clipped(t, p) - q))) < 1e-12
-                assert m.cost(v) == pytest.approx(float(r @ r), rel=1e-12)
+                assert m.sse == pytest.approx(float(r @ r), rel=1e-12)
                 names = [k for k in v if v[k] is not None]
                 J = m.jacobian(v, names)
                 sse, H, g = m.normal_equations(v)

@@ -1,0 +1,256 @@
+"""numba kernels of the fit's small stages: input checks, the omega search, clipped linear fits.
+
+Companions of :mod:`fitting.kernels` (the clipped model's passes over the
+samples), split off to keep each module short. All compiled with ``cache=True``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from fitting.kernels import _FM, TRIG_BLOCK, _block_trig, _solve_small, _tables
+
+
+@njit(cache=True)
+def check_stats(t, q):
+    """One pass of the input checks.
+
+    Returns
+    -------
+    (n_bad_t, first_bad_t, n_bad_q, first_bad_q, first_not_increasing, q_min, q_max, sum_d2)
+        counts and first indices of non-finite values (-1 when none), the first
+        ``i`` with ``not t[i] > t[i - 1]`` (-1 when none), the range of q and the
+        sum of squared second differences of q.
+    """
+    n = t.shape[0]
+    nbt = nbq = 0
+    fbt = fbq = fni = -1
+    qmin, qmax = np.inf, -np.inf
+    d2 = 0.0
+    for i in range(n):
+        ti, qi = t[i], q[i]
+        if not math.isfinite(ti):
+            nbt += 1
+            if fbt < 0:
+                fbt = i
+        if not math.isfinite(qi):
+            nbq += 1
+            if fbq < 0:
+                fbq = i
+        if i > 0 and fni < 0 and not ti > t[i - 1]:
+            fni = i
+        qmin = min(qmin, qi)
+        qmax = max(qmax, qi)
+        if i > 1:
+            e = qi - 2.0 * q[i - 1] + q[i - 2]
+            d2 += e * e
+    return nbt, fbt, nbq, fbq, fni, qmin, qmax, d2
+
+
+@njit(cache=True, fastmath=_FM)
+def vp_cost(td, qd, ramp, omegas, uniform):
+    """Residual sum of squares of ``[1, ramp, sin, cos]`` least squares at each omega.
+
+    The 4 x 4 normal equations (regularised by ``1e-12`` of their mean diagonal,
+    a guard against a singular grid point) are accumulated in one pass per omega.
+    """
+    n = td.shape[0]
+    out = np.empty(omegas.shape[0])
+    sum_r = sum_rr = sum_q = sum_rq = sum_qq = 0.0
+    for i in range(n):
+        sum_r += ramp[i]
+        sum_rr += ramp[i] * ramp[i]
+        sum_q += qd[i]
+        sum_rq += ramp[i] * qd[i]
+        sum_qq += qd[i] * qd[i]
+    dt = (td[n - 1] - td[0]) / (n - 1) if n > 1 else 0.0
+    M = np.empty((4, 4))
+    y = np.empty(4)
+    sn, cs = np.empty(TRIG_BLOCK), np.empty(TRIG_BLOCK)
+    for gi in range(omegas.shape[0]):
+        w = omegas[gi]
+        cb, sb = _tables(w, dt)
+        ss = s1 = c1 = sr = cr = sq = cq = sc = 0.0
+        for b0 in range(0, n, TRIG_BLOCK):
+            kmax = min(TRIG_BLOCK, n - b0)
+            _block_trig(td, b0, kmax, 0.0, w, uniform, cb, sb, sn, cs)
+            for k in range(kmax):
+                i = b0 + k
+                s, c = sn[k], cs[k]
+                s1 += s
+                c1 += c
+                ss += s * s
+                sc += s * c
+                sr += s * ramp[i]
+                cr += c * ramp[i]
+                sq += s * qd[i]
+                cq += c * qd[i]
+        M[0, 0], M[0, 1], M[0, 2], M[0, 3] = n, sum_r, s1, c1
+        M[1, 1], M[1, 2], M[1, 3] = sum_rr, sr, cr
+        M[2, 2], M[2, 3], M[3, 3] = ss, sc, n - ss
+        for j in range(4):
+            for k in range(j):
+                M[j, k] = M[k, j]
+        reg = 1e-12 * (M[0, 0] + M[1, 1] + M[2, 2] + M[3, 3]) / 4.0
+        for j in range(4):
+            M[j, j] += reg
+        y[0], y[1], y[2], y[3] = sum_q, sum_rq, sq, cq
+        beta, ok = _solve_small(M, y)
+        if ok:
+            out[gi] = sum_qq - (beta[0] * y[0] + beta[1] * y[1] + beta[2] * y[2] + beta[3] * y[3])
+        else:
+            out[gi] = np.inf
+    return out
+
+
+@njit(cache=True)
+def _lsq_rows(X, q, free):
+    """Least squares of ``X beta = q`` on the rows ``free`` (normal equations; lstsq if singular)."""
+    p = X.shape[1]
+    M = np.zeros((p, p))
+    y = np.zeros(p)
+    nf = 0
+    for i in range(X.shape[0]):
+        if free[i]:
+            nf += 1
+            for j in range(p):
+                xj = X[i, j]
+                y[j] += xj * q[i]
+                for k in range(j, p):
+                    M[j, k] += xj * X[i, k]
+    for j in range(p):
+        for k in range(j):
+            M[j, k] = M[k, j]
+    beta, ok = _solve_small(M, y)
+    if ok and nf >= p:
+        return beta
+    rows = np.flatnonzero(free)
+    return np.linalg.lstsq(X[rows], q[rows])[0]
+
+
+@njit(cache=True)
+def _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m):
+    """``m = clip(X beta)`` (low wins) and its sum of squared residuals."""
+    sse = 0.0
+    for i in range(X.shape[0]):
+        v = 0.0
+        for j in range(X.shape[1]):
+            v += X[i, j] * beta[j]
+        if has_hi and v > hi:
+            v = hi
+        if has_lo and v < lo:
+            v = lo
+        m[i] = v
+        d = v - q[i]
+        sse += d * d
+    return sse
+
+
+@njit(cache=True)
+def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
+    """Least squares of the clipped linear model ``clip(X beta)`` (see :func:`fitting.start._solve`).
+
+    Returns
+    -------
+    (beta, model, sse, hi, lo, n_held)
+    """
+    n = X.shape[0]
+    beta = _lsq_rows(X, q, free)
+    m = np.empty(n)
+    cost = _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m)
+    mt = np.empty(n)
+    raw = np.empty(n)
+    prev = np.zeros(n, dtype=np.bool_)
+    have_prev = False
+    for _ in range(iters):
+        nh = nl = 0
+        sh = sl = 0.0
+        for i in range(n):
+            v = 0.0
+            for j in range(X.shape[1]):
+                v += X[i, j] * beta[j]
+            raw[i] = v
+            h = has_hi and v > hi
+            lw = has_lo and v < lo
+            free[i] = not (h or lw)
+            if h:
+                nh += 1
+                sh += q[i]
+            if lw:
+                nl += 1
+                sl += q[i]
+        new_hi = sh / nh if nh >= hold_min else hi
+        new_lo = sl / nl if nl >= hold_min else lo
+        target = _lsq_rows(X, q, free)
+        lam, accepted = 1.0, False
+        while lam > 0.05:
+            trial = beta + lam * (target - beta)
+            c = _clip_cost(X, q, trial, has_hi, new_hi, has_lo, new_lo, mt)
+            if c <= cost:
+                beta, cost, hi, lo, accepted = trial, c, new_hi, new_lo, True
+                m[:] = mt
+                break
+            lam *= 0.5
+        same = have_prev and np.array_equal(free, prev)
+        if not accepted or (lam == 1.0 and same):
+            break
+        prev[:] = free
+        have_prev = True
+    n_held = 0
+    for i in range(n):
+        v = 0.0
+        for j in range(X.shape[1]):
+            v += X[i, j] * beta[j]
+        if has_hi and v > hi:
+            n_held += 1
+        if has_lo and v < lo:
+            n_held += 1
+    return beta, m, cost, hi, lo, n_held
+
+
+@njit(cache=True)
+def flattened_tstat(m, r, t, ts, tau_min, high):
+    """t-statistic of the residuals regressed on the depth into the model's top (bottom) 5 %.
+
+    Only samples with ``t + ts > tau_min`` count (all of them when fewer than
+    10 do). Returns ``(slope / sqrt(1 / sxx), n_band)`` for unit noise variance
+    (divide by the noise sigma), with the residual sign flipped for the bottom;
+    ``(-inf, n_band)`` when the band holds fewer than 10 samples or no spread.
+    """
+    n = m.shape[0]
+    cnt = 0
+    for i in range(n):
+        if t[i] + ts > tau_min:
+            cnt += 1
+    every = cnt < 10
+    mx, mn = -np.inf, np.inf
+    for i in range(n):
+        if every or t[i] + ts > tau_min:
+            mx = max(mx, m[i])
+            mn = min(mn, m[i])
+    span = mx - mn
+    ref = mx - 0.05 * span if high else mn + 0.05 * span
+    sign = 1.0 if high else -1.0
+    nb = 0
+    sx = sxx = sr = sxr = 0.0
+    for i in range(n):
+        if not (every or t[i] + ts > tau_min):
+            continue
+        x = m[i] - ref if high else ref - m[i]
+        if x > 0.0:
+            rb = r[i] * sign
+            nb += 1
+            sx += x
+            sxx += x * x
+            sr += rb
+            sxr += x * rb
+    if nb < 10:
+        return -np.inf, nb
+    cxx = sxx - sx * sx / nb
+    if cxx <= 0.0:
+        return -np.inf, nb
+    slope = (sxr - sx * sr / nb) / cxx
+    return slope * math.sqrt(cxx), nb
