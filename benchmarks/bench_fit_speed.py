@@ -15,6 +15,10 @@ sigma = 0.01 rad, quantised to 2 pi / 512 rad.
 
 Times are wall clock and thread CPU time per session (best and median of
 ``--sessions`` sessions; on a shared machine CPU time is the steadier one).
+Cold start: numba's JIT compiles the fitter's kernels on the first call of a
+process; with ``cache=True`` later processes load them from disk. Both are timed
+in fresh interpreters (an empty ``NUMBA_CACHE_DIR``, then the project's cache).
+
 Then a batch of ``--batch`` sessions on ``--workers`` processes
 (ProcessPoolExecutor over fit_joint, BLAS limited to one thread per worker via
 fitting.batch.limit_blas_threads when that module exists), in sessions/s.
@@ -26,8 +30,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -39,6 +47,7 @@ from fitting.fit import fit_joint  # noqa: E402
 from fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped  # noqa: E402
 from fitting.spectral import spectral_peak  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 SIGMA = 0.01
 LSB = 2 * np.pi / 512
 T = np.arange(0.0, 500.0, 0.01)
@@ -165,6 +174,39 @@ def batch(n: int, workers: int) -> None:
     print(f"  {ok}/{n} sessions with every moving joint converged")
 
 
+def cold_start(cache_dir: str | None) -> tuple[float, float, float]:
+    """A fresh interpreter: (import s, first session s, second session s).
+
+    With ``cache_dir`` None numba's on-disk cache (``__pycache__`` next to the
+    kernels) is used as it is; with a fresh empty directory (``NUMBA_CACHE_DIR``)
+    the kernels are compiled from scratch, as in the very first process.
+    """
+    code = (
+        "import time, sys; t0 = time.perf_counter(); sys.path.insert(0, %r); sys.path.insert(0, %r);"
+        "import bench_fit_speed as b; a, c = b.session(1), b.session(2); t1 = time.perf_counter();"
+        "b.fit_session_ours(a); t2 = time.perf_counter(); b.fit_session_ours(c); t3 = time.perf_counter();"
+        "print(t1 - t0, t2 - t1, t3 - t2)" % (str(ROOT), str(ROOT / "benchmarks"))
+    )
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, env=env)
+    imp, first, second = (float(x) for x in out.stdout.split())
+    return imp, first, second
+
+
+def cold(n_runs: int = 2) -> None:
+    print("\ncold start: a fresh interpreter fitting one session, then a second one")
+    print(f"  {'numba cache':26s} {'import':>8s} {'1st session':>12s} {'2nd session':>12s}")
+    with tempfile.TemporaryDirectory() as empty:
+        imp, first, second = cold_start(empty)
+    print(f"  {'empty (compile all)':26s} {imp:7.2f}s {first:11.2f}s {1e3 * second:10.1f}ms")
+    cold_start(None)  # make sure the project's cache is filled
+    for _ in range(n_runs):
+        imp, first, second = cold_start(None)
+        print(f"  {'on disk (cache=True)':26s} {imp:7.2f}s {1e3 * first:10.1f}ms {1e3 * second:10.1f}ms")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sessions", type=int, default=10)
@@ -172,6 +214,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     per_session(args.sessions)
+    cold()
     batch(args.batch, args.workers)
     load = os.getloadavg()
     x = np.linspace(0.0, 70.0, 50_000)

@@ -132,14 +132,22 @@ def _values(p: lmfit.Parameters) -> dict[str, float | None]:
 def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer.MinimizerResult:
     """Gauss-Newton on a decimated copy, then on all samples, then lmfit for the last word.
 
-    The lmfit pass (MINPACK ``lmder``, analytic Jacobian) starts at the optimum;
-    its gradient test (``gtol``: every Jacobian column's cosine with the
-    residual below ``0.01 / sqrt(n)``, i.e. a remaining step of about 1 % of a
-    standard error) lets it stop after one Jacobian; the same test is checked
-    first on the fused normal equations (:meth:`ClippedModel.polish`), which
-    takes the Gauss-Newton steps still needed. If the test fails in lmfit it
-    simply iterates on. Its covariance, scaled by the reduced chi-square, gives
-    the standard errors.
+    The final pass is lmfit's ``least_squares`` (scipy's trust-region
+    reflective solver, the analytic Jacobian of :mod:`fitting.kernels`) on every
+    sample, from the Gauss-Newton optimum. lmfit varies each parameter in units
+    of its (uncorrelated) standard error about that optimum,
+    ``p = p0 + se0 x``, ``se0 = sqrt(s^2 / (J^T J)_jj)``: every Jacobian column
+    then has the norm of the noise, so the solver's gradient test
+    ``max_j |J_j^T r| < gtol`` with ``gtol = 0.01 s_n s`` (``s_n^2 = SSE / n``,
+    ``s^2 = SSE / (n - k)``) is MINPACK's scale-free one,
+    ``|J_j^T r| / (|J_j| |r|) < 0.01 / sqrt(n)``: a remaining step of about 1 %
+    of a standard error. At the optimum it stops after one evaluation
+    (:meth:`ClippedModel.polish` has checked the same test on the fused normal
+    equations and taken the Gauss-Newton steps still needed); if not (a hold's
+    kink can keep the gradient from vanishing) it iterates on. Its covariance
+    ``inv(J^T J)``, scaled by the reduced chi-square, gives the standard errors;
+    values, errors and covariance are mapped back to the parameters' units
+    (``x -> p0 + se0 x``, ``stderr -> se0 stderr``; correlations are unchanged).
     """
     params = _params(s, form)
     names = [k for k in params if params[k].vary]
@@ -151,20 +159,37 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
         v, _ = coarse.gauss_newton(v, names)
         model.nfev += coarse.nfev
     v, _ = model.gauss_newton(v, names, max_iter=6)
-    gtol = 0.01 / np.sqrt(n)
-    v = model.polish(v, names, gtol)
+    v = model.polish(v, names, 0.01 / np.sqrt(n))
+    sse, H, _ = model.normal_equations(v)
+    s2 = sse / max(n - len(names), 1)
+    idx = [NAMES.index(k) for k in names]
+    se0 = np.sqrt(s2 / np.maximum(np.diag(H)[idx], 1e-300))
+    p0 = np.array([float(v[k]) for k in names])  # type: ignore[arg-type]
     for name in names:
-        params[name].value = v[name]
+        params[name].value = 0.0
+
+    def physical(p: lmfit.Parameters) -> dict[str, float | None]:
+        out = _values(p)
+        for k, name in enumerate(names):
+            out[name] = float(p0[k] + se0[k] * p[name].value)
+        return out
 
     def resid(p: lmfit.Parameters) -> np.ndarray:
-        return model.residual(_values(p))
+        return model.residual(physical(p))
 
-    def jac(p: lmfit.Parameters) -> np.ndarray:
-        return model.jacobian(_values(p), names)
+    def jac(p: lmfit.Parameters, **_: object) -> np.ndarray:
+        return (model.jacobian(physical(p), names) * se0[:, None]).T
 
-    res = lmfit.minimize(resid, params, method="leastsq", Dfun=jac, col_deriv=1, gtol=gtol)
-    if res.ier == 4:
-        res.message = "Fit succeeded (gradient orthogonality test)."
+    res = lmfit.minimize(resid, params, method="least_squares", jac=jac,
+                         gtol=0.01 * np.sqrt(sse / n) * np.sqrt(s2))
+    for k, name in enumerate(names):
+        par = res.params[name]
+        par.value = float(p0[k] + se0[k] * par.value)
+        par.init_value = float(p0[k])
+        if par.stderr is not None:
+            par.stderr = float(se0[k] * par.stderr)
+    if res.covar is not None:
+        res.covar = res.covar * np.outer(se0, se0)
     return res
 
 
