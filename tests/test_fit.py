@@ -226,3 +226,33 @@ def test_faint_onset_of_a_held_ankle_is_found() -> None:
         fit = fit_joint(t, record(p, t, seed=seed), joint="ankle")
         assert fit.stderr["Ci"] is not None
         assert_close(fit, p, ("t_shift", "omega", "C"))
+
+
+@pytest.mark.parametrize("joint", ["knee", "ankle"])
+def test_final_pass_matches_plain_minpack_at_convergence(joint: str) -> None:
+    """The final lmfit pass (least_squares in standard-error units, mapped back) gives the
+    estimate and standard errors of lmfit's MINPACK leastsq run to convergence on every sample."""
+    import lmfit
+
+    p = PAPER_EXERCISES["exercise2"][joint]
+    t = np.arange(0.0, EXERCISE_DURATION_S["exercise2"], 0.01)
+    q = record(p, t, seed=21)
+    fit = fit_joint(t, q, joint=joint)
+    f = fit.params
+    free = [k for k, se in fit.stderr.items() if se is not None]
+    model = ClippedModel(t, q, f.form, f.ramp_a, f.ramp_b)
+    params = lmfit.Parameters()
+    for k in ("B", "C", "Ci", "omega", "t_shift", "sat_high", "sat_low"):
+        if getattr(f, k) is not None:
+            params.add(k, value=getattr(f, k), vary=k in free)
+
+    def values(pp: lmfit.Parameters) -> dict:
+        return {k: (pp[k].value if k in pp else None) for k in ("B", "C", "Ci", "omega", "t_shift", "sat_high", "sat_low")}
+
+    ref = lmfit.minimize(lambda pp: model.residual(values(pp)), params, method="leastsq",
+                         Dfun=lambda pp: model.jacobian(values(pp), free), col_deriv=1)
+    assert ref.success and ref.errorbars
+    for k in free:
+        se = ref.params[k].stderr
+        assert abs(getattr(f, k) - ref.params[k].value) < 0.05 * se, k
+        assert fit.stderr[k] == pytest.approx(se, rel=0.01), k
