@@ -118,17 +118,27 @@ class ClippedModel:
         self.nfev += 1
         return float(sse), H, g
 
-    def jacobian(self, v: dict[str, float | None], names: list[str]) -> np.ndarray:
-        """Jacobian rows ``d residual / d name`` (shape ``(len(names), n)``, col_deriv layout).
+    def jacobian(
+        self, v: dict[str, float | None], names: list[str], scale: np.ndarray | None = None,
+        rows_last: bool = False,
+    ) -> np.ndarray:
+        """Jacobian ``d residual / d name``, each column times ``scale`` (default 1).
 
-        Cached for the last parameter values (scipy's leastsq asks twice at the start).
+        Shape ``(len(names), n)`` (col_deriv layout), or ``(n, len(names))`` with
+        ``rows_last`` (scipy's least_squares layout), C-contiguous either way. Cached
+        for the last arguments (the solvers ask twice at the start).
         """
-        key = (tuple(v.get(k) for k in NAMES), tuple(names))
+        sc = np.ones(len(names)) if scale is None else np.ascontiguousarray(scale, dtype=float)
+        key = (tuple(v.get(k) for k in NAMES), tuple(names), tuple(sc), rows_last)
         if self._jac_key == key:
             return self._jac
         cols = np.array([_INDEX[k] for k in names], dtype=np.int64)
-        J = np.empty((len(names), len(self.t)))
-        kernels.jacobian(self.t, *self._args(v), cols, J)
+        if rows_last:
+            J = np.empty((len(self.t), len(names)))
+            kernels.jacobian(self.t, *self._args(v), cols, sc, J.T)
+        else:
+            J = np.empty((len(names), len(self.t)))
+            kernels.jacobian(self.t, *self._args(v), cols, sc, J)
         self._jac_key, self._jac = key, J
         return J
 

@@ -134,7 +134,7 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
 
     The final pass is lmfit's ``least_squares`` (scipy's trust-region
     reflective solver, the analytic Jacobian of :mod:`fitting.kernels`) on every
-    sample, from the Gauss-Newton optimum. lmfit varies each parameter in units
+    sample (LSMR trust-region steps), from the Gauss-Newton optimum. lmfit varies each parameter in units
     of its (uncorrelated) standard error about that optimum,
     ``p = p0 + se0 x``, ``se0 = sqrt(s^2 / (J^T J)_jj)``: every Jacobian column
     then has the norm of the noise, so the solver's gradient test
@@ -178,10 +178,10 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
         return model.residual(physical(p))
 
     def jac(p: lmfit.Parameters, **_: object) -> np.ndarray:
-        return (model.jacobian(physical(p), names) * se0[:, None]).T
+        return model.jacobian(physical(p), names, se0, rows_last=True)
 
     res = lmfit.minimize(resid, params, method="least_squares", jac=jac,
-                         gtol=0.01 * np.sqrt(sse / n) * np.sqrt(s2))
+                         gtol=0.01 * np.sqrt(sse / n) * np.sqrt(s2), tr_solver="lsmr")
     for k, name in enumerate(names):
         par = res.params[name]
         par.value = float(p0[k] + se0[k] * par.value)

@@ -295,8 +295,9 @@ def normal_equations(t, q, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cu
 
 
 @njit(cache=True, fastmath=_FM)
-def jacobian(t, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, cols, J):
-    """Rows ``J[k] = d residual / d p[cols[k]]`` (col_deriv layout, shape ``(len(cols), n)``)."""
+def jacobian(t, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, cols, scale, J):
+    """Rows ``J[k] = scale[k] d residual / d p[cols[k]]`` (shape ``(len(cols), n)``; may be a
+    transposed view)."""
     B, C, Ci, w, ts = p[0], p[1], p[2], p[3], p[4]
     hi = p[5] if has_hi else np.inf
     lo = p[6] if has_lo else -np.inf
@@ -331,7 +332,7 @@ def jacobian(t, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, cols, J
                 v[5] = 1.0 if held_hi else 0.0
                 v[6] = 1.0 if held_lo else 0.0
                 for r in range(nc):
-                    J[r, i] = v[cols[r]]
+                    J[r, i] = scale[r] * v[cols[r]]
             continue
         for k in range(kmax):
             m = off + C * ss[k]
@@ -340,28 +341,29 @@ def jacobian(t, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, cols, J
             fr[k] = (1.0 - fh[k]) * (1.0 - fl[k])
         for r in range(nc):
             col = cols[r]
+            sc = scale[r]
             row = J[r, b0:b0 + kmax]
             if col == 0:
                 for k in range(kmax):
-                    row[k] = c0 * fr[k]
+                    row[k] = sc * c0 * fr[k]
             elif col == 1:
                 for k in range(kmax):
-                    row[k] = fr[k] * ss[k]
+                    row[k] = sc * fr[k] * ss[k]
             elif col == 2:
                 for k in range(kmax):
-                    row[k] = c2 * fr[k]
+                    row[k] = sc * c2 * fr[k]
             elif col == 3:
                 for k in range(kmax):
-                    row[k] = C * (t[b0 + k] + ts) * cc[k] * fr[k]
+                    row[k] = sc * C * (t[b0 + k] + ts) * cc[k] * fr[k]
             elif col == 4:
                 for k in range(kmax):
-                    row[k] = Cw * cc[k] * fr[k]
+                    row[k] = sc * Cw * cc[k] * fr[k]
             elif col == 5:
                 for k in range(kmax):
-                    row[k] = fh[k]
+                    row[k] = sc * fh[k]
             else:
                 for k in range(kmax):
-                    row[k] = fl[k]
+                    row[k] = sc * fl[k]
 
 
 @njit(cache=True)

@@ -111,6 +111,8 @@ def test_kernel_model_matches_numpy_on_even_and_uneven_grids() -> None:
                 assert m.sse == pytest.approx(float(r @ r), rel=1e-12)
                 names = [k for k in v if v[k] is not None]
                 J = m.jacobian(v, names)
+                sc = np.arange(1.0, len(names) + 1.0)
+                np.testing.assert_allclose(m.jacobian(v, names, sc, rows_last=True), (J * sc[:, None]).T)
                 sse, H, g = m.normal_equations(v)
                 idx = [list(v).index(k) for k in names]
                 assert sse == pytest.approx(float(r @ r), rel=1e-12)
