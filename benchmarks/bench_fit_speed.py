@@ -5,8 +5,13 @@ A session is the paper's exercise 1 as the brace records it: 500 s at 100 Hz
 (fitting.model.PAPER_EXERCISES, held at 60 deg / 2 deg), white noise
 sigma = 0.01 rad, quantised to 2 pi / 512 rad.
 
-* ``ours``: ``fit_joint`` on each joint; the static hip is refused in its first
-  check ("joint does not move") and counted in the session's time.
+* ``ours``: ``fit_joint`` on each joint (spectral start, 1-D omega search,
+  start values, Gauss-Newton on numba-fused normal equations, then lmfit's
+  ``least_squares`` on every sample from that optimum for the estimate and its
+  standard errors); the static hip is refused in its first check ("joint does
+  not move") and counted in the session's time. Only the fitter: the session
+  fit of the product (fitting.session_fit) adds cycles, model comparison and
+  the CPM terms on top.
 * ``plain lmfit``: ``lmfit.minimize(method="leastsq")`` with finite-difference
   derivatives on the same hard-clipped model (fitting.model.clipped), from the
   same FFT start (fitting.spectral.spectral_peak: omega, amplitude, phase,

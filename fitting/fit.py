@@ -1,6 +1,7 @@
 """Fit the paper's hard-clipped trajectory to one joint's recording.
 
-Stages (each a few milliseconds on 50 000 samples):
+Stages (each at most a few milliseconds on 50 000 samples; the passes over the
+samples are numba kernels, :mod:`fitting.kernels` and :mod:`fitting.lsq_kernels`):
 
 1. checks (:class:`fitting.errors.InputError` for NaN/inf, time not increasing,
    a joint that does not move, fewer than two cycles);
@@ -11,10 +12,11 @@ Stages (each a few milliseconds on 50 000 samples):
    settled part (clip-aware linear fits), a Gauss-Newton of the settled clipped
    sine, then the onset: t_shift is known from the phase only modulo the period,
    the ramps pick the multiple (or show that the recording holds no onset);
-4. Gauss-Newton on a decimated copy and on all samples, then lmfit (MINPACK
-   Levenberg-Marquardt, analytic Jacobian of :mod:`fitting.clipmodel`) on every
-   sample of the clipped model: the final estimate and the standard errors
-   (covariance scaled by the reduced chi-square).
+4. Gauss-Newton on a decimated copy and on all samples (fused normal
+   equations, no Jacobian stored), then lmfit (``least_squares``, analytic
+   Jacobian of :mod:`fitting.clipmodel`) on every sample of the clipped model,
+   from the Gauss-Newton optimum: the final estimate and the standard errors
+   (covariance scaled by the reduced chi-square); see :func:`_least_squares`.
 
 Identifiability. Once the ramps have settled (exp(-0.02 tau^2) ~ 0 after about
 20 s, exp(-2 tau^3) after about 2 s) Ci and the multiple of the period in t_shift
