@@ -146,7 +146,9 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
     of a standard error. At the optimum it stops after one evaluation
     (:meth:`ClippedModel.polish` has checked the same test on the fused normal
     equations and taken the Gauss-Newton steps still needed); if not (a hold's
-    kink can keep the gradient from vanishing) it iterates on. Its covariance
+    kink can keep the gradient from vanishing) it iterates on, until a step is
+    below ``xtol (xtol + |x|)`` with ``xtol = 0.1``: 1-2 % of a standard error in
+    these units (or by its cost test). Its covariance
     ``inv(J^T J)``, scaled by the reduced chi-square, gives the standard errors;
     values, errors and covariance are mapped back to the parameters' units
     (``x -> p0 + se0 x``, ``stderr -> se0 stderr``; correlations are unchanged).
@@ -183,7 +185,7 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
         return model.jacobian(physical(p), names, se0, rows_last=True)
 
     res = lmfit.minimize(resid, params, method="least_squares", jac=jac,
-                         gtol=0.01 * np.sqrt(sse / n) * np.sqrt(s2), tr_solver="lsmr")
+                         gtol=0.01 * np.sqrt(sse / n) * np.sqrt(s2), xtol=0.1, tr_solver="lsmr")
     for k, name in enumerate(names):
         par = res.params[name]
         par.value = float(p0[k] + se0[k] * par.value)
