@@ -127,6 +127,7 @@ class BraceSimulator:
         tty.setraw(self._master)
         os.set_blocking(self._master, False)
         self.port = os.ttyname(self._slave)
+        self._attrs0 = termios.tcgetattr(self._slave)
         self._closed = False
 
     # ------------------------------------------------------------------ construction
@@ -259,6 +260,24 @@ class BraceSimulator:
         except OSError:
             return 0
         return int.from_bytes(raw, sys.byteorder, signed=True)
+
+    def wait_for_reader(self, timeout: float | None = None, poll_s: float = 0.05) -> bool:
+        """Wait until a program opens the port (True), or ``timeout`` s pass (False).
+
+        pyserial configures the terminal when it opens a port (and discards what was
+        waiting), which changes the pty's attributes: that change is the sign. A
+        standalone simulator waits for it, so the reader gets the still pre-roll its
+        calibration needs, as a therapist holds the leg still until recording starts.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._stop.is_set():
+            if termios.tcgetattr(self._slave) != self._attrs0:
+                time.sleep(poll_s)  # let the reader finish opening (and flushing)
+                return True
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            time.sleep(poll_s)
+        return False
 
     def join(self, timeout: float | None = None) -> bool:
         """Wait until every packet is written (or the port vanished); True when done."""

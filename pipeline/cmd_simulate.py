@@ -50,6 +50,8 @@ def simulate_brace(
     disconnect_after: Optional[float] = typer.Option(None, help="Close the port after this much brace time (s)."),
     overflow: float = typer.Option(0.0, help="Probability the brace's buffer overflows before a packet."),
     exit_when_done: bool = typer.Option(False, help="Exit once everything is sent (default: wait for Ctrl-C)."),
+    wait: bool = typer.Option(True, "--wait/--no-wait",
+                              help="Start streaming when a program opens the port (its calibration needs the still start)."),
 ) -> None:
     """Stream a demonstration on a pseudo-terminal as the brace and its coordinator would."""
     from capture.simulator import BraceSimulator, Faults
@@ -74,8 +76,12 @@ def simulate_brace(
     if limit < speed:
         typer.echo(f"note: at {baud} baud the line carries at most {limit:.3g}x real time; "
                    f"brace time will run at that speed, not {speed:g}x", err=True)
-    sim.start()
+    if wait:
+        typer.echo("waiting for a program to open the port (--no-wait streams at once)", err=True)
     try:
+        if wait:
+            sim.wait_for_reader()
+        sim.start()
         while not sim.join(0.2):
             pass
         summary = {"sent": sim.sent, "injected": {k: v for k, v in sim.injected.items() if k != "lost_seqs"}}

@@ -257,10 +257,22 @@ def test_cli_simulate_brace_prints_the_port_and_a_summary():
     result = CliRunner().invoke(
         app,
         ["simulate-brace", "--exercise", "exercise2", "--duration", "2", "--speed", "200",
-         "--baud", "0", "--preroll", "0", "--drop", "0.2", "--exit-when-done"],
+         "--baud", "0", "--preroll", "0", "--drop", "0.2", "--exit-when-done", "--no-wait"],
     )
     assert result.exit_code == 0, result.output
     assert result.stdout.splitlines()[0].startswith("/dev/")
     assert '"dropped_packets"' in result.output
     bad = CliRunner().invoke(app, ["simulate-brace", "--frame-type", "0x42"])
     assert bad.exit_code == 2
+
+
+def test_a_standalone_simulator_waits_until_a_reader_opens_the_port():
+    import serial
+
+    sim = BraceSimulator.idle()
+    try:
+        assert sim.wait_for_reader(timeout=0.2) is False
+        with serial.Serial(sim.port, 115200, timeout=0.1):
+            assert sim.wait_for_reader(timeout=2.0) is True
+    finally:
+        sim.stop()
