@@ -7,6 +7,7 @@ import math
 import sys
 from typing import Any, Callable, TypeVar
 
+import click
 import typer
 
 from pipeline.errors import EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_INTERNAL
@@ -33,8 +34,8 @@ def handle_errors(func: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return func(*args, **kwargs)
-        except typer.Exit:
-            raise
+        except (typer.Exit, click.ClickException, click.exceptions.Abort):
+            raise  # usage errors are typer's to report (exit status 2)
         except (ValueError, OSError) as exc:
             if STATE["debug"]:
                 raise

@@ -46,3 +46,8 @@ def test_debug_shows_the_exception():
 
 def test_json_safe_turns_nan_and_inf_into_null():
     assert json_safe({"a": [1.0, float("nan")], "b": (float("inf"),), "c": "x"}) == {"a": [1.0, None], "b": [None], "c": "x"}
+
+
+def test_usage_errors_raised_in_a_command_stay_exit_2():
+    result = CliRunner().invoke(_app(typer.BadParameter("expected 0x90, got 0x42")), ["boom"])
+    assert result.exit_code == 2 and "internal error" not in result.output
