@@ -7,8 +7,8 @@ import math
 import sys
 from typing import Any, Callable, TypeVar
 
-import click
 import typer
+from typer.exceptions import TyperException
 
 from pipeline.errors import EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_INTERNAL
 
@@ -34,7 +34,7 @@ def handle_errors(func: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return func(*args, **kwargs)
-        except (typer.Exit, click.ClickException, click.exceptions.Abort):
+        except (typer.Exit, typer.Abort, TyperException):
             raise  # usage errors are typer's to report (exit status 2)
         except (ValueError, OSError) as exc:
             if STATE["debug"]:
