@@ -192,7 +192,7 @@ def test_disconnect_makes_the_port_vanish_with_exact_bytes():
     ser = serial.Serial(sim.port, timeout=0.1)
     dec, raw = FrameDecoder(), bytearray()
     sim.start()
-    with pytest.raises(serial.SerialException):
+    with pytest.raises(OSError):  # pyserial's SerialException, or EIO from in_waiting: the port vanished
         for _ in range(200):  # at most 20 s
             data = ser.read(ser.in_waiting or 1)
             raw += data
