@@ -146,6 +146,39 @@ def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenan
     return files, doc
 
 
+def check_table_dir(table_dir: str | Path) -> dict[str, Any]:
+    """Check an exported directory against its ``trajectory.json``; return that document.
+
+    Every file the export wrote must be there with the SHA-256 it was written with: a
+    table edited or swapped after the export is refused.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable ``trajectory.json``, a missing file, or a file that differs.
+    """
+    table_dir = Path(table_dir)
+    path = table_dir / "trajectory.json"
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: missing (is {table_dir} an elltio export directory?)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: not a readable export document ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("files"), dict):
+        raise InputError(f"{path}: field 'files' missing (expected the hashes of the exported files)")
+    for name, entry in doc["files"].items():
+        try:
+            data = (table_dir / name).read_bytes()
+        except OSError:
+            raise InputError(f"{table_dir / name}: missing, expected the file exported with it") from None
+        digest = hashlib.sha256(data).hexdigest()
+        if digest != entry.get("sha256"):
+            raise InputError(f"{table_dir / name}: differs from the exported file "
+                             f"(sha256 {digest[:12]}..., expected {str(entry.get('sha256'))[:12]}...)")
+    return doc
+
+
 def _write_file(path: Path, data: bytes) -> None:
     with open(path, "wb") as fh:
         fh.write(data)

@@ -26,13 +26,15 @@ def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
     from export.verify import verify_fit, verify_reference
 
     if path.is_dir():
-        try:
-            from export.tables import load_table_reference
-        except ModuleNotFoundError as exc:
-            raise PipelineError(f"{path}: table directories need export.tables ({exc})") from None
+        from export.exporter import check_table_dir
+        from export.tables import load_table_reference
+
+        doc = check_table_dir(path)
+        body = (doc.get("provenance") or {}).get("body")
         rate = float(config["controller"].get("rate_hz", 1000.0))
         t, q_d, qd_d, qdd_d = load_table_reference(path, rate)
-        return verify_reference(t, q_d, qd_d, qdd_d, config=config)
+        extra = {"body": body} if isinstance(body, dict) and body else {}
+        return verify_reference(t, q_d, qd_d, qdd_d, config=config, **extra)
     if not path.is_file():
         raise PipelineError(f"{path}: no such file or directory (expected a fit JSON or a table directory)")
     try:
@@ -45,7 +47,8 @@ def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
 def short_json(result: Any) -> dict[str, Any]:
     """The command's ``--json`` document."""
     data = result.to_json()
-    keep = ("rms_deg", "max_deg", "peak_torque_nm", "torque_limit_nm", "torque_margin_nm", "limit_violations")
+    keep = ("rms_deg", "max_deg", "peak_torque_nm", "torque_limit_nm", "torque_margin_nm", "limit_violations",
+            "peak_velocity_deg_s", "peak_acceleration_deg_s2")
     data["joints"] = {n: {k: j[k] for k in keep} for n, j in data["joints"].items()}
     return json_safe({k: data[k] for k in ("pass", "joints", "scenarios", "reasons", "parameters", "lyapunov")})
 

@@ -182,7 +182,6 @@ def test_cli_verify_fail_exit_1_and_bad_input_exit_2(tmp_path):
 
 def test_cli_verify_exported_table_directory(tmp_path):
     """``elltio export`` writes tables; ``elltio verify DIR`` verifies what the firmware will play."""
-    pytest.importorskip("export.exporter")
     fit = tmp_path / "fit.json"
     fit.write_text(json.dumps(_fit_doc()))
     clinic = tmp_path / "clinic.toml"
@@ -196,6 +195,11 @@ def test_cli_verify_exported_table_directory(tmp_path):
     doc = json.loads(result.stdout)
     assert doc["pass"] is True and doc["joints"]["knee"]["max_deg"] < 0.5
     assert doc["scenarios"]["monte_carlo"]["patients"] == 2
+    assert doc["joints"]["knee"]["peak_velocity_deg_s"] > 0
+    source = out / "trajectory.c"
+    source.write_text(source.read_text().replace("elltio", "elltlo", 1))
+    result = runner.invoke(app, ["verify", str(out), "--config", str(clinic)])
+    assert result.exit_code == 2 and "trajectory.c: differs from the exported file" in result.output
 
 
 def test_verify_fit_checks_the_routine_export_would_run():
