@@ -14,7 +14,13 @@ from fitting.model import PAPER_EXERCISES
 
 GCC = shutil.which("gcc")
 FLAGS = ["-std=c89", "-pedantic", "-Wall", "-Wextra", "-Werror"]
-pytestmark = pytest.mark.skipif(GCC is None, reason="gcc is required to test the generated C")
+
+
+@pytest.fixture(autouse=True)
+def _gcc_is_required():
+    """The exported C is tested by compiling it: without gcc these tests fail, never skip."""
+    if GCC is None:
+        pytest.fail("gcc is required to test the generated C (install it: apt-get install gcc)")
 
 PROGRAM = r"""
 #include <stdio.h>
