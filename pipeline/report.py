@@ -208,6 +208,10 @@ def export_html(export: Mapping[str, Any] | None) -> str:
         parts.append("<p>files: " + ", ".join(f"<code>{esc(Path(f).name)}</code>" for f in files) + "</p>")
     if export.get("prescription"):
         parts.append("<h3>prescription</h3>" + kv_table(export["prescription"]))
+    changes = adjustments(export)
+    if changes:
+        parts.append("<h3>adjustments made to the fitted trajectory</h3><ul>"
+                     + "".join(f"<li>{esc(c)}</li>" for c in changes) + "</ul>")
     if export.get("routine_summary"):
         parts.append("<h3>the exported routine (trajectory.json)</h3>" + kv_table(export["routine_summary"]))
     limits = export.get("limits") or {}
@@ -263,11 +267,38 @@ def _img(name: str, png: bytes) -> str:
     return f"<figure><img alt='{esc(name)}' src='data:image/png;base64,{data}'></figure>"
 
 
+#: The paper's model leaving more than this many times the noise floor is worth a warning.
+FIT_WARN_RATIO = 3.0
+
+
+def adjustments(export: Mapping[str, Any] | None) -> list[str]:
+    """What the exporter changed in the fitted trajectory (``trajectory.json`` routine adjustments)."""
+    routine = ((export or {}).get("routine_summary") or {}).get("routine") or {}
+    return [str(a) for a in routine.get("adjustments") or []]
+
+
+def warnings(report: SessionReport) -> list[str]:
+    """Facts the clinician must see beside the verdict: changes made, and how far the fit is."""
+    out = [f"the exported routine differs from the fit: {a}" for a in adjustments(report.export)]
+    for joint, entry in (report.fit.get("joints") or {}).items():
+        comparison = entry.get("comparison") if isinstance(entry, Mapping) else None
+        ratio = (comparison or {}).get("paper_rmse_over_noise")
+        if isinstance(ratio, (int, float)) and ratio > FIT_WARN_RATIO:
+            rmse = _deg(entry.get("rmse"))
+            out.append(f"{joint}: the paper's model leaves {fmt(rmse)} deg RMS, {ratio:.1f}x the noise floor: "
+                       "the routine is the paper's regular summary of the demonstration, not a replay of it "
+                       "(see the model comparison)")
+    return out
+
+
 def render(report: SessionReport, pngs: Mapping[str, bytes]) -> str:
     """The HTML page of one session."""
     meta, fit = report.rec.meta, report.fit
     verdict = "PASS" if report.passed else "FAIL"
     reasons = "".join(f"<li>{esc(r)}</li>" for r in report.reasons) or "<li>every check passed</li>"
+    notes = "".join(f"<li>{esc(w)}</li>" for w in warnings(report))
+    if notes:
+        reasons += f"</ul><p><b>to note</b></p><ul class='notes'>{notes}"
     source = Path(report.rec.source)
     folder = source.parent.name if source.name == "samples.csv" else source.stem
     ident = {"session": meta.get("session_id") or fit.get("session_id") or folder, "patient": meta.get("patient_id"),

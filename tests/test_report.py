@@ -180,3 +180,19 @@ def test_render_of_a_static_only_fit_has_no_trajectory_figures(session):
     page = parse(render(SessionReport(rec, fit), {}))
     assert page.images == []
     assert F.demonstration_figure(rec, fit) is None and F.cycles_figure(fit) is None
+
+
+def test_the_verdict_notes_the_exporters_changes_and_a_distant_fit():
+    from types import SimpleNamespace
+
+    from pipeline.report import adjustments, warnings
+
+    export = {"routine_summary": {"routine": {"adjustments": ["knee swings to 60.8 deg with no fitted hold: held"]}}}
+    fit = {"joints": {"knee": {"rmse": 0.1, "comparison": {"paper_rmse_over_noise": 9.5}},
+                      "ankle": {"rmse": 0.011, "comparison": {"paper_rmse_over_noise": 1.0}},
+                      "hip": {"static": True}}}
+    assert adjustments(export) == ["knee swings to 60.8 deg with no fitted hold: held"]
+    notes = warnings(SimpleNamespace(export=export, fit=fit))
+    assert len(notes) == 2 and "differs from the fit" in notes[0]
+    assert notes[1].startswith("knee: the paper's model leaves 5.73 deg RMS, 9.5x the noise floor")
+    assert warnings(SimpleNamespace(export=None, fit={})) == []
