@@ -48,7 +48,9 @@ TABLE1_BODY: dict[str, float] = {
     "foot_length_m": 0.262,
     "foot_width_m": 0.098,
 }
-_PATIENT_ID = re.compile(r"^(?=[^0-9]*[0-9])[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+#: A pseudonym is a token fit for a file name. A name written as one token ("JohnSmith")
+#: cannot be told from a pseudonym by its form: the clinic's pseudonymisation is trusted.
+_PATIENT_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 
 
 @dataclass
@@ -98,7 +100,7 @@ def validate_patient_id(patient_id: str) -> str:
     if not _PATIENT_ID.match(patient_id or ""):
         raise SessionError(
             f"patient ID {patient_id!r}: expected a pseudonymous ID of letters, digits, "
-            "'_' or '-' with at least one digit (1 to 64 characters, no spaces, e.g. P0042), never a name"
+            "'_' or '-' (1 to 64 characters, no spaces, e.g. P0042), never a name"
         )
     return patient_id
 

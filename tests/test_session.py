@@ -80,7 +80,7 @@ def test_missing_path_and_bad_json(tmp_path):
         read_recording(tmp_path / "d")
 
 
-@pytest.mark.parametrize("bad", ["Jane Doe", "", "a/b", "x" * 65, "JohnSmith"])
+@pytest.mark.parametrize("bad", ["Jane Doe", "", "a/b", "x" * 65, "../etc"])
 def test_patient_ids_are_pseudonymous_tokens(bad):
     with pytest.raises(SessionError, match="pseudonymous"):
         validate_patient_id(bad)
