@@ -97,7 +97,7 @@ class _Capture:
 
     def on_data(self, data: bytes, now: float) -> None:
         """Reader thread: bytes to disk queue, decoder, samples to disk queue."""
-        self.recorder.put_raw(data)
+        self.recorder.put_raw(data, now - self.t_start)
         with self.lock:
             rows = self.stream.feed(data, now - self.t_start)
         self.recorder.put_rows(rows)

@@ -43,6 +43,9 @@ from capture.stream import CSV_HEADER, Row, format_rows
 
 BODY_KEYS = ("height_m", "mass_kg", "knee_height_m", "hip_height_m", "foot_length_m", "foot_width_m", "waist_diameter_m")
 LOCK_NAME = ".capture.lock"
+#: PC arrival times of the bytes in raw.bin: offset of a chunk in raw.bin, PC seconds from the start.
+ARRIVALS_NAME = "arrivals.csv"
+ARRIVALS_HEADER = "raw_offset,pc_s\n"
 SESSION_FILES = ("session.json", "samples.csv", "raw.bin")
 
 
@@ -261,15 +264,22 @@ class SessionRecorder:
         self._raw = open(self.directory / "raw.bin", "ab", buffering=0)
         self._csv = open(self.directory / "samples.csv", "ab", buffering=0)
         self._csv.write(CSV_HEADER.encode())
+        self._arrivals = open(self.directory / ARRIVALS_NAME, "ab", buffering=0)
+        self._arrivals.write(ARRIVALS_HEADER.encode())
         self._write_meta()
         self._thread = threading.Thread(target=self._run, name="elltio-writer", daemon=True)
         self._thread.start()
         return self
 
     # ---------------------------------------------------------------- reader side (never blocks)
-    def put_raw(self, data: bytes) -> None:
-        """Queue bytes read from the port for ``raw.bin``."""
-        self._q.put(("raw", data))
+    def put_raw(self, data: bytes, pc_time_s: float | None = None) -> None:
+        """Queue bytes read from the port for ``raw.bin``, with the PC time they arrived.
+
+        ``arrivals.csv`` gets one line per chunk: its offset in ``raw.bin`` and that PC
+        time (seconds from the capture's start), so the PC clock stays beside the brace's
+        for every packet (the samples themselves are timed by the brace clock).
+        """
+        self._q.put(("raw", (data, pc_time_s)))
 
     def put_rows(self, rows: list[Row]) -> None:
         """Queue samples for ``samples.csv``."""
@@ -287,7 +297,7 @@ class SessionRecorder:
         stop = False
         try:
             while not stop:
-                raw, rows = bytearray(), []
+                raw, rows, arrivals = bytearray(), [], []
                 try:
                     item = self._q.get(timeout=self.sync_s / 2)
                     while True:
@@ -295,23 +305,31 @@ class SessionRecorder:
                             stop = True
                             break
                         kind, payload = item
-                        (raw.extend if kind == "raw" else rows.extend)(payload)
+                        if kind == "raw":
+                            data, pc = payload
+                            if pc is not None and data:
+                                arrivals.append((self.meta["raw_bytes_written"] + len(raw), pc))
+                            raw.extend(data)
+                        else:
+                            rows.extend(payload)
                         item = self._q.get_nowait()
                 except queue.Empty:
                     pass
                 self.max_queue = max(self.max_queue, self._q.qsize())
-                self._write(raw, rows)
+                self._write(raw, rows, arrivals)
                 if stop or time.monotonic() - last_sync >= self.sync_s:
                     self._sync()
                     last_sync = time.monotonic()
         except BaseException as exc:  # noqa: BLE001 - reported by close()
             self.error = exc
 
-    def _write(self, raw: bytearray, rows: list[Row]) -> None:
+    def _write(self, raw: bytearray, rows: list[Row], arrivals: list[tuple[int, float]] = ()) -> None:
         if not raw and not rows:
             return
         if self.write_delay_s:
             time.sleep(self.write_delay_s)
+        if arrivals:
+            self._arrivals.write("".join(f"{o},{t:.6f}\n" for o, t in arrivals).encode())
         if raw:
             self._raw.write(raw)
             self.meta["raw_bytes_written"] += len(raw)
@@ -322,6 +340,7 @@ class SessionRecorder:
     def _sync(self) -> None:
         os.fsync(self._raw.fileno())
         os.fsync(self._csv.fileno())
+        os.fsync(self._arrivals.fileno())
         with self._lock:
             update, self._meta_update = self._meta_update, None
         if update:
@@ -351,6 +370,7 @@ class SessionRecorder:
         self.meta["end_utc"] = utc_now()
         self._raw.close()
         self._csv.close()
+        self._arrivals.close()
         self._write_meta()
         fcntl.flock(self._lock_fh, fcntl.LOCK_UN)
         self._lock_fh.close()

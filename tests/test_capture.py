@@ -12,6 +12,7 @@ from io import StringIO
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
@@ -87,6 +88,10 @@ def test_clean_capture_keeps_every_sample(tmp_path):
     for joint in ("hip", "knee", "ankle"):  # zero counts found from the still pre-roll
         assert rec.meta["calibration"]["zero_count"][joint] == sim.encoders[joint].zero_count
     assert (tmp_path / "s" / "raw.bin").stat().st_size == sim.sent["bytes"]
+    arrivals = pd.read_csv(tmp_path / "s" / "arrivals.csv")  # the PC clock beside every byte
+    assert list(arrivals.columns) == ["raw_offset", "pc_s"] and arrivals["raw_offset"].iloc[0] == 0
+    assert arrivals["raw_offset"].is_monotonic_increasing and arrivals["pc_s"].is_monotonic_increasing
+    assert arrivals["raw_offset"].iloc[-1] < sim.sent["bytes"]
 
 
 @pytest.mark.parametrize("fault", ["drop", "corrupt", "truncate", "garbage", "dup"])
