@@ -24,6 +24,25 @@ def _body(values: list[str]) -> dict[str, float]:
     return out
 
 
+FAULT_KINDS = ("drop", "corrupt", "truncate", "garbage", "dup", "overflow")
+
+
+def _faults(items: list[str]) -> dict[str, float] | None:
+    """``["drop=0.01", ...]`` -> ``{"drop": 0.01}`` (the simulator's fault probabilities)."""
+    out: dict[str, float] = {}
+    for item in items:
+        kind, _, value = item.partition("=")
+        try:
+            p = float(value)
+        except ValueError:
+            p = -1.0
+        if kind not in FAULT_KINDS or not 0.0 <= p <= 1.0:
+            raise ConfigError(f"--fault {item!r}: expected KIND=P with KIND one of {list(FAULT_KINDS)} "
+                              "and P a probability in [0, 1]")
+        out[kind] = p
+    return out or None
+
+
 @handle_errors
 def capture_cmd(
     port: Optional[str] = typer.Option(None, "--port", help="Serial port of the coordinator XBee."),
@@ -39,6 +58,9 @@ def capture_cmd(
     reconnect: bool = typer.Option(False, "--reconnect", help="Wait for a vanished port and continue the session."),
     simulate: bool = typer.Option(False, "--simulate", help="Capture the built-in brace simulator over a pseudo-terminal."),
     speed: float = typer.Option(1.0, "--speed", help="Simulator speed factor (with --simulate)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the simulated demonstration and faults (with --simulate)."),
+    fault: list[str] = typer.Option([], "--fault", help="Simulated radio fault KIND=P (with --simulate): "
+                                    "drop, corrupt, truncate, garbage, dup or overflow, P a probability."),
     config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
 ) -> None:
     """Record a demonstration from the brace into a session directory."""
@@ -49,7 +71,8 @@ def capture_cmd(
         calibration=calibration, still_s=still, config=config,
     )
     if simulate:
-        capture_simulated(out, exercise=exercise or "exercise1", speed=speed, **common)
+        capture_simulated(out, exercise=exercise or "exercise1", speed=speed, seed=seed,
+                          faults=_faults(fault), **common)
     else:
         if not port:
             raise ConfigError("--port: expected the serial port of the coordinator (or --simulate)")
