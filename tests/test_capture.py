@@ -298,3 +298,18 @@ def test_ctrl_c_stops_cleanly_with_a_summary(tmp_path):
     assert summary.stopped == "interrupted (Ctrl-C)" and "stopped: interrupted" in out.getvalue()
     rec = read_recording(tmp_path / "s")
     assert rec.meta["partial"] is False and rec.t.size == summary.samples > 0
+
+
+def test_cli_simulated_capture_with_faults_and_a_bad_fault(tmp_path):
+    from pipeline.cli import app
+
+    result = CliRunner().invoke(app, [
+        "capture", "--simulate", "--speed", "20", "--duration", "20", "--exercise", "exercise2",
+        "--seed", "4", "--fault", "drop=0.1", "--out", str(tmp_path / "s"),
+    ])
+    assert result.exit_code == 0, result.output
+    rec = read_recording(tmp_path / "s")
+    assert rec.meta["simulator"]["faults"]["drop"] == 0.1 and rec.meta["simulator"]["seed"] == 4
+    assert rec.meta["link_stats"]["receiver"]["packets_lost"] > 0
+    bad = CliRunner().invoke(app, ["capture", "--simulate", "--fault", "drop=2", "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 2 and "--fault 'drop=2'" in bad.output and not (tmp_path / "b").exists()
