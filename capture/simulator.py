@@ -279,6 +279,17 @@ class BraceSimulator:
             time.sleep(poll_s)
         return False
 
+    def start_when_opened(self, timeout: float | None = None) -> threading.Thread:
+        """Start streaming in the background as soon as a program opens the port."""
+
+        def wait_then_start() -> None:
+            if self.wait_for_reader(timeout):
+                self.start()
+
+        waiter = threading.Thread(target=wait_then_start, name="brace-simulator-wait", daemon=True)
+        waiter.start()
+        return waiter
+
     def join(self, timeout: float | None = None) -> bool:
         """Wait until every packet is written (or the port vanished); True when done."""
         return self.done.wait(timeout)

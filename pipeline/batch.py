@@ -237,7 +237,7 @@ def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv
     """
     if table_format not in ("csv", "parquet"):
         raise PipelineError(f"--format: expected 'csv' or 'parquet', got {table_format!r}")
-    cfg = load_config(config_file)
+    load_config(config_file)  # a bad clinic file fails before any work
     paths = find_sessions(root)
     fits, failures = _fit_all(paths, workers)
     verifications = _verify_all(fits, config_file, progress) if verify else [None] * len(fits)

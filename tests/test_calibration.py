@@ -2,7 +2,6 @@
 
 import json
 import math
-import time
 
 import numpy as np
 import pytest
@@ -111,20 +110,6 @@ def test_stream_refuses_when_the_leg_moves_in_the_window():
         s.feed(_frames(counts))
 
 
-def start_when_opened(sim, timeout=60.0):
-    """Start the simulator once a reader has opened its port (pyserial sets 115200 baud on open)."""
-    import termios
-    import threading
-
-    def wait():
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and termios.tcgetattr(sim._slave)[4] != termios.B115200:
-            time.sleep(0.005)
-        sim.start()
-
-    threading.Thread(target=wait, daemon=True).start()
-
-
 def _sim(**kw):
     from capture.simulator import BraceSimulator
 
@@ -138,7 +123,7 @@ def test_cli_calibrate_through_a_pty_then_capture_with_the_file(tmp_path):
     from pipeline.cli import app
 
     sim = _sim()
-    start_when_opened(sim)
+    sim.start_when_opened(60.0)
     result = CliRunner().invoke(app, ["calibrate", "--port", sim.port, "--out", str(tmp_path / "cal.json"), "--still", "1.5"])
     sim.stop()
     assert result.exit_code == 0, result.output
@@ -165,7 +150,7 @@ def test_cli_calibrate_refuses_when_the_leg_moves(tmp_path):
     from pipeline.cli import app
 
     sim = _sim(preroll_s=0.0)
-    start_when_opened(sim)
+    sim.start_when_opened(60.0)
     result = CliRunner().invoke(app, ["calibrate", "--port", sim.port, "--out", str(tmp_path / "cal.json")])
     sim.stop()
     assert result.exit_code == 2, result.output

@@ -33,20 +33,6 @@ def make_sim(duration=6.0, seed=1, **kw):
     return BraceSimulator.from_exercise("exercise1", duration, seed=seed, **kw)
 
 
-def start_when_opened(sim, timeout=60.0):
-    """Start the simulator once a reader has opened its port (pyserial sets 115200 baud on open)."""
-    import termios
-    import threading
-
-    def wait():
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and termios.tcgetattr(sim._slave)[4] != termios.B115200:
-            time.sleep(0.005)
-        sim.start()
-
-    threading.Thread(target=wait, daemon=True).start()
-
-
 def detectable_lost(sim):
     """Samples of the lost packets between the first and the last packet received.
 
@@ -161,7 +147,7 @@ def test_cli_exit_3_when_the_port_vanishes(tmp_path):
     from pipeline.cli import app
 
     sim = make_sim(duration=30.0, speed=10.0, faults=Faults(disconnect_after_s=6.0))
-    start_when_opened(sim)
+    sim.start_when_opened(60.0)
     result = CliRunner().invoke(app, ["capture", "--port", sim.port, "--out", str(tmp_path / "s")])
     sim.stop()
     assert result.exit_code == 3, result.output
@@ -192,7 +178,7 @@ def test_reconnect_continues_the_same_session_with_the_outage_as_a_gap(tmp_path)
     sim2 = make_sim(duration=5.0, speed=10.0, preroll_s=0.0, seq_start=n1 + skip, t0_start_us=(n1 + skip) * 50_000)
     os.symlink(sim2.port, link)
     sims["sim2"] = sim2
-    start_when_opened(sim2)  # once the reader has reopened it (pyserial flushes the input on open)
+    sim2.start_when_opened(60.0)  # once the reader has reopened it (pyserial flushes the input on open)
     assert sim2.join(10.0)
     thread.join(5.0)
     sim2.stop()

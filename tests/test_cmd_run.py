@@ -1,10 +1,8 @@
 """The command line end to end: elltio demo (fast), --help everywhere, config show, exit codes."""
 
-import importlib
 import json
 import tomllib
 from html.parser import HTMLParser
-from pathlib import Path
 
 import pytest
 import typer.main
@@ -18,16 +16,6 @@ from pipeline.cli import app
 runner = CliRunner()
 #: A clinic file that only shortens the Monte-Carlo scenario (2 patients instead of 20).
 FAST_CLINIC = "[verification.scenarios.monte_carlo]\npatients = 2\n"
-
-
-def need(module: str):
-    """Import a stage's module; skip (saying which) only while that stage is not built."""
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and module.startswith(exc.name):
-            pytest.skip(f"stage module {module} not built yet")
-        raise
 
 
 def _walk(command, path=()):
@@ -115,7 +103,6 @@ def test_run_on_a_bad_session_is_exit_2_and_names_the_file(tmp_path):
 
 
 def test_run_on_a_port_that_does_not_exist_is_exit_3(tmp_path):
-    need("capture.capture")
     result = runner.invoke(app, ["run", "--port", str(tmp_path / "ttyUSB-none"), "--duration", "1",
                                  "--out", str(tmp_path / "o")])
     assert result.exit_code == 3, result.output
@@ -124,8 +111,6 @@ def test_run_on_a_port_that_does_not_exist_is_exit_3(tmp_path):
 
 
 def test_run_session_passes_then_fails_with_an_absurd_rms_threshold(session, tmp_path):
-    need("export.verify")
-    need("export.exporter")
     fast = tmp_path / "fast.toml"
     fast.write_text(FAST_CLINIC)
     result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "ok"), "--config", str(fast),
@@ -157,10 +142,6 @@ class _Images(HTMLParser):
 
 
 def test_demo_fast_end_to_end(tmp_path):
-    need("capture.capture")
-    need("fitting.session_fit")
-    need("export.verify")
-    need("export.exporter")
     out = tmp_path / "demo"
     result = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
     assert result.exit_code == 0, result.output
@@ -185,8 +166,6 @@ def test_demo_fast_end_to_end(tmp_path):
 
 
 def test_batch_command_writes_the_table_and_summary_and_says_what_failed(session, tmp_path):
-    need("fitting.batch")
-    need("export.verify")
     fast = tmp_path / "fast.toml"
     fast.write_text(FAST_CLINIC)
     result = runner.invoke(app, ["batch", str(session.parent), "--out", str(tmp_path / "b"), "--format", "csv",

@@ -1,7 +1,6 @@
 """The per-session report: self-contained HTML that parses, every figure embedded and on disk."""
 
 import base64
-import importlib
 import json
 from html.parser import HTMLParser
 
@@ -15,16 +14,6 @@ from pipeline.report import SessionReport, render, write_session_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DATA_URI = "data:image/png;base64,"
-
-
-def need(module: str):
-    """Import a stage's module; skip (saying which) only while that stage is not built."""
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and module.startswith(exc.name):
-            pytest.skip(f"stage module {module} not built yet")
-        raise
 
 
 class Page(HTMLParser):
@@ -91,9 +80,6 @@ def session(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def processed(session, tmp_path_factory, clinic_files):
-    need("fitting.session_fit")
-    need("export.verify")
-    need("export.exporter")
     from pipeline.run import process_session
 
     return process_session(session, tmp_path_factory.mktemp("out") / "S1", config_file=clinic_files / "fast.toml",
@@ -135,8 +121,6 @@ def test_outputs_beside_the_report(processed):
 
 
 def test_a_refused_export_still_reports_every_figure_and_why(session, tmp_path, clinic_files):
-    need("export.verify")
-    need("export.exporter")
     from pipeline.run import process_session
 
     res = process_session(session, tmp_path / "tight", config_file=clinic_files / "tight.toml", prescription=(2, 1, 30.0))
@@ -149,7 +133,6 @@ def test_a_refused_export_still_reports_every_figure_and_why(session, tmp_path, 
 
 
 def test_fitted_curve_follows_the_recording(session):
-    need("fitting.session_fit")
     from pipeline.run import fit_session
 
     rec = read_recording(session)
@@ -162,7 +145,6 @@ def test_fitted_curve_follows_the_recording(session):
 
 
 def test_a_report_without_verification_says_fail_and_why(session, tmp_path):
-    need("fitting.session_fit")
     from pipeline.run import fit_session
 
     rec = read_recording(session)

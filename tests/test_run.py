@@ -1,6 +1,5 @@
 """Orchestration: a recorded session, a brace on a real pty, and a batch followed per patient."""
 
-import importlib
 import json
 
 import pandas as pd
@@ -12,16 +11,6 @@ from capture.session import Recording, write_session
 from pipeline.batch import find_sessions, run_batch
 from pipeline.errors import PipelineError
 from pipeline.run import process_session, run_port, run_session
-
-
-def need(module: str):
-    """Import a stage's module; skip (saying which) only while that stage is not built."""
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and module.startswith(exc.name):
-            pytest.skip(f"stage module {module} not built yet")
-        raise
 
 
 def _write(folder, exercise, seed, duration, patient, start, **extra):
@@ -63,8 +52,6 @@ def tight_config(tmp_path):
 
 
 def test_run_session_fits_exports_verifies_and_reports(clinic, tmp_path, fast_config):
-    need("export.verify")
-    need("export.exporter")
     res = run_session(clinic / "P-A" / "s0", tmp_path / "out", config_file=fast_config)
     assert res.passed, res.reasons
     assert res.reasons == []
@@ -80,8 +67,6 @@ def test_run_session_fits_exports_verifies_and_reports(clinic, tmp_path, fast_co
 
 
 def test_a_verification_failure_is_a_result_with_reasons(clinic, tmp_path, tight_config):
-    need("export.verify")
-    need("export.exporter")
     res = run_session(clinic / "P-A" / "s0", tmp_path / "out", config_file=tight_config, prescription=(2, 1, 30.0))
     assert not res.passed
     assert res.reasons and any("rms" in r.lower() for r in res.reasons)
@@ -96,8 +81,6 @@ def test_bad_session_raises_the_session_error(tmp_path):
 
 
 def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path, fast_config):
-    need("export.verify")
-    need("export.exporter")
     from capture.simulator import BraceSimulator
 
     sim = BraceSimulator.from_exercise("exercise2", 25.0, speed=25.0, seed=8, baud=2_000_000)
@@ -115,7 +98,6 @@ def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path, fas
 
 
 def test_run_port_on_a_missing_port_is_a_link_error(tmp_path):
-    need("capture.capture")
     with pytest.raises(LinkError):
         run_port(str(tmp_path / "no-such-tty"), tmp_path / "out", duration_s=0.5)
 
@@ -127,7 +109,6 @@ def test_find_sessions(clinic, tmp_path):
 
 
 def test_batch_follows_each_patient_over_the_dates(clinic, tmp_path, fast_config):
-    need("export.verify")
     broken = tmp_path / "root"
     broken.mkdir()
     bad = broken / "bad"
@@ -157,7 +138,6 @@ def test_batch_follows_each_patient_over_the_dates(clinic, tmp_path, fast_config
 
 
 def test_batch_with_a_tight_threshold_reports_failed_checks(clinic, tmp_path, tight_config):
-    need("export.verify")
     res = run_batch(clinic / "P-B", tmp_path / "b", config_file=tight_config, workers=1)
     assert len(res.failed_checks) == 2 and not res.ok
     assert not pd.read_csv(res.table)["verified"].any()
