@@ -132,6 +132,13 @@ def replay(
     """
     raw_bin = Path(raw_bin)
     csv, stream, meta = decode_session_raw(raw_bin, calibration=calibration, api_mode=api_mode, config=config)
+    if stream.rows_out == 0:
+        dec = stream.stats()["decoder"]
+        raise SessionError(
+            f"{raw_bin}: no sample decoded from {dec['bytes_in']} bytes ({dec['rx_frames']} receive frames, "
+            f"{dec['bad_checksum']} bad checksums, {dec['junk_bytes']} junk bytes); expected brace "
+            "packets: is --api-mode right (1 unescaped, 2 escaped)?"
+        )
     directory, _ = prepare_session_dir(out_dir, meta.get("patient_id"), meta.get("exercise"))
     out_meta = {
         **{k: v for k, v in meta.items() if k not in ("recovered", "samples_written", "raw_bytes_written")},

@@ -79,3 +79,10 @@ def test_cli_replay(tmp_path):
 def test_missing_raw_bin_is_a_session_error(tmp_path):
     with pytest.raises(SessionError, match="file not found"):
         replay(tmp_path / "raw.bin", tmp_path / "out")
+
+
+def test_a_stream_decoded_in_the_wrong_api_mode_is_refused_not_written_empty(tmp_path):
+    raw = captured(tmp_path, api_mode=2) / "raw.bin"
+    with pytest.raises(SessionError, match="no sample decoded .* is --api-mode right"):
+        replay(raw, tmp_path / "wrong", api_mode=1)
+    assert not (tmp_path / "wrong").exists()
