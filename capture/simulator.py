@@ -27,16 +27,12 @@ Faults (each a per-packet probability, seeded):
 from __future__ import annotations
 
 import dataclasses
-import fcntl
 import math
 import os
 import random
 import select
-import sys
-import termios
 import threading
 import time
-import tty
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,6 +43,7 @@ from capture.errors import ConfigError, LinkError
 from capture.frames import FrameDecoder
 from capture.payload import encode_samples_payload
 from capture.protocol import OtherFrame, checksum, encode_frame, encode_rx_frame, escape, unescape
+from capture.ptyport import PtyPort
 from capture.radio import RadioState
 from capture.simoptions import (
     JOINTS,
@@ -69,7 +66,7 @@ class _Packet:
     due_s: float  # brace time at which the packet leaves the brace (its last sample)
 
 
-class BraceSimulator:
+class BraceSimulator(PtyPort):
     """Stream a demonstration over a pseudo-terminal as the brace and coordinator would.
 
     Parameters
@@ -116,19 +113,12 @@ class BraceSimulator:
         self.injected = empty_injected()
         self.sent = {"packets": 0, "frames": 0, "bytes": 0, "samples": 0, "at_commands": 0}
         self.done = threading.Event()
-        self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._rng = random.Random(opts.seed)
         self._next_seq = opts.seq_start
         #: seq -> packet number of every packet formed (see :meth:`packet_counts`).
         self.seq_index: dict[int, int] = {}
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        tty.setraw(self._master)
-        os.set_blocking(self._master, False)
-        self.port = os.ttyname(self._slave)
-        self._attrs0 = termios.tcgetattr(self._slave)
-        self._closed = False
+        super().__init__()  # the pty, and the stop event
 
     # ------------------------------------------------------------------ construction
 
@@ -251,34 +241,6 @@ class BraceSimulator:
             self._thread.join(5.0)
         self._close()
 
-    def unread_bytes(self) -> int:
-        """Bytes written to the pty that the port's reader has not read yet (0 once closed)."""
-        if self._closed:
-            return 0
-        try:
-            raw = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
-        except OSError:
-            return 0
-        return int.from_bytes(raw, sys.byteorder, signed=True)
-
-    def wait_for_reader(self, timeout: float | None = None, poll_s: float = 0.05) -> bool:
-        """Wait until a program opens the port (True), or ``timeout`` s pass (False).
-
-        pyserial configures the terminal when it opens a port (and discards what was
-        waiting), which changes the pty's attributes: that change is the sign. A
-        standalone simulator waits for it, so the reader gets the still pre-roll its
-        calibration needs, as a therapist holds the leg still until recording starts.
-        """
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while not self._stop.is_set():
-            if termios.tcgetattr(self._slave) != self._attrs0:
-                time.sleep(poll_s)  # let the reader finish opening (and flushing)
-                return True
-            if deadline is not None and time.monotonic() >= deadline:
-                return False
-            time.sleep(poll_s)
-        return False
-
     def start_when_opened(self, timeout: float | None = None) -> threading.Thread:
         """Start streaming in the background as soon as a program opens the port."""
 
@@ -299,16 +261,6 @@ class BraceSimulator:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
-
-    def _close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        for fd in (self._master, self._slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
 
     def _run(self) -> None:
         try:
