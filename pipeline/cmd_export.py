@@ -9,7 +9,6 @@ from typing import Optional
 import typer
 
 from export.errors import SafetyError
-from export.exporter import export_routine
 from pipeline.cliutil import handle_errors
 from pipeline.errors import EXIT_CHECK_FAILED
 
@@ -44,6 +43,8 @@ def register(app: typer.Typer) -> None:
 
         Exit 0 written, 1 the gate failed (nothing written), 2 bad input.
         """
+        from export.exporter import export_routine  # the stage loads when the command runs
+
         try:
             result = export_routine(
                 fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
