@@ -114,6 +114,16 @@ def _shift(x, s, c, d):
 
 
 @njit(cache=True, fastmath=FASTMATH)
+def _trig_update(nupd, q1, q2, qa1, qa2, sn1, cs1, sn2, cs2):
+    """sin/cos of the joint angles after a move from ``qa``: shifted, or from libm every RESYNC updates."""
+    if nupd % RESYNC == 0:
+        return math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
+    sn1, cs1 = _shift(qa1, sn1, cs1, q1 - qa1)
+    sn2, cs2 = _shift(qa2, sn2, cs2, q2 - qa2)
+    return sn1, cs1, sn2, cs2
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def plant_accel(q, qd, tau, pp):
     """Forward dynamics of one state (for tests against :mod:`export.dynamics`)."""
     a, b, c, gk1, gk2 = _coeffs(pp)
@@ -239,11 +249,7 @@ def _simulate_one(
         sv2 = ed2 + Lam[1, 0] * e1 + Lam[1, 1] * e2
         if k > 0:
             nupd += 1
-            if nupd % RESYNC == 0:
-                sn1, cs1, sn2, cs2 = math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
-            else:
-                sn1, cs1 = _shift(qa1, sn1, cs1, q1 - qa1)
-                sn2, cs2 = _shift(qa2, sn2, cs2, q2 - qa2)
+            sn1, cs1, sn2, cs2 = _trig_update(nupd, q1, q2, qa1, qa2, sn1, cs1, sn2, cs2)
             qa1, qa2 = q1, q2
         V = _lyapunov(e1, e2, sv1, sv2, cs2, a, b, c, Kp, th, theta_true[seg], ginv)
         _fill_regressor(Y, kind, sn1, sn2, cs2, sn1 * cs2 + cs1 * sn2, w1, w2, u1, u2, v1, v2, l1, g)
@@ -323,11 +329,7 @@ def _simulate_one(
         for sub in range(nsub):
             if sub > 0:
                 nupd += 1
-                if nupd % RESYNC == 0:
-                    sn1, cs1, sn2, cs2 = math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
-                else:
-                    sn1, cs1 = _shift(qa1, sn1, cs1, q1 - qa1)
-                    sn2, cs2 = _shift(qa2, sn2, cs2, q2 - qa2)
+                sn1, cs1, sn2, cs2 = _trig_update(nupd, q1, q2, qa1, qa2, sn1, cs1, sn2, cs2)
                 qa1, qa2 = q1, q2
             k1a, k1b = _accel_trig(sn1, cs1, sn2, cs2, w1, w2, t1, t2, a, b, c, gk1, gk2)
             if sub == 0:

@@ -30,7 +30,7 @@ from export.binfmt import tables_to_json, to_bytes
 from export.cgen import header_text, source_text
 from export.envelope import check_envelope
 from export.errors import InputError, SafetyError
-from export.fitinput import load_fit, load_params
+from export.fitinput import load_fit, load_params, read_json
 from export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from export.motion import MotionLimits, motion_limits
 from export.routine import Routine, build_routine
@@ -159,12 +159,7 @@ def check_table_dir(table_dir: str | Path) -> dict[str, Any]:
     """
     table_dir = Path(table_dir)
     path = table_dir / "trajectory.json"
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: missing (is {table_dir} an elltio export directory?)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not a readable export document ({exc})") from None
+    doc = read_json(path, f"missing (is {table_dir} an elltio export directory?)", "export document")
     if not isinstance(doc, dict) or not isinstance(doc.get("files"), dict):
         raise InputError(f"{path}: field 'files' missing (expected the hashes of the exported files)")
     for name, entry in doc["files"].items():

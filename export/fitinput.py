@@ -101,6 +101,16 @@ def _samples_hash(source: Any, base: Path) -> dict[str, Any]:
     return {"samples_sha256": None}
 
 
+def read_json(path: Path, missing: str, what: str) -> Any:
+    """A JSON document; :class:`InputError` naming the file when it is missing or unreadable."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: {missing}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{path}: not a readable {what} ({exc})") from None
+
+
 def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[str, TrajectoryParams], dict[str, Any]]:
     """Read a fit JSON and pick one session: ``(params per joint, provenance)``.
 
@@ -111,12 +121,7 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
         message names the file and the field).
     """
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{path}: fit file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not a readable JSON fit document ({exc})") from None
+    doc = read_json(path, "fit file not found", "JSON fit document")
     sessions = doc.get("sessions") if isinstance(doc, dict) else None
     if not isinstance(sessions, list):
         raise InputError(f"{path}: expected a JSON object with a 'sessions' list (elltio fit --json)")
