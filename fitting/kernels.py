@@ -104,13 +104,19 @@ def _ramp_columns(tau, e1, e2, s, c, B, C, Ci, A, w, a, b, paper):
 
 
 @njit(cache=True, fastmath=_FM)
-def evaluate(t, q, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, raw, mc, r):
-    """Fill ``raw`` (unclipped model), ``mc`` (clipped model) and ``r = mc - q``; return the SSE."""
-    B, C, Ci, w, ts = p[0], p[1], p[2], p[3], p[4]
+def _unpack(p, has_hi, has_lo, paper):
+    """``B, C, Ci, w, t_shift, hi, lo, A, offset`` from the parameter vector (absent levels infinite)."""
+    B, C, Ci = p[0], p[1], p[2]
     hi = p[5] if has_hi else np.inf
     lo = p[6] if has_lo else -np.inf
     A = B - Ci
-    off = A * (1.0 + Ci) if paper else B
+    return B, C, Ci, p[3], p[4], hi, lo, A, (A * (1.0 + Ci) if paper else B)
+
+
+@njit(cache=True, fastmath=_FM)
+def evaluate(t, q, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, raw, mc, r):
+    """Fill ``raw`` (unclipped model), ``mc`` (clipped model) and ``r = mc - q``; return the SSE."""
+    B, C, Ci, w, ts, hi, lo, A, off = _unpack(p, has_hi, has_lo, paper)
     cb, sb = _tables(w, dt)
     ss, cc = np.empty(TRIG_BLOCK), np.empty(TRIG_BLOCK)
     n = t.shape[0]
@@ -157,11 +163,7 @@ def normal_equations(t, q, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cu
     ``c2 = 0`` intended; ``1 + Ci``, ``B - 2 Ci - 1`` paper), so ten sums of
     products of ``s``, ``c``, ``tau`` give the block.
     """
-    B, C, Ci, w, ts = p[0], p[1], p[2], p[3], p[4]
-    hi = p[5] if has_hi else np.inf
-    lo = p[6] if has_lo else -np.inf
-    A = B - Ci
-    off = A * (1.0 + Ci) if paper else B
+    B, C, Ci, w, ts, hi, lo, A, off = _unpack(p, has_hi, has_lo, paper)
     cb, sb = _tables(w, dt)
     ss, cc = np.empty(TRIG_BLOCK), np.empty(TRIG_BLOCK)
     n = t.shape[0]
@@ -298,11 +300,7 @@ def normal_equations(t, q, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cu
 def jacobian(t, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, cols, scale, J):
     """Rows ``J[k] = scale[k] d residual / d p[cols[k]]`` (shape ``(len(cols), n)``; may be a
     transposed view)."""
-    B, C, Ci, w, ts = p[0], p[1], p[2], p[3], p[4]
-    hi = p[5] if has_hi else np.inf
-    lo = p[6] if has_lo else -np.inf
-    A = B - Ci
-    off = A * (1.0 + Ci) if paper else B
+    B, C, Ci, w, ts, hi, lo, A, off = _unpack(p, has_hi, has_lo, paper)
     c0 = 1.0 + Ci if paper else 1.0
     c2 = B - 2.0 * Ci - 1.0 if paper else 0.0
     Cw = C * w
