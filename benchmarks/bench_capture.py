@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 SIM = r"""
 import json, sys
-from capture.simulator import BraceSimulator, Faults
+from elltio.capture.simulator import BraceSimulator, Faults
 opts = json.loads(sys.argv[1])
 faults = Faults(**opts.pop("faults"))
 sim = BraceSimulator.from_exercise("exercise2", opts.pop("duration"), faults=faults, **opts)
@@ -84,7 +84,7 @@ def cpu_now() -> float:
 
 
 def run_ours(child: Child, tmp: Path) -> dict:
-    from capture.capture import capture_session
+    from elltio.capture.capture import capture_session
 
     done_at = []
 

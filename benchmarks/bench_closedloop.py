@@ -3,7 +3,7 @@
 Exercise 1 (500 s at 1 kHz = 500k control steps), the paper's adaptive PD controller
 on the 2-DOF knee/ankle model, default gains (data/controller.toml), RK4 plant.
 
-- numba: :func:`export.closedloop.simulate_batch`, cold (a fresh interpreter:
+- numba: :func:`elltio.export.control.closedloop.simulate_batch`, cold (a fresh interpreter:
   import + first call, numba's on-disk cache on) and warm (best of 3);
 - plain Python: the same controller and RK4 in Python floats (``math``), run on a
   shorter span and extrapolated to 500 s (stated in the table);
@@ -29,11 +29,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from capture.config import load_config  # noqa: E402
-from export.closedloop import Plant, gains_from_config, initial_estimate, simulate_batch  # noqa: E402
-from export.params import leg_parameters, torque_limits  # noqa: E402
-from export.scenarios import monte_carlo_patients  # noqa: E402
-from fitting.model import PAPER_EXERCISES, evaluate  # noqa: E402
+from elltio.capture.config import load_config  # noqa: E402
+from elltio.export.control.closedloop import Plant, gains_from_config, initial_estimate, simulate_batch  # noqa: E402
+from elltio.export.plant.params import leg_parameters, torque_limits  # noqa: E402
+from elltio.export.control.scenarios import monte_carlo_patients  # noqa: E402
+from elltio.fitting.model import PAPER_EXERCISES, evaluate  # noqa: E402
 
 DURATION = 500.0
 RATE = 1000.0

@@ -29,7 +29,7 @@ from typing import Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from capture.protocol import (  # noqa: E402
+from elltio.capture.protocol import (  # noqa: E402
     FrameDecoder,
     RxFrame,
     decode_samples_payload,

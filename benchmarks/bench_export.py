@@ -14,11 +14,11 @@ import math
 
 import numpy as np
 
-from capture.config import load_config
-from export.exporter import plan
-from export.motion import motion_limits
-from export.tables import quantisation_bound, reference
-from fitting.model import PAPER_EXERCISES
+from elltio.capture.config import load_config
+from elltio.export.exporter import plan
+from elltio.export.routine.motion import motion_limits
+from elltio.export.firmware.tables import quantisation_bound, reference
+from elltio.fitting.model import PAPER_EXERCISES
 
 PRESCRIPTIONS = {"exercise1": [(15, 3, 30.0)], "exercise2": [(15, 3, 30.0), (20, 1, 0.0)]}
 

@@ -2,9 +2,9 @@
 
 For each of the paper's exercises (exercise 1: 500 s, exercise 2: 100 s, 100 Hz)
 and each moving joint (knee, ankle), ``--trials`` recordings are simulated:
-the hard-clipped trajectory (fitting.model.PAPER_EXERCISES, recording from the
+the hard-clipped trajectory (elltio.fitting.model.PAPER_EXERCISES, recording from the
 onset) + white noise sigma = 0.01 rad, quantised to 2 pi / 512 rad. Each is
-fitted by ``fitting.fit.fit_joint``. Reported for omega and C: bias, standard
+fitted by ``elltio.fitting.fit.fit_joint``. Reported for omega and C: bias, standard
 deviation, and std / sqrt(CRLB) against two bounds:
 
 * ``plain``: a real sinusoid of amplitude C in white noise, unknown phase,
@@ -38,9 +38,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from fitting.clipmodel import ClippedModel  # noqa: E402
-from fitting.fit import fit_joint  # noqa: E402
-from fitting.model import EXERCISE_DURATION_S, PAPER_EXERCISES, TrajectoryParams, clipped  # noqa: E402
+from elltio.fitting.clipmodel import ClippedModel  # noqa: E402
+from elltio.fitting.fit import fit_joint  # noqa: E402
+from elltio.fitting.model import EXERCISE_DURATION_S, PAPER_EXERCISES, TrajectoryParams, clipped  # noqa: E402
 
 SIGMA = 0.01
 LSB = 2 * np.pi / 512

@@ -2,7 +2,7 @@
 
 A session is the paper's exercise 1 as the brace records it: 500 s at 100 Hz
 (50 000 samples), hip static (0.3 rad + noise), knee and ankle moving
-(fitting.model.PAPER_EXERCISES, held at 60 deg / 2 deg), white noise
+(elltio.fitting.model.PAPER_EXERCISES, held at 60 deg / 2 deg), white noise
 sigma = 0.01 rad, quantised to 2 pi / 512 rad.
 
 * ``ours``: ``fit_joint`` on each joint (spectral start, 1-D omega search,
@@ -10,11 +10,11 @@ sigma = 0.01 rad, quantised to 2 pi / 512 rad.
   ``least_squares`` on every sample from that optimum for the estimate and its
   standard errors); the static hip is refused in its first check ("joint does
   not move") and counted in the session's time. Only the fitter: the session
-  fit of the product (fitting.session_fit) adds cycles, model comparison and
+  fit of the product (elltio.fitting.session_fit) adds cycles, model comparison and
   the CPM terms on top.
 * ``plain lmfit``: ``lmfit.minimize(method="leastsq")`` with finite-difference
-  derivatives on the same hard-clipped model (fitting.model.clipped), from the
-  same FFT start (fitting.spectral.spectral_peak: omega, amplitude, phase,
+  derivatives on the same hard-clipped model (elltio.fitting.model.clipped), from the
+  same FFT start (elltio.fitting.spectral.spectral_peak: omega, amplitude, phase,
   offset; Ci from the first sample; and the hold levels fit_joint finds, so
   that both fit the same model). The hip is skipped for it (no cost).
 
@@ -26,7 +26,7 @@ in fresh interpreters (an empty ``NUMBA_CACHE_DIR``, then the project's cache).
 
 Then a batch of ``--batch`` sessions on ``--workers`` processes
 (ProcessPoolExecutor over fit_joint, BLAS limited to one thread per worker via
-fitting.batch.limit_blas_threads when that module exists), in sessions/s.
+elltio.fitting.batch.limit_blas_threads when that module exists), in sessions/s.
 
 Run: ``python benchmarks/bench_fit_speed.py [--sessions 10] [--batch 500] [--workers 2]``
 """
@@ -47,10 +47,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import lmfit  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fitting.errors import InputError  # noqa: E402
-from fitting.fit import fit_joint  # noqa: E402
-from fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped  # noqa: E402
-from fitting.spectral import spectral_peak  # noqa: E402
+from elltio.fitting.errors import InputError  # noqa: E402
+from elltio.fitting.fit import fit_joint  # noqa: E402
+from elltio.fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped  # noqa: E402
+from elltio.fitting.spectral import spectral_peak  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA = 0.01
@@ -145,7 +145,7 @@ def per_session(n: int) -> None:
 
 def _worker_init() -> None:
     try:
-        from fitting.batch import limit_blas_threads
+        from elltio.fitting.batch import limit_blas_threads
     except ImportError:
         return
     limit_blas_threads(1)

@@ -7,12 +7,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from capture.calibration import Calibration, CalibrationSettings, save_calibration
-from capture.config import load_config
-from capture.errors import LinkError
-from capture.link import PortReader, open_port
-from capture.receiver import joint_configs
-from capture.stream import SampleStream
+from elltio.capture.calibration import Calibration, CalibrationSettings, save_calibration
+from elltio.capture.config import load_config
+from elltio.capture.errors import LinkError
+from elltio.capture.link import PortReader, open_port
+from elltio.capture.receiver import joint_configs
+from elltio.capture.stream import SampleStream
 
 
 def calibrate_port(

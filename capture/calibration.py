@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from capture.errors import CalibrationError
-from capture.receiver import JOINTS, JointConfig
-from capture.session import atomic_write_text
+from elltio.capture.errors import CalibrationError
+from elltio.capture.receiver import JOINTS, JointConfig
+from elltio.capture.session import atomic_write_text
 
 CALIBRATION_FORMAT = "elltio-calibration"
 CALIBRATION_VERSION = 1

@@ -1,11 +1,11 @@
 """Capture a session from the brace: port -> decoder -> samples -> session directory.
 
-Three threads: the reader (:class:`~capture.link.PortReader`: reads the port,
-feeds the :class:`~capture.stream.SampleStream`, queues bytes and samples),
-the writer (:class:`~capture.recorder.SessionRecorder`: the disk), and the
+Three threads: the reader (:class:`~elltio.capture.link.PortReader`: reads the port,
+feeds the :class:`~elltio.capture.stream.SampleStream`, queues bytes and samples),
+the writer (:class:`~elltio.capture.recorder.SessionRecorder`: the disk), and the
 caller's, which watches the clock, Ctrl-C, the link, draws the live view and
 refreshes ``session.json``. The samples depend on the bytes only, so
-:func:`capture.replay.replay` of ``raw.bin`` gives the same ``samples.csv``.
+:func:`elltio.capture.replay.replay` of ``raw.bin`` gives the same ``samples.csv``.
 """
 
 from __future__ import annotations
@@ -17,15 +17,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from capture.calibration import Calibration, CalibrationSettings, load_calibration
-from capture.config import load_config
-from capture.errors import CalibrationError, LinkError
-from capture.link import PortReader, open_port
-from capture.live import LiveView
-from capture.recorder import SessionRecorder, check_body, prepare_session_dir
-from capture.receiver import joint_configs
-from capture.session import validate_patient_id
-from capture.stream import SampleStream
+from elltio.capture.calibration import Calibration, CalibrationSettings, load_calibration
+from elltio.capture.config import load_config
+from elltio.capture.errors import CalibrationError, LinkError
+from elltio.capture.link import PortReader, open_port
+from elltio.capture.live import LiveView
+from elltio.capture.recorder import SessionRecorder, check_body, prepare_session_dir
+from elltio.capture.receiver import joint_configs
+from elltio.capture.session import validate_patient_id
+from elltio.capture.stream import SampleStream
 
 REFRESH_S = 0.25
 META_EVERY_S = 0.5
@@ -162,7 +162,7 @@ def capture_session(
     port, baud, api_mode
         The coordinator's serial port and its settings.
     out_dir
-        Session directory (see :func:`capture.recorder.prepare_session_dir`:
+        Session directory (see :func:`elltio.capture.recorder.prepare_session_dir`:
         an existing session is never overwritten, a partial one is recovered).
     duration_s
         Stop after this many wall-clock seconds (default: Ctrl-C or ``stop``).
@@ -175,7 +175,7 @@ def capture_session(
     reconnect
         Wait for a vanished port and continue the same session.
     config
-        A configuration (:func:`capture.config.load_config` output) or a clinic TOML file.
+        A configuration (:func:`elltio.capture.config.load_config` output) or a clinic TOML file.
     live
         A :class:`LiveView`, or True/False (default: a live view when stdout is a terminal).
     stop
@@ -340,16 +340,16 @@ def capture_simulated(
     speed
         Speed factor of the brace clock (20: twenty times real time).
     faults
-        A :class:`capture.simulator.Faults` or a dict of its fields.
+        A :class:`elltio.capture.simulator.Faults` or a dict of its fields.
     simulator
-        A ready :class:`capture.simulator.BraceSimulator` (not started) instead.
+        A ready :class:`elltio.capture.simulator.BraceSimulator` (not started) instead.
     sim_options
-        More :class:`capture.simulator.SimulatorOptions` fields.
+        More :class:`elltio.capture.simulator.SimulatorOptions` fields.
     kwargs
         Passed to :func:`capture_session` (``duration_s`` there is wall time:
         here the capture ends when the simulator has sent everything).
     """
-    from capture.simulator import BraceSimulator, Faults
+    from elltio.capture.simulator import BraceSimulator, Faults
 
     if simulator is None:
         if isinstance(faults, dict):

@@ -14,7 +14,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from capture.errors import ConfigError
+from elltio.capture.errors import ConfigError
 
 #: Folder of the default configuration and example sessions.
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from capture.config import comfort_limits
+from elltio.capture.config import comfort_limits
 
 LSB_RAD = 2 * math.pi / 512
 #: (B, C, Ci, period_s) per joint and the session length, from the paper (Ci = 0: from rest).

@@ -21,8 +21,8 @@ before it:
 
 from __future__ import annotations
 
-from capture.errors import ProtocolError
-from capture.protocol import (
+from elltio.capture.errors import ProtocolError
+from elltio.capture.protocol import (
     _ESCAPED_SECOND,
     _KNOWN_TYPES,
     _RX80,

@@ -8,7 +8,7 @@ and queues the bytes for the writer; it must not block).
 The port vanishing (cable pulled) is detected within a second: pyserial raises
 ``SerialException``/``OSError`` on a dead device, and a port whose reads keep
 returning nothing is checked with ``os.path.exists`` every ``check_s``. Without
-``reconnect`` the reader stops and reports a :class:`~capture.errors.LinkError`;
+``reconnect`` the reader stops and reports a :class:`~elltio.capture.errors.LinkError`;
 with it, it polls for the port every ``poll_s`` (0.3 s), reopens it and goes
 on, each outage recorded in :attr:`PortReader.outages`.
 """
@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 import serial
 
-from capture.errors import LinkError
+from elltio.capture.errors import LinkError
 
 OnData = Callable[[bytes, float], None]
 

@@ -11,7 +11,7 @@ import struct
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
-from capture.errors import ProtocolError
+from elltio.capture.errors import ProtocolError
 
 PAYLOAD_MAGIC = 0xA5
 PAYLOAD_VERSION = 1
@@ -111,7 +111,7 @@ def decode_samples_payload(payload: bytes) -> SamplesPacket:
     Raises
     ------
     PayloadError
-        (a :class:`~capture.errors.ProtocolError`) naming the broken rule:
+        (a :class:`~elltio.capture.errors.ProtocolError`) naming the broken rule:
         too short, magic, version, type, sample count or length.
     """
     size = len(payload)

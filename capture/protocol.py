@@ -3,8 +3,8 @@
 The one module the rest of the code imports. Here: the frame types, escaping
 and the frame encoders (API mode 1 and 2, receive frames ``0x90``/``0x80``/
 ``0x81``). The resynchronising decoder :class:`FrameDecoder` lives in
-:mod:`capture.frames`, the RF payload version 1 (samples packets) in
-:mod:`capture.payload`; both are re-exported here. Everything is pure: bytes
+:mod:`elltio.capture.frames`, the RF payload version 1 (samples packets) in
+:mod:`elltio.capture.payload`; both are re-exported here. Everything is pure: bytes
 in, frames out, no I/O.
 """
 
@@ -14,8 +14,8 @@ import struct
 from dataclasses import dataclass, field
 from typing import Any
 
-from capture.errors import ProtocolError
-from capture.payload import (
+from elltio.capture.errors import ProtocolError
+from elltio.capture.payload import (
     FLAG_OVERFLOW,
     MAX_SAMPLES,
     PAYLOAD_HEADER_SIZE,
@@ -231,9 +231,9 @@ def encode_rx_frame(
 
 
 def __getattr__(name: str) -> Any:
-    # FrameDecoder is defined in capture.frames, which imports this module's types.
+    # FrameDecoder is defined in elltio.capture.frames, which imports this module's types.
     if name == "FrameDecoder":
-        from capture.frames import FrameDecoder
+        from elltio.capture.frames import FrameDecoder
 
         return FrameDecoder
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

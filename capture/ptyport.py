@@ -2,7 +2,7 @@
 
 The simulator writes on the master side; a reader opens the slave path with
 pyserial as it would a USB serial port. Kept apart from the brace's behaviour
-(:mod:`capture.simulator`): this module knows terminals, not packets.
+(:mod:`elltio.capture.simulator`): this module knows terminals, not packets.
 """
 
 from __future__ import annotations

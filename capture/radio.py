@@ -5,7 +5,7 @@ command frames (``0x08``) built with python-xbee's command definitions and
 frame codec, and reads the ``0x88`` responses with our :class:`FrameDecoder`
 (so brace data arriving meanwhile is skipped, not fatal). :class:`RadioState`
 is the other side: the parameters of a simulated coordinator, answering
-those frames as a real one would (used by :mod:`capture.simulator`).
+those frames as a real one would (used by :mod:`elltio.capture.simulator`).
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from capture.errors import ConfigError, LinkError
-from capture.frames import FrameDecoder
-from capture.protocol import OtherFrame
+from elltio.capture.errors import ConfigError, LinkError
+from elltio.capture.frames import FrameDecoder
+from elltio.capture.protocol import OtherFrame
 
 #: XBee BD parameter value -> baud rate.
 BAUD_CODES = {0: 1200, 1: 2400, 2: 4800, 3: 9600, 4: 19200, 5: 38400, 6: 57600, 7: 115200, 8: 230400}

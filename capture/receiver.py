@@ -1,7 +1,7 @@
 """From samples packets to samples: sequence and time unwrapping, gaps, counts to angles.
 
 The :class:`Receiver` is pure (no I/O, no clock): it gets the decoded
-:class:`~capture.protocol.SamplesPacket` objects in arrival order and returns
+:class:`~elltio.capture.protocol.SamplesPacket` objects in arrival order and returns
 the samples they carry, each at its brace time (``t0_us`` unwrapped, in
 microseconds), with the damage counted:
 
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from capture.errors import ConfigError
+from elltio.capture.errors import ConfigError
 
 JOINTS = ("hip", "knee", "ankle")
 SEQ_MOD = 1 << 16
@@ -58,7 +58,7 @@ def joint_configs(brace: dict[str, Any] | None = None) -> dict[str, JointConfig]
     Parameters
     ----------
     brace
-        The ``brace`` section of :func:`capture.config.load_config` (its default if None).
+        The ``brace`` section of :func:`elltio.capture.config.load_config` (its default if None).
 
     Raises
     ------
@@ -66,7 +66,7 @@ def joint_configs(brace: dict[str, Any] | None = None) -> dict[str, JointConfig]
         A missing joint, a non-positive counts_per_rev or gear_ratio, a sign other than +-1.
     """
     if brace is None:
-        from capture.config import load_config
+        from elltio.capture.config import load_config
 
         brace = load_config()["brace"]
     tables = brace.get("joints", {})
@@ -179,7 +179,7 @@ class Receiver:
         Parameters
         ----------
         packet
-            A :class:`~capture.protocol.SamplesPacket`.
+            A :class:`~elltio.capture.protocol.SamplesPacket`.
         pc_time
             When the PC received it (s, any monotonic clock), for the drift estimate.
         """

@@ -37,9 +37,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from capture.errors import SessionError
-from capture.session import SCHEMA_VERSION, atomic_write_text, validate_patient_id
-from capture.stream import CSV_HEADER, Row, format_rows
+from elltio.capture.errors import SessionError
+from elltio.capture.session import SCHEMA_VERSION, atomic_write_text, validate_patient_id
+from elltio.capture.stream import CSV_HEADER, Row, format_rows
 
 BODY_KEYS = ("height_m", "mass_kg", "knee_height_m", "hip_height_m", "foot_length_m", "foot_width_m", "waist_diameter_m")
 LOCK_NAME = ".capture.lock"
@@ -106,11 +106,11 @@ def _truncate_torn_line(csv: Path) -> int:
 def _restore_from_raw(directory: Path) -> tuple[int, str | None]:
     """Append the samples that ``raw.bin`` holds beyond ``samples.csv`` (never rewrites a byte).
 
-    The live capture and :mod:`capture.replay` share one pure decoding, so the
+    The live capture and :mod:`elltio.capture.replay` share one pure decoding, so the
     CSV on disk is a prefix of ``raw.bin`` decoded again; only the missing end
     is appended. Returns the rows appended and, when nothing could be, why.
     """
-    from capture.replay import decode_session_raw  # replay imports this module
+    from elltio.capture.replay import decode_session_raw  # replay imports this module
 
     csv = directory / "samples.csv"
     if not (directory / "raw.bin").exists() or not csv.exists():

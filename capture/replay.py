@@ -1,8 +1,8 @@
 """Decode a session's ``raw.bin`` again: bit for bit the same ``samples.csv`` as the live capture.
 
 The live capture and the replay share one pure function of the bytes,
-:class:`~capture.stream.SampleStream` (decoder, receiver, calibration) and one
-formatting, :func:`~capture.stream.format_rows`; only the port reading and
+:class:`~elltio.capture.stream.SampleStream` (decoder, receiver, calibration) and one
+formatting, :func:`~elltio.capture.stream.format_rows`; only the port reading and
 the PC arrival times (drift estimate) are the live capture's own.
 """
 
@@ -12,13 +12,13 @@ import json
 from pathlib import Path
 from typing import Any
 
-from capture.calibration import Calibration, CalibrationSettings, calibration_from_dict, load_calibration
-from capture.config import load_config
-from capture.errors import SessionError
-from capture.receiver import JointConfig, joint_configs
-from capture.recorder import prepare_session_dir
-from capture.session import SCHEMA_VERSION, atomic_write_text
-from capture.stream import CSV_HEADER, SampleStream, format_rows
+from elltio.capture.calibration import Calibration, CalibrationSettings, calibration_from_dict, load_calibration
+from elltio.capture.config import load_config
+from elltio.capture.errors import SessionError
+from elltio.capture.receiver import JointConfig, joint_configs
+from elltio.capture.recorder import prepare_session_dir
+from elltio.capture.session import SCHEMA_VERSION, atomic_write_text
+from elltio.capture.stream import CSV_HEADER, SampleStream, format_rows
 
 CHUNK = 4096
 
@@ -119,7 +119,7 @@ def replay(
         A session's ``raw.bin``.
     out_dir
         The new session directory (never overwrites one; see
-        :func:`capture.recorder.prepare_session_dir`).
+        :func:`elltio.capture.recorder.prepare_session_dir`).
     calibration
         A calibration (or file) to use instead.
     api_mode

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from capture.errors import SessionError
+from elltio.capture.errors import SessionError
 
 SCHEMA_VERSION = 1
 JOINTS = ("hip", "knee", "ankle")

@@ -1,7 +1,7 @@
 """Options of the brace simulator: encoders, faults, packets and pacing.
 
-Kept apart from :mod:`capture.simulator` (which re-exports them) so that the
-simulator module stays readable; see :class:`capture.simulator.BraceSimulator`.
+Kept apart from :mod:`elltio.capture.simulator` (which re-exports them) so that the
+simulator module stays readable; see :class:`elltio.capture.simulator.BraceSimulator`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from capture.errors import ConfigError
-from capture.payload import MAX_SAMPLES
+from elltio.capture.errors import ConfigError
+from elltio.capture.payload import MAX_SAMPLES
 
 JOINTS = ("hip", "knee", "ankle")
 

@@ -39,13 +39,13 @@ from typing import Any
 
 import numpy as np
 
-from capture.errors import ConfigError, LinkError
-from capture.frames import FrameDecoder
-from capture.payload import encode_samples_payload
-from capture.protocol import OtherFrame, checksum, encode_frame, encode_rx_frame, escape, unescape
-from capture.ptyport import PtyPort
-from capture.radio import RadioState
-from capture.simoptions import (
+from elltio.capture.errors import ConfigError, LinkError
+from elltio.capture.frames import FrameDecoder
+from elltio.capture.payload import encode_samples_payload
+from elltio.capture.protocol import OtherFrame, checksum, encode_frame, encode_rx_frame, escape, unescape
+from elltio.capture.ptyport import PtyPort
+from elltio.capture.radio import RadioState
+from elltio.capture.simoptions import (
     JOINTS,
     Encoder,
     Faults,
@@ -127,7 +127,7 @@ class BraceSimulator(PtyPort):
         cls, exercise: str = "exercise1", duration_s: float | None = None, **kwargs: Any
     ) -> "BraceSimulator":
         """Simulate the paper's exercise 1 or 2 as a therapist would demonstrate it."""
-        from capture import demonstration
+        from elltio.capture import demonstration
 
         rate = float(kwargs.pop("rate_hz", 100.0))
         seed = int(kwargs.get("seed", 0))
@@ -137,7 +137,7 @@ class BraceSimulator(PtyPort):
     @classmethod
     def from_csv(cls, path: str | Path, **kwargs: Any) -> "BraceSimulator":
         """Stream angles read from a session directory or samples CSV."""
-        from capture.session import read_recording
+        from elltio.capture.session import read_recording
 
         rec = read_recording(path)
         return cls(rec.t - rec.t[0], rec.angles, **kwargs)

@@ -1,6 +1,6 @@
 """The one pure path from port bytes to samples, shared by live capture and replay.
 
-:class:`SampleStream` chains the frame decoder, the :class:`~capture.receiver.Receiver`
+:class:`SampleStream` chains the frame decoder, the :class:`~elltio.capture.receiver.Receiver`
 and the calibration. It depends only on the bytes (never on how they were
 chunked, nor on any clock), so decoding a session's ``raw.bin`` again gives
 bit for bit the same ``samples.csv`` as the live capture did: the live path
@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from capture.calibration import Calibration, CalibrationSettings, calibrate
-from capture.errors import CalibrationError
-from capture.protocol import FrameDecoder, PayloadError, RxFrame, decode_samples_payload
-from capture.receiver import JOINTS, JointConfig, Receiver, counts_to_angles, joint_configs
+from elltio.capture.calibration import Calibration, CalibrationSettings, calibrate
+from elltio.capture.errors import CalibrationError
+from elltio.capture.protocol import FrameDecoder, PayloadError, RxFrame, decode_samples_payload
+from elltio.capture.receiver import JOINTS, JointConfig, Receiver, counts_to_angles, joint_configs
 
 CSV_HEADER = "t_s," + ",".join(f"{j}_rad" for j in JOINTS) + "\n"
 

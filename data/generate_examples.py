@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from capture.demonstration import LSB_RAD, generate  # noqa: E402
-from capture.session import TABLE1_BODY, Recording, write_session  # noqa: E402
+from elltio.capture.demonstration import LSB_RAD, generate  # noqa: E402
+from elltio.capture.session import TABLE1_BODY, Recording, write_session  # noqa: E402
 
 GENERATOR_VERSION = 1
 RATE_HZ = 100.0
@@ -51,7 +51,7 @@ def session_meta(exercise: str, seed: int, duration_s: float) -> dict:
         "synthetic": True,
         "description": (
             f"Synthetic demonstration of the paper's {exercise} by a simulated human therapist "
-            "(capture.demonstration.generate); not a recording of a person."
+            "(elltio.capture.demonstration.generate); not a recording of a person."
         ),
         "body": dict(TABLE1_BODY),
         "brace": {"rate_hz": RATE_HZ, "lsb_rad": LSB_RAD, "counts_per_rev": 512, "gear_ratio": 1.0},
@@ -64,7 +64,7 @@ def session_meta(exercise: str, seed: int, duration_s: float) -> dict:
         "gaps": [],
         "generator": {
             "script": "data/generate_examples.py",
-            "function": "capture.demonstration.generate",
+            "function": "elltio.capture.demonstration.generate",
             "version": GENERATOR_VERSION,
             "seed": seed,
             "duration_s": duration_s,

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from export.errors import InputError
+from elltio.export.errors import InputError
 
 COMFORT_DEG = {"knee": (0.0, 60.0), "ankle": (-14.0, 2.0)}
 MOTION_MAX = {"max_velocity_deg_s": 60.0, "max_acceleration_deg_s2": 200.0, "max_jerk_deg_s3": 2000.0}
@@ -85,7 +85,7 @@ def check_envelope(config: Mapping[str, Any]) -> None:
     Parameters
     ----------
     config
-        The configuration in force (:func:`capture.config.load_config`).
+        The configuration in force (:func:`elltio.capture.config.load_config`).
 
     Raises
     ------

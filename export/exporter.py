@@ -3,8 +3,8 @@
 Output directory (written only when the gate passes, all four files at once: they are
 written into a temporary sibling directory which is then renamed into place)::
 
-    trajectory.h, trajectory.c   C89 tables and elltio_traj_eval (export.cgen)
-    trajectory.bin               header, program, tables, CRC-32 (export.binfmt)
+    trajectory.h, trajectory.c   C89 tables and elltio_traj_eval (elltio.export.firmware.cgen)
+    trajectory.bin               header, program, tables, CRC-32 (elltio.export.firmware.binfmt)
     trajectory.json              the same in readable form, with provenance
 """
 
@@ -25,16 +25,16 @@ from typing import Any
 
 import numpy as np
 
-from capture.config import load_config
-from export.binfmt import tables_to_json, to_bytes
-from export.cgen import header_text, source_text
-from export.envelope import check_envelope
-from export.errors import InputError, SafetyError
-from export.fitinput import load_fit, load_params, read_json
-from export.gate import GateFailure, GateReport, model_diagnostics, run_gate
-from export.motion import MotionLimits, motion_limits
-from export.routine import Routine, build_routine
-from export.tables import Tables, quantisation_bound
+from elltio.capture.config import load_config
+from elltio.export.firmware.binfmt import tables_to_json, to_bytes
+from elltio.export.firmware.cgen import header_text, source_text
+from elltio.export.envelope import check_envelope
+from elltio.export.errors import InputError, SafetyError
+from elltio.export.routine.fitinput import load_fit, load_params, read_json
+from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
+from elltio.export.routine.motion import MotionLimits, motion_limits
+from elltio.export.routine.build import Routine, build_routine
+from elltio.export.firmware.tables import Tables, quantisation_bound
 
 FILES = ("trajectory.h", "trajectory.c", "trajectory.bin", "trajectory.json")
 

@@ -1,10 +1,10 @@
 """The safety gate: nothing is written unless the table, as the firmware evaluates it, is safe.
 
-Checks, in order: table range (int16 at the stated scales, :func:`export.tables.quantise`),
-then on the firmware reference at every control tick (:func:`export.tables.reference`):
+Checks, in order: table range (int16 at the stated scales, :func:`elltio.export.firmware.tables.quantise`),
+then on the firmware reference at every control tick (:func:`elltio.export.firmware.tables.reference`):
 range of motion (the comfort range), velocity, acceleration, jerk (the slope of the
 firmware's linear qdd, per table interval), the memory budget, and finally the
-closed-loop verification (:func:`export.verify.verify_reference`) on that same
+closed-loop verification (:func:`elltio.export.control.verify.verify_reference`) on that same
 reference. Every failure names the limit, the joint, the time and the excess.
 """
 
@@ -17,11 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from export.errors import ExportError, SafetyError
-from export.motion import MotionLimits
-from export.routine import Routine
-from export.tables import Tables, quantise, reference, tick_indices
-from export.verify import verify_reference
+from elltio.export.errors import ExportError, SafetyError
+from elltio.fitting.model import evaluate
+from elltio.export.routine.motion import MotionLimits
+from elltio.export.routine.build import Routine
+from elltio.export.firmware.tables import Tables, quantise, reference, tick_indices
+from elltio.export.control.verify import verify_reference
 
 
 
@@ -108,8 +109,6 @@ def _continuous_diagnostics(routine: Routine, limits: MotionLimits, rate_hz: int
 def model_diagnostics(params: dict[str, Any], limits: MotionLimits, duration_s: float = 60.0,
                       rate_hz: int = 1000) -> list[str]:
     """Limit checks of the bare model (times are model times), for a routine that cannot be built."""
-    from fitting.model import evaluate  # noqa: PLC0415
-
     t = np.arange(0.0, duration_s, 1.0 / rate_hz)
     out = []
     for joint, p in params.items():
@@ -134,7 +133,7 @@ def run_gate(
     Parameters
     ----------
     routine
-        The routine (:func:`export.routine.build_routine`).
+        The routine (:func:`elltio.export.routine.build.build_routine`).
     limits
         Motion and firmware limits.
     config
@@ -179,7 +178,7 @@ def run_gate(
 
 def _verification(report: GateReport, t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
                   config: Any, leg: Any, body: Any = None) -> list[str]:
-    """Run :func:`export.verify.verify_reference` on the table as the firmware evaluates it.
+    """Run :func:`elltio.export.control.verify.verify_reference` on the table as the firmware evaluates it.
 
     It is not replaceable: no caller can substitute another check for it.
     """

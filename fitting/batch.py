@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, TextIO
 
-from capture.session import read_recording
-from fitting.model import Form
-from fitting.session_fit import fit_recording
+from elltio.capture.session import read_recording
+from elltio.fitting.model import Form
+from elltio.fitting.session_fit import fit_recording
 
 _GLOB_CHARS = set("*?[")
 
@@ -230,7 +230,7 @@ def fit_many(
     paths
         Session directories, CSV files, directories of them (recursive) or globs.
     joints, form
-        As :func:`fitting.session_fit.fit_recording`.
+        As :func:`elltio.fitting.session_fit.fit_recording`.
     workers
         Worker processes (default: the CPU count, at most one per session);
         1 fits in this process.

@@ -22,15 +22,15 @@ for the rest. ``tests/test_fit.py`` checks the columns against central differenc
 
 The ramps only matter early: e1 < exp(-40) once tau > sqrt(40 / a) (45 s for the
 paper's a) and e2 once tau > (40 / b)^(1/3), so they are computed before that only.
-The passes over the samples are the numba kernels of :mod:`fitting.kernels`.
+The passes over the samples are the numba kernels of :mod:`elltio.fitting.kernels`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fitting import kernels
-from fitting.model import Form
+from elltio.fitting import kernels
+from elltio.fitting.model import Form
 
 RAW = ("B", "C", "Ci", "omega", "t_shift")
 NAMES = RAW + ("sat_high", "sat_low")
@@ -43,7 +43,7 @@ COST_TOL = 1e-3  # ... or when the cost changes by less than this many noise var
 class ClippedModel:
     """Residual ``clip(m(t)) - q`` and its Jacobian for a set of varying parameters.
 
-    Every evaluation is one pass of a :mod:`fitting.kernels` kernel over the
+    Every evaluation is one pass of a :mod:`elltio.fitting.kernels` kernel over the
     samples; :meth:`residual` and :meth:`jacobian` return fresh arrays.
 
     Parameters

@@ -6,11 +6,11 @@
   ``a0 + sum_k a_k cos(k w tau) + b_k sin(k w tau)``, K = 1..10 chosen by BIC.
   It captures any fixed periodic shape (holds, asymmetric turns) but not drift.
 - ``template``: a phase-normalised per-cycle template. Each cycle (from
-  :mod:`fitting.cycles`) is time-warped to its own period, phase 0..1; the
+  :mod:`elltio.fitting.cycles`) is time-warped to its own period, phase 0..1; the
   template is the average cycle over that phase (piecewise linear on M nodes,
   M chosen by BIC). It captures the therapist's period drift, cycle by cycle.
 - ``template_scaled``: the same template with each cycle's own offset and
-  gain, which also captures the amplitude drift (:mod:`fitting.template`).
+  gain, which also captures the amplitude drift (:mod:`elltio.fitting.template`).
 
 Fourier and template also get the paper's offset ramp ``exp(-ramp_a tau^2)``
 as a free regressor when the ramp is still visible in the window, so that the
@@ -20,7 +20,7 @@ All are scored on the same samples: those inside the complete cycles after
 the warm-up (the template is not defined outside complete cycles, and the
 cycles the paper's ramps shape are not repetitions of one shape). BIC = n ln(RSS/n) + k ln n, with k
 the number of fitted parameters (for the template, the M nodes and the cycle
-boundaries). The noise floor (:func:`fitting.cycles.noise_floor`) is reported
+boundaries). The noise floor (:func:`elltio.fitting.cycles.noise_floor`) is reported
 beside the RMSEs: it is the best any model can do.
 
 The paper's model stays the default for export: the others only say how far it
@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from fitting.cpm import warm_up_s
-from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, noise_floor
-from fitting.model import TrajectoryParams, clipped, model_time
-from fitting.template import ModelScore, scaled_template_score, score_normal, score_residual, template_score
+from elltio.fitting.cpm import warm_up_s
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, noise_floor
+from elltio.fitting.model import TrajectoryParams, clipped, model_time
+from elltio.fitting.template import ModelScore, scaled_template_score, score_normal, score_residual, template_score
 
 MAX_HARMONICS = 10
 DEFAULT_MODEL = "paper"

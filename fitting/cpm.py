@@ -15,7 +15,7 @@ From the fitted trajectory (settled, after the paper's ramps):
 - cycles per minute: ``60 omega / 2 pi``.
 
 Beside each model value, the same quantity measured on the recorded cycles
-(means over the settled cycles of :mod:`fitting.cycles`), so the user sees
+(means over the settled cycles of :mod:`elltio.fitting.cycles`), so the user sees
 what the therapist did.
 Degrees only here, where a person reads them, and in keys ending ``_deg``.
 """
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
-from fitting.model import TrajectoryParams, paper_trajectory
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
+from elltio.fitting.model import TrajectoryParams, paper_trajectory
 
 
 def settled_center(p: TrajectoryParams) -> float:

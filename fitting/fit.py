@@ -1,20 +1,20 @@
 """Fit the paper's hard-clipped trajectory to one joint's recording.
 
 Stages (each at most a few milliseconds on 50 000 samples; the passes over the
-samples are numba kernels, :mod:`fitting.kernels` and :mod:`fitting.lsq_kernels`):
+samples are numba kernels, :mod:`elltio.fitting.kernels` and :mod:`elltio.fitting.lsq_kernels`):
 
-1. checks (:class:`fitting.errors.InputError` for NaN/inf, time not increasing,
+1. checks (:class:`elltio.fitting.errors.InputError` for NaN/inf, time not increasing,
    a joint that does not move, fewer than two cycles);
 2. spectral start (Hann-windowed FFT with parabolic interpolation, or
    Lomb-Scargle for uneven samples) and a 1-D omega search by variable
-   projection (:mod:`fitting.spectral`);
-3. start values at that omega (:mod:`fitting.start`): holds detected on the
+   projection (:mod:`elltio.fitting.spectral`);
+3. start values at that omega (:mod:`elltio.fitting.start`): holds detected on the
    settled part (clip-aware linear fits), a Gauss-Newton of the settled clipped
    sine, then the onset: t_shift is known from the phase only modulo the period,
    the ramps pick the multiple (or show that the recording holds no onset);
 4. Gauss-Newton on a decimated copy and on all samples (fused normal
    equations, no Jacobian stored), then lmfit (``least_squares``, analytic
-   Jacobian of :mod:`fitting.clipmodel`) on every sample of the clipped model,
+   Jacobian of :mod:`elltio.fitting.clipmodel`) on every sample of the clipped model,
    from the Gauss-Newton optimum: the final estimate and the standard errors
    (covariance scaled by the reduced chi-square); see :func:`_least_squares`.
 
@@ -36,12 +36,12 @@ from typing import Any
 import lmfit
 import numpy as np
 
-from fitting.clipmodel import NAMES, ClippedModel
-from fitting.errors import InputError
-from fitting.lsq_kernels import check_stats, flattened_tstat
-from fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
-from fitting.spectral import refine_omega, spectral_omega
-from fitting.start import Start, start_values
+from elltio.fitting.clipmodel import NAMES, ClippedModel
+from elltio.fitting.errors import InputError
+from elltio.fitting.lsq_kernels import check_stats, flattened_tstat
+from elltio.fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
+from elltio.fitting.spectral import refine_omega, spectral_omega
+from elltio.fitting.start import Start, start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
@@ -135,7 +135,7 @@ def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer
     """Gauss-Newton on a decimated copy, then on all samples, then lmfit for the last word.
 
     The final pass is lmfit's ``least_squares`` (scipy's trust-region
-    reflective solver, the analytic Jacobian of :mod:`fitting.kernels`) on every
+    reflective solver, the analytic Jacobian of :mod:`elltio.fitting.kernels`) on every
     sample (LSMR trust-region steps), from the Gauss-Newton optimum. lmfit varies each parameter in units
     of its (uncorrelated) standard error about that optimum,
     ``p = p0 + se0 x``, ``se0 = sqrt(s^2 / (J^T J)_jj)``: every Jacobian column
@@ -245,7 +245,7 @@ def _flattened(model: ClippedModel, r: np.ndarray, ts: float, high: bool, s2: fl
     (bottom) 5 %, on the periodic part (model time past :data:`RAMPS_OVER_TAU`):
     a flattened extreme leaves the data ever further inside the model towards
     the extreme (t-statistic beyond 5); a pure sine leaves none. One numba pass
-    (:func:`fitting.lsq_kernels.flattened_tstat`).
+    (:func:`elltio.fitting.lsq_kernels.flattened_tstat`).
     """
     tstat, _ = flattened_tstat(model.model, r, model.t, ts, RAMPS_OVER_TAU, high)
     return tstat / np.sqrt(s2) > 5.0  # r = model - data grows towards the extreme
@@ -334,7 +334,7 @@ def fit_joint(
 
     Raises
     ------
-    fitting.errors.InputError
+    elltio.fitting.errors.InputError
         NaN/inf, time not increasing, a joint that does not move, fewer than two cycles.
     """
     if form not in ("intended", "paper"):

@@ -2,8 +2,8 @@
 
 One pass over the samples each, nothing materialised that the caller does not
 ask for. The model and its partial derivatives are those documented in
-:mod:`fitting.clipmodel` (``tests/test_fit.py`` checks them against central
-differences, ``tests/test_spectral.py`` against :func:`fitting.model.clipped`).
+:mod:`elltio.fitting.clipmodel` (``tests/test_fit.py`` checks them against central
+differences, ``tests/test_spectral.py`` against :func:`elltio.fitting.model.clipped`).
 
 Each pass has two parts. The samples where a ramp is still alive (model time
 below ``max(cut1, cut2)``, the first 45 s of a recording from the onset) get the
@@ -18,11 +18,11 @@ stretch) is rotated from its first sample (``(s, c) <- (s cd + c sd, c cd - s sd
 error below 1e-13 over a block); other blocks get direct calls.
 
 Parameter vector ``p`` (float64, length 7) in the order of
-:data:`fitting.clipmodel.NAMES`: B, C, Ci, omega, t_shift, sat_high, sat_low;
+:data:`elltio.fitting.clipmodel.NAMES`: B, C, Ci, omega, t_shift, sat_high, sat_low;
 ``has_hi`` / ``has_lo`` say whether a level exists (its slot is ignored otherwise).
 A sample is held high when the unclipped model exceeds ``sat_high``, low when
 it is below ``sat_low`` (low wins the value if both, as in
-:func:`fitting.model.clipped`). The kernels are compiled with ``cache=True``: the
+:func:`elltio.fitting.model.clipped`). The kernels are compiled with ``cache=True``: the
 first process compiles them once (seconds), later ones load them from disk.
 """
 

@@ -1,6 +1,6 @@
 """numba kernels of the fit's small stages: input checks, the omega search, clipped linear fits.
 
-Companions of :mod:`fitting.kernels` (the clipped model's passes over the
+Companions of :mod:`elltio.fitting.kernels` (the clipped model's passes over the
 samples), split off to keep each module short. All compiled with ``cache=True``.
 """
 
@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from fitting.kernels import _FM, TRIG_BLOCK, _block_trig, _solve_small, _tables
+from elltio.fitting.kernels import _FM, TRIG_BLOCK, _block_trig, _solve_small, _tables
 
 
 @njit(cache=True)
@@ -151,7 +151,7 @@ def _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m):
 
 @njit(cache=True)
 def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
-    """Least squares of the clipped linear model ``clip(X beta)`` (see :func:`fitting.start._solve`).
+    """Least squares of the clipped linear model ``clip(X beta)`` (see :func:`elltio.fitting.start._solve`).
 
     Returns
     -------

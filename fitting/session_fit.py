@@ -7,7 +7,7 @@ still at the reference pose, written by the capture stage in
 
 Without an explicit joint list, a joint that does not move (the hip, often) is
 reported as static with its mean and standard deviation, not as an error. A
-joint that is asked for must move: otherwise an :class:`~fitting.errors.InputError`
+joint that is asked for must move: otherwise an :class:`~elltio.fitting.errors.InputError`
 names the file, the column and what was expected.
 """
 
@@ -20,14 +20,14 @@ from typing import Any
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-from capture.config import comfort_limits
-from capture.session import JOINTS, Recording
-from fitting.compare import Comparison, compare_models, fitted_cycles
-from fitting.cpm import cpm_summary
-from fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
-from fitting.errors import FittingError, InputError
-from fitting.fit import JointFit, fit_joint
-from fitting.model import Form
+from elltio.capture.config import comfort_limits
+from elltio.capture.session import JOINTS, Recording
+from elltio.fitting.compare import Comparison, compare_models, fitted_cycles
+from elltio.fitting.cpm import cpm_summary
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
+from elltio.fitting.errors import FittingError, InputError
+from elltio.fitting.fit import JointFit, fit_joint
+from elltio.fitting.model import Form
 
 #: A joint whose smoothed peak-to-peak stays below this many quantisation steps does not move.
 STATIC_LSB_STEPS = 4
@@ -231,7 +231,7 @@ def fit_recording(
     Parameters
     ----------
     rec
-        The recording (:func:`capture.session.read_recording`).
+        The recording (:func:`elltio.capture.session.read_recording`).
     joints
         Joints to fit; each must be present and move. ``None``: every joint
         present, a still one reported as static.
@@ -247,11 +247,11 @@ def fit_recording(
 
     Raises
     ------
-    fitting.errors.InputError
+    elltio.fitting.errors.InputError
         Naming the file and the column: a joint asked for is missing or does
         not move, fewer than two cycles, a calibration window that leaves no
         samples, or no joint moves at all.
-    fitting.errors.ConvergenceError
+    elltio.fitting.errors.ConvergenceError
         A joint's fit that did not converge (named the same way).
     """
     if form not in ("intended", "paper"):

@@ -24,7 +24,7 @@ from scipy import fft as sfft
 from scipy.optimize import minimize_scalar
 from scipy.signal import lombscargle
 
-from fitting.lsq_kernels import vp_cost
+from elltio.fitting.lsq_kernels import vp_cost
 
 FFT_TARGET_LEN = 4096  # evenly sampled data are block-averaged to about this many samples
 LS_TARGET_LEN = 1000  # uneven data: Lomb-Scargle on about this many samples
@@ -145,7 +145,7 @@ def _vp_cost(td: np.ndarray, qd: np.ndarray, ramp: np.ndarray, omegas: np.ndarra
     """Residual sum of squares of [1, ramp, sin, cos] fitted at each omega.
 
     The 4 x 4 normal equations of every grid point are accumulated in one
-    numba pass over the samples (:func:`fitting.lsq_kernels.vp_cost`; sines and
+    numba pass over the samples (:func:`elltio.fitting.lsq_kernels.vp_cost`; sines and
     cosines by block angle addition on an even grid).
     """
     return vp_cost(td, qd, ramp, np.ascontiguousarray(omegas, dtype=float), uniform)

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fitting.clipmodel import ClippedModel
-from fitting.lsq_kernels import clipped_lsq
-from fitting.model import Form
+from elltio.fitting.clipmodel import ClippedModel
+from elltio.fitting.lsq_kernels import clipped_lsq
+from elltio.fitting.model import Form
 
 START_TARGET_LEN = 1500
 SETTLED_TARGET_LEN = 4000
@@ -98,7 +98,7 @@ def _solve(
     current model leaves free, set each level to the mean of the data it holds,
     and accept the step only with a line search on the clipped cost (plain
     alternation can oscillate when a column lives only on held samples). One
-    numba call (:func:`fitting.lsq_kernels.clipped_lsq`).
+    numba call (:func:`elltio.fitting.lsq_kernels.clipped_lsq`).
     """
     q = np.ascontiguousarray(q, dtype=float)
     if free is None:  # first guess of the free samples: from the data

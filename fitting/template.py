@@ -1,7 +1,7 @@
 """Phase-normalised per-cycle templates (and the scores the model comparison shares).
 
 The template model: each complete cycle (between two upward crossings, from
-:mod:`fitting.cycles`) is time-warped to phase 0..1 by its own period; the
+:mod:`elltio.fitting.cycles`) is time-warped to phase 0..1 by its own period; the
 template is a periodic piecewise-linear function of that phase on M nodes,
 fitted by least squares to every cycle at once. The scaled variant also fits
 each cycle's own offset and gain (``o_c + g_c T(phase)``, alternating least

@@ -20,11 +20,11 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from capture.config import load_config
-from capture.session import atomic_write_bytes, atomic_write_text, read_meta
-from pipeline.errors import PipelineError
-from pipeline.figures import new_figure, png_bytes
-from pipeline.report import CSS, esc, table
+from elltio.capture.config import load_config
+from elltio.capture.session import atomic_write_bytes, atomic_write_text, read_meta
+from elltio.pipeline.errors import PipelineError
+from elltio.pipeline.figures import new_figure, png_bytes
+from elltio.pipeline.report import CSS, esc, table
 
 Progress = Callable[[int, int], None]
 START_KEYS = ("start_utc", "start_time", "started_utc", "start")
@@ -183,7 +183,7 @@ def write_table(path: Path, frame: pd.DataFrame) -> Path:
 
 
 def _fit_all(paths: list[Path], workers: int | None) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
-    from fitting.batch import fit_many
+    from elltio.fitting.batch import fit_many
 
     # the fitting stage draws its own progress bar, on a terminal only
     result = fit_many([str(p) for p in paths], workers=workers, progress=None)
@@ -192,7 +192,7 @@ def _fit_all(paths: list[Path], workers: int | None) -> tuple[list[dict[str, Any
 
 def verify_one(fit: dict[str, Any], config_file: str | Path | None) -> dict[str, Any]:
     """Closed-loop verification of one session's fit (its smooth reference); the JSON."""
-    from pipeline.checks import verify_session
+    from elltio.pipeline.checks import verify_session
 
     verification, _signals, _passed, _why = verify_session({"sessions": [fit]}, load_config(config_file))
     return verification

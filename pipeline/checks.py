@@ -1,7 +1,7 @@
 """The checks of one session: the export's safety gate (with its closed-loop verification
 of the table itself) and the routine to draw in the report.
 
-Used by :mod:`pipeline.run`; the stages are imported inside the functions.
+Used by :mod:`elltio.pipeline.run`; the stages are imported inside the functions.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from capture.config import load_config
+from elltio.capture.config import load_config
 
 
 #: The paper's prescriptions (repetitions per set, sets, rest between sets in s). Exercise 1:
@@ -37,7 +37,7 @@ class Checked:
 
     export_dir: Path | None
     gate: dict[str, Any] | None
-    verification: Any  # export.verify.VerificationResult, or None
+    verification: Any  # elltio.export.control.verify.VerificationResult, or None
     reasons: list[str]
     verified_on: str
 
@@ -55,12 +55,12 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
     The gate verifies the table itself, evaluated as the firmware will; that result
     (with its signals, for the paper's Figures 8 and 9) is the session's verification.
     When an earlier check of the gate fails, the verification is not reached there, so
-    the fit's smooth reference is verified instead (:func:`export.verify.verify_fit`),
+    the fit's smooth reference is verified instead (:func:`elltio.export.control.verify.verify_fit`),
     for the report. ``prescription`` is (repetitions per set, sets, rest between sets in s).
     """
-    from export.errors import SafetyError
-    from export.exporter import export_routine
-    from export.verify import verify_fit
+    from elltio.export.errors import SafetyError
+    from elltio.export.exporter import export_routine
+    from elltio.export.control.verify import verify_fit
 
     try:
         reps, sets, rest = prescription
@@ -85,12 +85,12 @@ def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
                every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
     """The exported routine per joint (``{"knee": {"t", "q"}}``), as the firmware evaluates it.
 
-    Read back from ``trajectory.bin`` (:func:`export.tables.load_table_reference`) and
+    Read back from ``trajectory.bin`` (:func:`elltio.export.firmware.binfmt.load_table_reference`) and
     thinned to one point every ``every_s`` seconds for plotting.
     """
     if export_dir is None:
         return {}
-    from export.tables import load_table_reference
+    from elltio.export.firmware.binfmt import load_table_reference
 
     t, q_d, _qd, _qdd = load_table_reference(export_dir, control_rate_hz)
     step = max(1, int(round(every_s * control_rate_hz)))
@@ -107,10 +107,10 @@ def refused_routine(fit_file: Path, config_file: str | Path | None,
     exporter builds it (same prescription) and drawn where it leaves the limits.
     Empty when it cannot even be built.
     """
-    from export.errors import ExportError
-    from export.fitinput import load_fit
-    from export.motion import motion_limits
-    from export.routine import build_routine
+    from elltio.export.errors import ExportError
+    from elltio.export.routine.fitinput import load_fit
+    from elltio.export.routine.motion import motion_limits
+    from elltio.export.routine.build import build_routine
 
     try:
         fit, _provenance = load_fit(fit_file)
@@ -124,7 +124,7 @@ def refused_routine(fit_file: Path, config_file: str | Path | None,
 
 def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
     """Closed-loop verification of a fit's smooth reference: (JSON, signals, passed, reasons)."""
-    from export.verify import verify_fit
+    from elltio.export.control.verify import verify_fit
 
     res = verify_fit(fit_json, session_index=0, config=config)
     return res.to_json(), dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]

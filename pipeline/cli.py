@@ -2,7 +2,7 @@
 
 Each command lives in its own module ``pipeline/cmd_<name>.py`` exposing
 ``register(app)``; its functions are wrapped in
-:func:`pipeline.cliutil.handle_errors`, which turns the packages' errors into
+:func:`elltio.pipeline.cliutil.handle_errors`, which turns the packages' errors into
 one clear line and the documented exit status (no traceback unless
 ``--debug``): 0 done, 1 a check failed, 2 bad input or usage, 3 device or link
 error.
@@ -14,15 +14,15 @@ import importlib
 
 import typer
 
-from pipeline.cliutil import STATE
+from elltio.pipeline.cliutil import STATE
 
 COMMAND_MODULES = (
-    "pipeline.cmd_fit",
-    "pipeline.cmd_capture",
-    "pipeline.cmd_simulate",
-    "pipeline.cmd_verify",
-    "pipeline.cmd_export",
-    "pipeline.cmd_run",
+    "elltio.pipeline.cmd_fit",
+    "elltio.pipeline.cmd_capture",
+    "elltio.pipeline.cmd_simulate",
+    "elltio.pipeline.cmd_verify",
+    "elltio.pipeline.cmd_export",
+    "elltio.pipeline.cmd_run",
 )
 
 app = typer.Typer(

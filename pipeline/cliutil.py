@@ -10,7 +10,7 @@ from typing import Any, Callable, TypeVar
 import typer
 from typer.exceptions import TyperException
 
-from pipeline.errors import EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_INTERNAL
+from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_DEVICE, EXIT_INTERNAL
 
 F = TypeVar("F", bound=Callable[..., Any])
 STATE = {"debug": False}

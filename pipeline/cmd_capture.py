@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from capture.errors import ConfigError
-from pipeline.cliutil import handle_errors
+from elltio.capture.errors import ConfigError
+from elltio.pipeline.cliutil import handle_errors
 
 
 def _body(values: list[str]) -> dict[str, float]:
@@ -64,7 +64,7 @@ def capture_cmd(
     config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
 ) -> None:
     """Record a demonstration from the brace into a session directory."""
-    from capture.capture import capture_session, capture_simulated
+    from elltio.capture.capture import capture_session, capture_simulated
 
     common = dict(
         api_mode=api_mode, duration_s=duration, patient_id=patient, body=_body(body),
@@ -87,7 +87,7 @@ def replay_cmd(
     api_mode: Optional[int] = typer.Option(None, "--api-mode", help="Override the recorded API mode."),
 ) -> None:
     """Decode a session's raw.bin again (the same samples.csv, bit for bit)."""
-    from capture.replay import replay
+    from elltio.capture.replay import replay
 
     directory = replay(raw_bin, out, calibration=calibration, api_mode=api_mode)
     typer.echo(f"replayed {raw_bin} into {directory}")
@@ -103,7 +103,7 @@ def calibrate_cmd(
     config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
 ) -> None:
     """Zero the encoders: hold the leg still at the reference pose."""
-    from capture.calibrate_port import calibrate_port
+    from elltio.capture.calibrate_port import calibrate_port
 
     cal = calibrate_port(port, out, baud=baud, api_mode=api_mode, still_s=still, config=config)
     zeros = ", ".join(f"{j} {z:.2f}" for j, z in cal.zero_count.items())

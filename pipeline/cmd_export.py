@@ -8,9 +8,9 @@ from typing import Optional
 
 import typer
 
-from export.errors import SafetyError
-from pipeline.cliutil import handle_errors
-from pipeline.errors import EXIT_CHECK_FAILED
+from elltio.export.errors import SafetyError
+from elltio.pipeline.cliutil import handle_errors
+from elltio.pipeline.errors import EXIT_CHECK_FAILED
 
 
 def _report_failure(exc: SafetyError) -> typer.Exit:
@@ -43,7 +43,7 @@ def register(app: typer.Typer) -> None:
 
         Exit 0 written, 1 the gate failed (nothing written), 2 bad input.
         """
-        from export.exporter import export_routine  # the stage loads when the command runs
+        from elltio.export.exporter import export_routine  # the stage loads when the command runs
 
         try:
             result = export_routine(

@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 
-from capture.session import JOINTS, atomic_write_bytes, atomic_write_text
-from pipeline.cliutil import handle_errors, json_safe
-from pipeline.errors import EXIT_BAD_INPUT, PipelineError
+from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
+from elltio.pipeline.cliutil import handle_errors, json_safe
+from elltio.pipeline.errors import EXIT_BAD_INPUT, PipelineError
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
 
@@ -44,7 +44,7 @@ def parse_joints(text: str | None) -> list[str] | None:
 
 
 if TYPE_CHECKING:  # the fitting stage (lmfit, scipy, pandas) loads only when a command runs
-    from fitting.batch import BatchResult
+    from elltio.fitting.batch import BatchResult
 
 
 def result_json(result: BatchResult) -> str:
@@ -60,7 +60,7 @@ def write_output(path: Path, result: BatchResult) -> None:
         return
     import pandas as pd
 
-    from fitting.session_fit import flat_rows
+    from elltio.fitting.session_fit import flat_rows
 
     rows = [row for session in result.sessions for row in flat_rows(session)]
     frame = pd.DataFrame(rows)
@@ -130,7 +130,7 @@ def run_fit(
         raise PipelineError(f"--out {out}: expected a file ending in {', '.join(OUT_FORMATS)}, got {out.suffix or 'no extension'!r}")
     if workers is not None and workers < 1:
         raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
-    from fitting.batch import fit_many
+    from elltio.fitting.batch import fit_many
 
     result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:

@@ -1,6 +1,6 @@
 """Commands ``elltio demo``, ``run``, ``batch``, ``config show`` and ``convert``.
 
-Thin over :mod:`pipeline.run`, :mod:`pipeline.batch` and :mod:`pipeline.interop`. Exit
+Thin over :mod:`elltio.pipeline.run`, :mod:`elltio.pipeline.batch` and :mod:`elltio.pipeline.interop`. Exit
 status: 0 done, 1 a check failed (verification or safety gate), 2 bad input or usage,
 3 device or link error.
 """
@@ -14,8 +14,8 @@ from typing import Any, Optional
 
 import typer
 
-from pipeline.cliutil import fail, handle_errors, is_terminal
-from pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED
+from elltio.pipeline.cliutil import fail, handle_errors, is_terminal
+from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED
 
 CONFIG_HELP = "Clinic configuration (TOML, sections brace, exoskeleton, limits, controller, verification)."
 
@@ -90,7 +90,7 @@ def demo(
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
 ) -> None:
     """Simulated brace -> capture over a pseudo-terminal -> fit -> export -> verify -> report."""
-    from pipeline.run import run_demo
+    from elltio.pipeline.run import run_demo
 
     say = typer.echo if is_terminal() else None
     result = run_demo(out or _stamp("demo"), fast=fast, config_file=config, progress=say)
@@ -118,7 +118,7 @@ def run(
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
 ) -> None:
     """The whole flow on a real brace (--port) or on a recorded session (--session)."""
-    from pipeline.run import run_port, run_session
+    from elltio.pipeline.run import run_port, run_session
 
     if (port is None) == (session is None):
         raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
@@ -144,7 +144,7 @@ def batch(
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
 ) -> None:
     """Fit and verify every session under ROOT; a table and a per-patient summary."""
-    from pipeline.batch import run_batch
+    from elltio.pipeline.batch import run_batch
 
     result = run_batch(root, out or _stamp("batch"), table_format=table_format, workers=workers,
                        config_file=config, progress=ProgressBar("sessions"))
@@ -166,7 +166,7 @@ def config_show(
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
 ) -> None:
     """Print the configuration in force (the defaults in data/, overridden by --config) as TOML."""
-    from capture.config import load_config
+    from elltio.capture.config import load_config
 
     cfg = load_config(config)
     source = f"defaults overridden by {config}" if config else "defaults"
@@ -183,7 +183,7 @@ def convert(
     side: str = typer.Option("r", "--side", help="Leg side for OpenSim coordinate names: r or l."),
 ) -> None:
     """Export a session's angles as OpenSim .sto or CSV with units in the header."""
-    from pipeline.interop import convert_session
+    from elltio.pipeline.interop import convert_session
 
     path = convert_session(session, out, to=to, units=units, side=side)
     typer.echo(f"wrote {path}")

@@ -1,6 +1,6 @@
 """Commands ``elltio simulate-brace`` and ``elltio radio info|setup``.
 
-Thin over :class:`capture.simulator.BraceSimulator` and :mod:`capture.radio`.
+Thin over :class:`elltio.capture.simulator.BraceSimulator` and :mod:`elltio.capture.radio`.
 Exit status: 0 done, 2 bad input or usage, 3 device or link error.
 """
 
@@ -13,7 +13,7 @@ from typing import Optional
 
 import typer
 
-from pipeline.cliutil import handle_errors
+from elltio.pipeline.cliutil import handle_errors
 
 radio_app = typer.Typer(help="Read or set the coordinator XBee's AP, BD and NP.", no_args_is_help=True)
 
@@ -54,7 +54,7 @@ def simulate_brace(
                               help="Start streaming when a program opens the port (its calibration needs the still start)."),
 ) -> None:
     """Stream a demonstration on a pseudo-terminal as the brace and its coordinator would."""
-    from capture.simulator import BraceSimulator, Faults
+    from elltio.capture.simulator import BraceSimulator, Faults
 
     options = dict(
         speed=speed, api_mode=api_mode, frame_type=_frame_type(frame_type), baud=baud,
@@ -105,7 +105,7 @@ def radio_info_cmd(
     timeout: float = typer.Option(1.0, help="Seconds to wait for each answer."),
 ) -> None:
     """Read AP (API mode), BD (baud) and NP (largest RF payload)."""
-    from capture.radio import radio_info
+    from elltio.capture.radio import radio_info
 
     info = radio_info(port, baud, api_mode, timeout)
     typer.echo(f"api_mode {info['api_mode']}\nbaud {info['baud']}\nmax_payload {info['max_payload']}")
@@ -122,7 +122,7 @@ def radio_setup_cmd(
     timeout: float = typer.Option(1.0, help="Seconds to wait for each answer."),
 ) -> None:
     """Set AP and BD, save them (WR) and show what the radio reports back."""
-    from capture.radio import radio_setup
+    from elltio.capture.radio import radio_setup
 
     info = radio_setup(
         port, api_mode, baud, current_baud=current_baud, current_api_mode=current_api_mode,

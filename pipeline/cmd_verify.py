@@ -8,9 +8,9 @@ from typing import Any, Optional
 
 import typer
 
-from capture.config import load_config
-from pipeline.cliutil import handle_errors, json_safe
-from pipeline.errors import PipelineError
+from elltio.capture.config import load_config
+from elltio.pipeline.cliutil import handle_errors, json_safe
+from elltio.pipeline.errors import PipelineError
 
 HELP = (
     "Simulate the paper's adaptive PD controller on the 2-DOF knee/ankle model tracking a "
@@ -23,11 +23,11 @@ HELP = (
 
 def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
     """Verify a fit JSON file or an exported table directory (plain function under the command)."""
-    from export.verify import verify_fit, verify_reference
+    from elltio.export.control.verify import verify_fit, verify_reference
 
     if path.is_dir():
-        from export.exporter import check_table_dir
-        from export.tables import load_table_reference
+        from elltio.export.exporter import check_table_dir
+        from elltio.export.firmware.binfmt import load_table_reference
 
         doc = check_table_dir(path)
         body = (doc.get("provenance") or {}).get("body")
@@ -97,7 +97,7 @@ def register(app: typer.Typer) -> None:
         config = load_config(config_file)
         result = run_verify(path, config, session)
         if figures is not None:
-            from export.figures import write_figures
+            from elltio.export.control.figures import write_figures
 
             write_figures(result, figures)
         if as_json:

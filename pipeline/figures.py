@@ -1,6 +1,6 @@
 """The report's figures, drawn with matplotlib's Agg canvas (no display, no pyplot state).
 
-Every function takes plain data (a :class:`capture.session.Recording`, the fitting
+Every function takes plain data (a :class:`elltio.capture.session.Recording`, the fitting
 stage's JSON for one session, the verification's named signals) and returns a
 :class:`matplotlib.figure.Figure`, or ``None`` when the data it needs is absent.
 Angles are drawn in degrees and labelled so; the data stay in radians inside.
@@ -18,8 +18,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from capture.session import Recording
-from fitting.model import TrajectoryParams, clipped
+from elltio.capture.session import Recording
+from elltio.fitting.model import TrajectoryParams, clipped
 
 JOINT_ORDER = ("knee", "ankle", "hip")
 JOINT_LABEL = {"knee": "knee q1", "ankle": "ankle q2", "hip": "hip"}

@@ -30,8 +30,8 @@ from typing import Literal
 
 import numpy as np
 
-from capture.session import Recording, atomic_write_text, read_recording
-from pipeline.errors import PipelineError
+from elltio.capture.session import Recording, atomic_write_text, read_recording
+from elltio.pipeline.errors import PipelineError
 
 Units = Literal["deg", "rad"]
 #: brace joint -> OpenSim coordinate stem
@@ -135,7 +135,7 @@ def convert_session(
     ------
     PipelineError
         Unknown format or units.
-    capture.errors.SessionError
+    elltio.capture.errors.SessionError
         When the session cannot be read.
     """
     if to not in FORMATS:

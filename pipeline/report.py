@@ -20,8 +20,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from capture.session import Recording, atomic_write_bytes, atomic_write_text
-from pipeline import figures as F
+from elltio.capture.session import Recording, atomic_write_bytes, atomic_write_text
+from elltio.pipeline import figures as F
 
 CSS = (
     "body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}"

@@ -5,7 +5,7 @@ session, fit the paper's trajectory, export the firmware tables through the safe
 gate, run the closed-loop verification, write the report. :func:`run_session`,
 :func:`run_port` and :func:`run_demo` bring a session to it from a directory, from
 a real brace or from the built-in brace simulator over a real pseudo-terminal;
-:func:`pipeline.batch.run_batch` does it for every session under a folder.
+:func:`elltio.pipeline.batch.run_batch` does it for every session under a folder.
 
 The stages are imported inside the functions, so this module imports while a
 stage is being built.
@@ -23,12 +23,12 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from capture.config import comfort_limits, load_config
-from capture.session import Recording, atomic_write_text, read_recording
-from pipeline.batch import run_batch  # noqa: F401  (re-exported: the batch flow lives in pipeline.batch)
-from pipeline.checks import control_rate, export_and_verify, prescription_for, refused_routine, routine_of
-from pipeline.errors import PipelineError
-from pipeline.report import SessionReport, write_index, write_session_report
+from elltio.capture.config import comfort_limits, load_config
+from elltio.capture.session import Recording, atomic_write_text, read_recording
+from elltio.pipeline.batch import run_batch  # noqa: F401  (re-exported: the batch flow lives in elltio.pipeline.batch)
+from elltio.pipeline.checks import control_rate, export_and_verify, prescription_for, refused_routine, routine_of
+from elltio.pipeline.errors import PipelineError
+from elltio.pipeline.report import SessionReport, write_index, write_session_report
 
 #: (exercise, speed factor, motion seconds or None for the paper's length) of the demo.
 #: Exercise 1 is 500 s of motion: at 50x it streams in 10 s; exercise 2 (100 s) at 10x.
@@ -126,7 +126,7 @@ def write_json(path: Path, data: Any) -> None:
 
 def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = "intended") -> dict[str, Any]:
     """Fit a recording with the fitting stage; the session's JSON (``SessionFit.to_dict()``)."""
-    from fitting.session_fit import fit_recording
+    from elltio.fitting.session_fit import fit_recording
 
     return fit_recording(rec, joints=joints, form=form).to_dict()
 
@@ -148,12 +148,12 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
         The trajectory reading fitted (``"intended"`` by default).
     prescription
         (repetitions per set, sets, rest between sets in s) of the exported routine;
-        default: the paper's for its exercises (:data:`pipeline.checks.PRESCRIPTIONS`),
+        default: the paper's for its exercises (:data:`elltio.pipeline.checks.PRESCRIPTIONS`),
         else the exporter's.
 
     Raises
     ------
-    capture.errors.SessionError, fitting.errors.InputError, export.errors.InputError
+    elltio.capture.errors.SessionError, elltio.fitting.errors.InputError, elltio.export.errors.InputError
         Bad input (exit 2 at the command line); a failed check is a result, not an error.
     """
     cfg = load_config(config_file)
@@ -220,10 +220,10 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
 
     Raises
     ------
-    capture.errors.LinkError
+    elltio.capture.errors.LinkError
         The port cannot be opened or vanishes (exit 3 at the command line).
     """
-    from capture.capture import capture_session
+    from elltio.capture.capture import capture_session
 
     out = Path(out_dir)
     cfg = load_config(config_file)
@@ -245,8 +245,8 @@ def _capture_one(out: Path, exercise: str, speed: float, duration: float | None,
     """Stream one simulated exercise through a pty and record it: (session dir, summary)."""
     import io
 
-    from capture.capture import capture_simulated
-    from capture.live import LiveView
+    from elltio.capture.capture import capture_simulated
+    from elltio.capture.live import LiveView
 
     session_dir = out / exercise / "session"
     summary = capture_simulated(session_dir, exercise=exercise, speed=speed, duration_s=duration, seed=seed,
@@ -258,7 +258,7 @@ def _capture_one(out: Path, exercise: str, speed: float, duration: float | None,
 
 def warm_up() -> None:
     """Import the stages and load the closed-loop kernels (numba's cache) in a worker."""
-    from export.verify import verify_reference
+    from elltio.export.control.verify import verify_reference
 
     t = np.arange(2000) * 1e-3
     still = np.zeros((t.size, 2))
@@ -286,7 +286,7 @@ def worker_pool(workers: int) -> Any:
 
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["fitting.session_fit", "export.verify", "export.exporter", "pipeline.report"])
+        ctx.set_forkserver_preload(["elltio.fitting.session_fit", "elltio.export.control.verify", "elltio.export.exporter", "elltio.pipeline.report"])
     else:
         ctx = mp.get_context("spawn")
     return ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx)

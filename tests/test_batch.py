@@ -4,9 +4,9 @@ import io
 
 import pytest
 
-from capture.demonstration import generate
-from capture.session import Recording, write_session
-from fitting.batch import Progress, expand_paths, fit_many
+from elltio.capture.demonstration import generate
+from elltio.capture.session import Recording, write_session
+from elltio.fitting.batch import Progress, expand_paths, fit_many
 
 
 def make_session(folder, seed, duration=40.0):
@@ -84,7 +84,7 @@ def test_progress_bar_text():
 def test_blas_threads_are_limited_and_restored():
     import numpy  # noqa: F401  (the libraries are loaded)
 
-    from fitting.batch import _blas_libraries, limit_blas_threads, restore_blas_threads
+    from elltio.fitting.batch import _blas_libraries, limit_blas_threads, restore_blas_threads
 
     libs = _blas_libraries()
     before = limit_blas_threads(1)

@@ -7,12 +7,12 @@ import zlib
 import numpy as np
 import pytest
 
-from export.binfmt import HEADER_SIZE, MAGIC, from_bytes, read_bin, tables_from_json, tables_to_json, to_bytes
-from export.errors import TableFormatError
-from export.motion import motion_limits
-from export.routine import build_routine
-from export.tables import build_tables
-from fitting.model import PAPER_EXERCISES
+from elltio.export.firmware.binfmt import HEADER_SIZE, MAGIC, from_bytes, read_bin, tables_from_json, tables_to_json, to_bytes
+from elltio.export.errors import TableFormatError
+from elltio.export.routine.motion import motion_limits
+from elltio.export.routine.build import build_routine
+from elltio.export.firmware.tables import build_tables
+from elltio.fitting.model import PAPER_EXERCISES
 
 
 @pytest.fixture(scope="module")

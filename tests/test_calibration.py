@@ -6,17 +6,17 @@ import math
 import numpy as np
 import pytest
 
-from capture.calibration import (
+from elltio.capture.calibration import (
     CalibrationSettings,
     calibrate,
     load_calibration,
     save_calibration,
 )
-from capture.config import load_config
-from capture.errors import CalibrationError
-from capture.protocol import encode_rx_frame, encode_samples_payload
-from capture.receiver import joint_configs
-from capture.stream import SampleStream
+from elltio.capture.config import load_config
+from elltio.capture.errors import CalibrationError
+from elltio.capture.protocol import encode_rx_frame, encode_samples_payload
+from elltio.capture.receiver import joint_configs
+from elltio.capture.stream import SampleStream
 
 JOINTS = joint_configs(load_config()["brace"])
 
@@ -111,7 +111,7 @@ def test_stream_refuses_when_the_leg_moves_in_the_window():
 
 
 def _sim(**kw):
-    from capture.simulator import BraceSimulator
+    from elltio.capture.simulator import BraceSimulator
 
     return BraceSimulator.from_exercise("exercise1", 5.0, seed=21, speed=20.0, baud=0, **kw)
 
@@ -119,8 +119,8 @@ def _sim(**kw):
 def test_cli_calibrate_through_a_pty_then_capture_with_the_file(tmp_path):
     from typer.testing import CliRunner
 
-    from capture.session import read_recording
-    from pipeline.cli import app
+    from elltio.capture.session import read_recording
+    from elltio.pipeline.cli import app
 
     sim = _sim()
     sim.start_when_opened(60.0)
@@ -131,7 +131,7 @@ def test_cli_calibrate_through_a_pty_then_capture_with_the_file(tmp_path):
     assert cal.zero_count == {j: sim.encoders[j].zero_count for j in ("hip", "knee", "ankle")}
     assert cal.still_s == pytest.approx(1.49) and "zero counts" in result.output
 
-    from capture.capture import capture_simulated
+    from elltio.capture.capture import capture_simulated
 
     sim = _sim(preroll_s=0.0)  # no still pre-roll needed: the brace was calibrated
     capture_simulated(tmp_path / "s", simulator=sim, live=False, calibration=tmp_path / "cal.json")
@@ -147,7 +147,7 @@ def test_cli_calibrate_through_a_pty_then_capture_with_the_file(tmp_path):
 def test_cli_calibrate_refuses_when_the_leg_moves(tmp_path):
     from typer.testing import CliRunner
 
-    from pipeline.cli import app
+    from elltio.pipeline.cli import app
 
     sim = _sim(preroll_s=0.0)
     sim.start_when_opened(60.0)
@@ -159,9 +159,9 @@ def test_cli_calibrate_refuses_when_the_leg_moves(tmp_path):
 
 
 def test_cli_calibrate_says_when_nothing_answers(tmp_path):
-    from capture.calibrate_port import calibrate_port
-    from capture.errors import LinkError
-    from capture.simulator import BraceSimulator
+    from elltio.capture.calibrate_port import calibrate_port
+    from elltio.capture.errors import LinkError
+    from elltio.capture.simulator import BraceSimulator
 
     sim = BraceSimulator.idle().start()
     with pytest.raises(LinkError, match="0 samples from the brace"):

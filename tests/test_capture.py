@@ -16,12 +16,12 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from capture.capture import _pty_drained, capture_session, capture_simulated
-from capture.errors import CalibrationError, LinkError
-from capture.live import LiveView
-from capture.replay import replay
-from capture.session import read_recording
-from capture.simulator import BraceSimulator, Faults
+from elltio.capture.capture import _pty_drained, capture_session, capture_simulated
+from elltio.capture.errors import CalibrationError, LinkError
+from elltio.capture.live import LiveView
+from elltio.capture.replay import replay
+from elltio.capture.session import read_recording
+from elltio.capture.simulator import BraceSimulator, Faults
 
 ROOT = Path(__file__).resolve().parent.parent
 RPC = 2 * math.pi / 512
@@ -144,7 +144,7 @@ def test_port_closed_mid_capture_stops_with_link_error_and_data_on_disk(tmp_path
 
 
 def test_cli_exit_3_when_the_port_vanishes(tmp_path):
-    from pipeline.cli import app
+    from elltio.pipeline.cli import app
 
     sim = make_sim(duration=30.0, speed=10.0, faults=Faults(disconnect_after_s=6.0))
     sim.start_when_opened(60.0)
@@ -195,7 +195,7 @@ def test_reconnect_continues_the_same_session_with_the_outage_as_a_gap(tmp_path)
 def test_sigkill_mid_capture_then_recovery_never_overwrites(tmp_path):
     out = tmp_path / "s"
     code = (
-        "from capture.capture import capture_simulated\n"
+        "from elltio.capture.capture import capture_simulated\n"
         f"capture_simulated({str(out)!r}, speed=1.0, duration_s=60.0, live=False, sim_options={{'baud': 115200}})\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.DEVNULL)
@@ -254,7 +254,7 @@ def test_live_view_on_a_terminal_and_summary_only_otherwise(tmp_path):
 
 
 def test_cli_simulated_capture_with_duration(tmp_path):
-    from pipeline.cli import app
+    from elltio.pipeline.cli import app
 
     result = CliRunner().invoke(app, [
         "capture", "--simulate", "--speed", "5", "--duration", "1", "--patient", "P001",
@@ -268,7 +268,7 @@ def test_cli_simulated_capture_with_duration(tmp_path):
 
 
 def test_cli_bad_patient_id_exit_2(tmp_path):
-    from pipeline.cli import app
+    from elltio.pipeline.cli import app
 
     result = CliRunner().invoke(app, ["capture", "--simulate", "--patient", "Jane Doe", "--out", str(tmp_path / "s")])
     assert result.exit_code == 2 and "never a name" in result.output
@@ -287,7 +287,7 @@ def test_ctrl_c_stops_cleanly_with_a_summary(tmp_path):
 
 
 def test_cli_simulated_capture_with_faults_and_a_bad_fault(tmp_path):
-    from pipeline.cli import app
+    from elltio.pipeline.cli import app
 
     result = CliRunner().invoke(app, [
         "capture", "--simulate", "--speed", "20", "--duration", "20", "--exercise", "exercise2",

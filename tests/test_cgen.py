@@ -6,11 +6,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from export.cgen import header_text, source_text
-from export.motion import motion_limits
-from export.routine import build_routine
-from export.tables import build_tables, evaluate_ticks, sample_times
-from fitting.model import PAPER_EXERCISES
+from elltio.export.firmware.cgen import header_text, source_text
+from elltio.export.routine.motion import motion_limits
+from elltio.export.routine.build import build_routine
+from elltio.export.firmware.tables import build_tables, evaluate_ticks, sample_times
+from elltio.fitting.model import PAPER_EXERCISES
 
 GCC = shutil.which("gcc")
 FLAGS = ["-std=c89", "-pedantic", "-Wall", "-Wextra", "-Werror"]

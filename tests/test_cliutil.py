@@ -3,8 +3,8 @@
 import typer
 from typer.testing import CliRunner
 
-from capture.errors import LinkError, SessionError
-from pipeline.cliutil import STATE, handle_errors, json_safe
+from elltio.capture.errors import LinkError, SessionError
+from elltio.pipeline.cliutil import STATE, handle_errors, json_safe
 
 
 def _app(exc: BaseException) -> typer.Typer:

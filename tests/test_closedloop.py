@@ -1,4 +1,4 @@
-"""export.closedloop / export.controller: the kernel's plant, tracking, Lyapunov function, mass change."""
+"""elltio.export.control.closedloop / elltio.export.control.controller: the kernel's plant, tracking, Lyapunov function, mass change."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from capture.config import load_config
-from export import controller as K
-from export.closedloop import Plant, gains_from_config, initial_estimate, simulate_batch, simulate_continuous
-from export.dynamics import forward_dynamics
-from export.params import leg_parameters, torque_limits
-from fitting.model import PAPER_EXERCISES, evaluate
+from elltio.capture.config import load_config
+from elltio.export.control import controller as K
+from elltio.export.control.closedloop import Plant, gains_from_config, initial_estimate, simulate_batch, simulate_continuous
+from elltio.export.plant.dynamics import forward_dynamics
+from elltio.export.plant.params import leg_parameters, torque_limits
+from elltio.fitting.model import PAPER_EXERCISES, evaluate
 
 CFG = load_config()
 GAINS = gains_from_config(CFG["controller"])

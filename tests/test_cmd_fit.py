@@ -8,9 +8,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from capture.demonstration import generate
-from capture.session import Recording, write_session
-from pipeline.cli import app
+from elltio.capture.demonstration import generate
+from elltio.capture.session import Recording, write_session
+from elltio.pipeline.cli import app
 
 runner = CliRunner()
 

@@ -8,10 +8,10 @@ import pytest
 import typer.main
 from typer.testing import CliRunner
 
-from capture.config import load_config
-from capture.demonstration import generate
-from capture.session import Recording, write_session
-from pipeline.cli import app
+from elltio.capture.config import load_config
+from elltio.capture.demonstration import generate
+from elltio.capture.session import Recording, write_session
+from elltio.pipeline.cli import app
 
 runner = CliRunner()
 #: A clinic file that only shortens the Monte-Carlo scenario (2 patients instead of 20).
@@ -207,7 +207,7 @@ class _Stream:
 
 
 def test_progress_bar_draws_on_a_terminal_only():
-    from pipeline.cmd_run import ProgressBar
+    from elltio.pipeline.cmd_run import ProgressBar
 
     term, pipe = _Stream(True), _Stream(False)
     for stream in (term, pipe):

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from capture.demonstration import LSB_RAD, generate
-from fitting.compare import compare_models, fourier_score
-from fitting.fit import fit_joint
-from fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped
-from fitting.template import scaled_template_score, template_score, warped_phase
+from elltio.capture.demonstration import LSB_RAD, generate
+from elltio.fitting.compare import compare_models, fourier_score
+from elltio.fitting.fit import fit_joint
+from elltio.fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped
+from elltio.fitting.template import scaled_template_score, template_score, warped_phase
 
 NOISE_FLOOR = math.sqrt(0.01**2 + LSB_RAD**2 / 12)  # 0.0106 rad
 

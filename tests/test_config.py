@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from capture.config import comfort_limits, load_config
-from capture.errors import ConfigError
+from elltio.capture.config import comfort_limits, load_config
+from elltio.capture.errors import ConfigError
 
 
 def test_paper_comfort_limits_are_the_defaults():

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from capture.demonstration import LSB_RAD, generate
-from fitting.cpm import cpm_summary, settled_center, warm_up_s
-from fitting.cycles import analyse_cycles
-from fitting.model import PAPER_EXERCISES, TrajectoryParams
+from elltio.capture.demonstration import LSB_RAD, generate
+from elltio.fitting.cpm import cpm_summary, settled_center, warm_up_s
+from elltio.fitting.cycles import analyse_cycles
+from elltio.fitting.model import PAPER_EXERCISES, TrajectoryParams
 
 
 def test_exercise1_knee_in_cpm_terms():

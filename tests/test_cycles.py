@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from capture.demonstration import LSB_RAD, generate
-from fitting.cycles import analyse_cycles, noise_floor, running_mid_range
+from elltio.capture.demonstration import LSB_RAD, generate
+from elltio.fitting.cycles import analyse_cycles, noise_floor, running_mid_range
 
 RATE = 100.0
 

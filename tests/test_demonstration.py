@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from capture.demonstration import LSB_RAD, generate
+from elltio.capture.demonstration import LSB_RAD, generate
 
 
 def test_exercise1_is_quantised_clipped_and_seeded():

@@ -1,4 +1,4 @@
-"""export.dynamics and export.params: against Pinocchio, skew-symmetry, energy, parameters."""
+"""elltio.export.plant.dynamics and elltio.export.plant.params: against Pinocchio, skew-symmetry, energy, parameters."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from export.dynamics import (
+from elltio.export.plant.dynamics import (
     LegParameters,
     coriolis_matrix,
     forward_dynamics,
@@ -19,8 +19,8 @@ from export.dynamics import (
     mass_matrix_dot,
     potential_energy,
 )
-from export.errors import InputError
-from export.params import TABLE1_BODY, body_parameters, leg_parameters, torque_limits
+from elltio.export.errors import InputError
+from elltio.export.plant.params import TABLE1_BODY, body_parameters, leg_parameters, torque_limits
 
 LEG = LegParameters(m1=2.748, m2=0.832, l1=0.4276, lc1=0.1878, lc2=0.131, I1=0.0456, I2=0.0101)
 

@@ -5,11 +5,11 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from capture.config import load_config
-from export.envelope import check_envelope
-from export.errors import InputError
-from fitting.model import PAPER_EXERCISES
-from pipeline.cli import app
+from elltio.capture.config import load_config
+from elltio.export.envelope import check_envelope
+from elltio.export.errors import InputError
+from elltio.fitting.model import PAPER_EXERCISES
+from elltio.pipeline.cli import app
 
 LAX = """
 [limits.comfort.knee]

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import export.exporter as exporter
-from export.binfmt import read_bin, tables_from_json
-from export.errors import InputError
-from export.gate import GateFailure
-from export.tables import load_table_reference
-from fitting.model import PAPER_EXERCISES
-from pipeline.cli import app
+import elltio.export.exporter as exporter
+from elltio.export.firmware.binfmt import read_bin, tables_from_json
+from elltio.export.errors import InputError
+from elltio.export.gate import GateFailure
+from elltio.export.firmware.binfmt import load_table_reference
+from elltio.fitting.model import PAPER_EXERCISES
+from elltio.pipeline.cli import app
 
 RUNNER = CliRunner()
 PRESCRIPTION = ["--repetitions", "2", "--sets", "2", "--rest", "5"]
@@ -207,7 +207,7 @@ def test_a_malformed_parameter_file_names_the_field(tmp_path):
 
 
 def test_an_out_directory_that_cannot_be_written_is_bad_input(tmp_path):
-    from export.exporter import check_out_dir
+    from elltio.export.exporter import check_out_dir
 
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")

@@ -1,14 +1,14 @@
-"""Seeded recovery tests of the trajectory fitter (fitting.fit.fit_joint)."""
+"""Seeded recovery tests of the trajectory fitter (elltio.fitting.fit.fit_joint)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from fitting.clipmodel import ClippedModel
-from fitting.errors import InputError
-from fitting.fit import JointFit, fit_joint
-from fitting.model import EXERCISE_DURATION_S, PAPER_EXERCISES, TrajectoryParams, clipped, paper_trajectory
+from elltio.fitting.clipmodel import ClippedModel
+from elltio.fitting.errors import InputError
+from elltio.fitting.fit import JointFit, fit_joint
+from elltio.fitting.model import EXERCISE_DURATION_S, PAPER_EXERCISES, TrajectoryParams, clipped, paper_trajectory
 
 LSB = 2 * np.pi / 512
 SIGMA = 0.01
@@ -186,7 +186,7 @@ def test_bad_input_messages() -> None:
 
 @pytest.mark.parametrize("exercise", ["exercise1", "exercise2"])
 def test_converges_on_a_simulated_human_demonstration(exercise: str) -> None:
-    from capture.demonstration import generate
+    from elltio.capture.demonstration import generate
 
     t, angles = generate(exercise, seed=21, preroll_s=2.0)
     nominal = PAPER_EXERCISES[exercise]["knee"]

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from capture.demonstration import generate
-from capture.errors import SessionError
-from capture.session import Recording, read_recording, write_session
-from pipeline.errors import PipelineError
-from pipeline.interop import convert_session, read_sto, to_csv, to_sto
+from elltio.capture.demonstration import generate
+from elltio.capture.errors import SessionError
+from elltio.capture.session import Recording, read_recording, write_session
+from elltio.pipeline.errors import PipelineError
+from elltio.pipeline.interop import convert_session, read_sto, to_csv, to_sto
 
 
 @pytest.fixture()

@@ -7,8 +7,8 @@ import tty
 
 import pytest
 
-from capture.errors import LinkError
-from capture.link import PortReader, open_port
+from elltio.capture.errors import LinkError
+from elltio.capture.link import PortReader, open_port
 
 
 class Pty:

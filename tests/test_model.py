@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fitting.model import (
+from elltio.fitting.model import (
     PAPER_EXERCISES,
     TrajectoryParams,
     clipped,

@@ -12,8 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from xbee.frame import APIFrame
 
-from capture.errors import ProtocolError
-from capture.protocol import (
+from elltio.capture.errors import ProtocolError
+from elltio.capture.protocol import (
     BadFrame,
     FrameDecoder,
     OtherFrame,

@@ -5,7 +5,7 @@ import time
 
 import serial
 
-from capture.ptyport import PtyPort
+from elltio.capture.ptyport import PtyPort
 
 
 def test_a_reader_opening_the_port_is_seen_and_unread_bytes_counted():

@@ -8,10 +8,10 @@ import pytest
 from typer.testing import CliRunner
 from xbee.frame import APIFrame
 
-from capture.errors import LinkError
-from capture.protocol import FrameDecoder, OtherFrame, RxFrame
-from capture.radio import Radio, RadioState, build_at_frame, radio_info, radio_setup
-from capture.simulator import BraceSimulator
+from elltio.capture.errors import LinkError
+from elltio.capture.protocol import FrameDecoder, OtherFrame, RxFrame
+from elltio.capture.radio import Radio, RadioState, build_at_frame, radio_info, radio_setup
+from elltio.capture.simulator import BraceSimulator
 
 
 @pytest.fixture
@@ -97,8 +97,8 @@ def test_api_mode_1_radio():
 
 
 def test_cli_radio_info_and_setup():
-    from pipeline import cmd_simulate
-    from pipeline.cli import app
+    from elltio.pipeline import cmd_simulate
+    from elltio.pipeline.cli import app
 
     if not any(g.name == "radio" for g in app.registered_groups):
         cmd_simulate.register(app)

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from capture.errors import ConfigError
-from capture.protocol import SamplesPacket, encode_rx_frame, encode_samples_payload
-from capture.receiver import JointConfig, Receiver, counts_to_angles, joint_configs
-from capture.stream import SampleStream
+from elltio.capture.errors import ConfigError
+from elltio.capture.protocol import SamplesPacket, encode_rx_frame, encode_samples_payload
+from elltio.capture.receiver import JointConfig, Receiver, counts_to_angles, joint_configs
+from elltio.capture.stream import SampleStream
 
 WORKED_EXAMPLE = bytes.fromhex(
     "7e 00 25 90 00 7d 33 a2 00 40 a1 b2 c3 ff fe 01 a5 01 01 07 00 40 42 0f 00 10 27 07 01 "

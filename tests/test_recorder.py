@@ -6,9 +6,9 @@ import time
 
 import pytest
 
-from capture.errors import SessionError
-from capture.recorder import SessionRecorder, check_body, prepare_session_dir, recover_session
-from capture.session import read_recording
+from elltio.capture.errors import SessionError
+from elltio.capture.recorder import SessionRecorder, check_body, prepare_session_dir, recover_session
+from elltio.capture.session import read_recording
 
 ROWS = [(k * 0.01, 0.001 * k, -0.002 * k, 0.0) for k in range(300)]
 

@@ -1,4 +1,4 @@
-"""export.regressor: Y theta = M u + C v + g for independent u, v; identifiability."""
+"""elltio.export.plant.regressor: Y theta = M u + C v + g for independent u, v; identifiability."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from export.controller import regressor_kernel
-from export.dynamics import LegParameters, coriolis_matrix, gravity_vector, mass_matrix
-from export.regressor import (
+from elltio.export.control.controller import regressor_kernel
+from elltio.export.plant.dynamics import LegParameters, coriolis_matrix, gravity_vector, mass_matrix
+from elltio.export.plant.regressor import (
     PARAMETER_NAMES,
     paper_to_base,
     regressor,
@@ -19,7 +19,7 @@ from export.regressor import (
     theta_of,
     theta_paper,
 )
-from fitting.model import PAPER_EXERCISES, evaluate
+from elltio.fitting.model import PAPER_EXERCISES, evaluate
 
 LEG = LegParameters(m1=2.748, m2=0.832, l1=0.4276, lc1=0.1878, lc2=0.131, I1=0.0456, I2=0.0101)
 

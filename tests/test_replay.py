@@ -5,12 +5,12 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from capture.calibration import save_calibration
-from capture.capture import capture_simulated
-from capture.errors import SessionError
-from capture.replay import decode_raw, replay
-from capture.session import read_recording
-from capture.simulator import BraceSimulator, Faults
+from elltio.capture.calibration import save_calibration
+from elltio.capture.capture import capture_simulated
+from elltio.capture.errors import SessionError
+from elltio.capture.replay import decode_raw, replay
+from elltio.capture.session import read_recording
+from elltio.capture.simulator import BraceSimulator, Faults
 
 FAULTS = Faults(drop=0.05, corrupt=0.05, truncate=0.05, garbage=0.05, dup=0.05)
 
@@ -37,7 +37,7 @@ def test_chunking_never_changes_the_samples(tmp_path):
     data = (live / "raw.bin").read_bytes()
     reference, _ = decode_raw(data)
     for chunk in (1, 7, 333):
-        from capture.stream import CSV_HEADER, SampleStream, format_rows
+        from elltio.capture.stream import CSV_HEADER, SampleStream, format_rows
 
         s = SampleStream()
         text = CSV_HEADER + "".join(format_rows(s.feed(data[k : k + chunk])) for k in range(0, len(data), chunk))
@@ -46,7 +46,7 @@ def test_chunking_never_changes_the_samples(tmp_path):
 
 def test_replay_with_a_calibration_file_used_by_the_capture(tmp_path):
     first = captured(tmp_path)
-    from capture.calibration import calibration_from_dict
+    from elltio.capture.calibration import calibration_from_dict
 
     cal = calibration_from_dict(json.loads((first / "session.json").read_text())["calibration"], "x")
     cal.zero_count = {j: z + 10 for j, z in cal.zero_count.items()}  # a different zero: different angles
@@ -66,7 +66,7 @@ def test_replay_never_overwrites(tmp_path):
 
 
 def test_cli_replay(tmp_path):
-    from pipeline.cli import app
+    from elltio.pipeline.cli import app
 
     live = captured(tmp_path)
     result = CliRunner().invoke(app, ["replay", str(live / "raw.bin"), "--out", str(tmp_path / "r")])

@@ -7,10 +7,10 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-from capture.demonstration import generate
-from capture.session import Recording, read_recording, write_session
-from pipeline import figures as F
-from pipeline.report import SessionReport, render, write_session_report
+from elltio.capture.demonstration import generate
+from elltio.capture.session import Recording, read_recording, write_session
+from elltio.pipeline import figures as F
+from elltio.pipeline.report import SessionReport, render, write_session_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DATA_URI = "data:image/png;base64,"
@@ -80,7 +80,7 @@ def session(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def processed(session, tmp_path_factory, clinic_files):
-    from pipeline.run import process_session
+    from elltio.pipeline.run import process_session
 
     return process_session(session, tmp_path_factory.mktemp("out") / "S1", config_file=clinic_files / "fast.toml",
                            prescription=(2, 2, 10.0))
@@ -121,7 +121,7 @@ def test_outputs_beside_the_report(processed):
 
 
 def test_a_refused_export_still_reports_every_figure_and_why(session, tmp_path, clinic_files):
-    from pipeline.run import process_session
+    from elltio.pipeline.run import process_session
 
     res = process_session(session, tmp_path / "tight", config_file=clinic_files / "tight.toml", prescription=(2, 1, 30.0))
     assert not res.passed and res.export_dir is None and not (tmp_path / "tight" / "export").exists()
@@ -133,7 +133,7 @@ def test_a_refused_export_still_reports_every_figure_and_why(session, tmp_path, 
 
 
 def test_fitted_curve_follows_the_recording(session):
-    from pipeline.run import fit_session
+    from elltio.pipeline.run import fit_session
 
     rec = read_recording(session)
     fit = fit_session(rec)
@@ -145,7 +145,7 @@ def test_fitted_curve_follows_the_recording(session):
 
 
 def test_a_report_without_verification_says_fail_and_why(session, tmp_path):
-    from pipeline.run import fit_session
+    from elltio.pipeline.run import fit_session
 
     rec = read_recording(session)
     report = SessionReport(rec, fit_session(rec), passed=False, reasons=["closed loop not run <here>"])
@@ -167,7 +167,7 @@ def test_render_of_a_static_only_fit_has_no_trajectory_figures(session):
 def test_the_verdict_notes_the_exporters_changes_and_a_distant_fit():
     from types import SimpleNamespace
 
-    from pipeline.report import adjustments, warnings
+    from elltio.pipeline.report import adjustments, warnings
 
     export = {"routine_summary": {"routine": {"adjustments": ["knee swings to 60.8 deg with no fitted hold: held"]}}}
     fit = {"joints": {"knee": {"rmse": 0.1, "comparison": {"paper_rmse_over_noise": 9.5}},

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from export.errors import InputError
-from export.fades import fade
-from export.motion import motion_limits
-from export.routine import build_routine, common_params, settle_time
-from export.tables import SCALES
-from fitting.model import PAPER_EXERCISES, evaluate
+from elltio.export.errors import InputError
+from elltio.export.routine.fades import fade
+from elltio.export.routine.motion import motion_limits
+from elltio.export.routine.build import SETTLE_THRESHOLDS, build_routine, common_params, settle_time
+from elltio.export.firmware.tables import SCALES
+from elltio.fitting.model import PAPER_EXERCISES, evaluate
 
 LIMITS = motion_limits()
 HALF_LSB = tuple(0.5 * s for s in SCALES.lsb)
@@ -158,7 +158,7 @@ def test_the_recorded_coordination_of_knee_and_ankle_is_kept():
 
 
 def test_holds_at_the_comfort_limit_are_placed_inside_it_and_beyond_it_refused_later():
-    from export.routine import hold_levels
+    from elltio.export.routine.build import hold_levels
 
     ankle = PAPER_EXERCISES["exercise2"]["ankle"]
     near = {"ankle": ankle.with_(sat_high=math.radians(2.05))}
@@ -171,7 +171,7 @@ def test_holds_at_the_comfort_limit_are_placed_inside_it_and_beyond_it_refused_l
 
 
 def test_a_swing_touching_the_limit_without_a_fitted_hold_is_held_and_a_larger_one_is_not():
-    from export.routine import hold_levels
+    from elltio.export.routine.build import hold_levels
 
     knee = PAPER_EXERCISES["exercise2"]["knee"].with_(sat_high=None)  # swings to 63.0 deg
     touching = {"knee": knee.with_(C=math.radians(60.8) - knee.B)}
@@ -183,3 +183,7 @@ def test_a_swing_touching_the_limit_without_a_fitted_hold_is_held_and_a_larger_o
     assert kept["knee"].sat_high is None and notes == []
     routine_q = evaluate(np.linspace(50, 80, 3001), placed["knee"])[0]
     assert routine_q.max() < math.radians(60.0)
+
+
+def test_settle_thresholds_are_half_a_step_of_the_firmware_scales():
+    assert SETTLE_THRESHOLDS == tuple(0.5 * s for s in SCALES.lsb)

@@ -5,12 +5,12 @@ import json
 import pandas as pd
 import pytest
 
-from capture.demonstration import generate
-from capture.errors import LinkError, SessionError
-from capture.session import Recording, write_session
-from pipeline.batch import find_sessions, run_batch
-from pipeline.errors import PipelineError
-from pipeline.run import process_session, run_port, run_session
+from elltio.capture.demonstration import generate
+from elltio.capture.errors import LinkError, SessionError
+from elltio.capture.session import Recording, write_session
+from elltio.pipeline.batch import find_sessions, run_batch
+from elltio.pipeline.errors import PipelineError
+from elltio.pipeline.run import process_session, run_port, run_session
 
 
 def _write(folder, exercise, seed, duration, patient, start, **extra):
@@ -81,7 +81,7 @@ def test_bad_session_raises_the_session_error(tmp_path):
 
 
 def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path, fast_config):
-    from capture.simulator import BraceSimulator
+    from elltio.capture.simulator import BraceSimulator
 
     sim = BraceSimulator.from_exercise("exercise2", 25.0, speed=25.0, seed=8, baud=2_000_000)
     try:

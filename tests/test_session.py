@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from capture.errors import SessionError
-from capture.session import (
+from elltio.capture.errors import SessionError
+from elltio.capture.session import (
     Recording,
     read_recording,
     validate_patient_id,

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from capture.demonstration import generate
-from capture.session import Recording, read_recording, write_session
-from fitting.errors import InputError
-from fitting.session_fit import calibration_end_s, fit_recording, flat_rows, joint_lsb
+from elltio.capture.demonstration import generate
+from elltio.capture.session import Recording, read_recording, write_session
+from elltio.fitting.errors import InputError
+from elltio.fitting.session_fit import calibration_end_s, fit_recording, flat_rows, joint_lsb
 
 META = {"session_id": "S1", "patient_id": "P0042", "exercise": "exercise2", "synthetic": True,
         "calibration": {"start_s": 0.0, "end_s": 2.0}}
@@ -130,7 +130,7 @@ def test_a_gap_in_the_samples(steady_session):
 
 
 def test_stderr_is_widened_for_correlated_residuals_and_not_for_white_ones():
-    from fitting.session_fit import correlated_stderr
+    from elltio.fitting.session_fit import correlated_stderr
 
     widened, factor = correlated_stderr({"B": 0.01, "sat_low": None}, 0.99)
     assert factor == pytest.approx(np.sqrt(1.99 / 0.01)) and widened["B"] == pytest.approx(0.01 * factor)

@@ -10,9 +10,9 @@ import pytest
 import serial
 from typer.testing import CliRunner
 
-from capture.errors import ConfigError
-from capture.protocol import FrameDecoder, RxFrame, decode_samples_payload
-from capture.simulator import BraceSimulator, Encoder, Faults
+from elltio.capture.errors import ConfigError
+from elltio.capture.protocol import FrameDecoder, RxFrame, decode_samples_payload
+from elltio.capture.simulator import BraceSimulator, Encoder, Faults
 
 
 def _read_all(sim, timeout=20.0):
@@ -249,8 +249,8 @@ def test_bad_options_are_refused(kwargs, word):
 
 
 def test_cli_simulate_brace_prints_the_port_and_a_summary():
-    from pipeline import cmd_simulate
-    from pipeline.cli import app
+    from elltio.pipeline import cmd_simulate
+    from elltio.pipeline.cli import app
 
     if not any(c.name == "simulate-brace" for c in app.registered_commands):
         cmd_simulate.register(app)

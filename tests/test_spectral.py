@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fitting.clipmodel import ClippedModel
-from fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped
-from fitting.spectral import is_uniform, project_sinusoid, refine_omega, spectral_omega, spectral_peak
-from fitting.start import start_values
+from elltio.fitting.clipmodel import ClippedModel
+from elltio.fitting.model import PAPER_EXERCISES, TrajectoryParams, clipped
+from elltio.fitting.spectral import is_uniform, project_sinusoid, refine_omega, spectral_omega, spectral_peak
+from elltio.fitting.start import start_values
 
 LSB = 2 * np.pi / 512
 
@@ -95,7 +95,7 @@ def test_start_values_without_holds() -> None:
 
 
 def test_kernel_model_matches_numpy_on_even_and_uneven_grids() -> None:
-    """The numba kernels (block angle addition, split ramp/settled parts) against fitting.model.clipped."""
+    """The numba kernels (block angle addition, split ramp/settled parts) against elltio.fitting.model.clipped."""
     rng = np.random.default_rng(3)
     grids = (np.arange(0.0, 500.0, 0.01), np.sort(rng.uniform(2.0, 300.0, 5000)),
              np.concatenate([np.arange(0.0, 5.0, 0.01), np.arange(5.0, 300.0, 0.37)]))  # evenly spaced stretches

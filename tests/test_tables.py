@@ -7,15 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from export.binfmt import to_bytes
-from export.errors import InputError, SafetyError
-from export.motion import motion_limits
-from export.routine import build_routine
-from export.tables import (
+from elltio.export.firmware.binfmt import load_table_reference, to_bytes
+from elltio.export.errors import InputError, SafetyError
+from elltio.export.routine.motion import motion_limits
+from elltio.export.routine.build import build_routine
+from elltio.export.firmware.tables import (
     LONG_MAX, SCALES, build_tables, check_no_overflow, evaluate_ticks, hermite, linear,
-    load_table_reference, quantise, rdiv, reference, sample_times,
+    quantise, rdiv, reference, sample_times,
 )
-from fitting.model import PAPER_EXERCISES
+from elltio.fitting.model import PAPER_EXERCISES
 
 LIMITS = motion_limits()
 
@@ -170,7 +170,7 @@ def test_a_hold_at_the_comfort_limit_is_never_rounded_past_it():
 
 
 def test_a_routine_longer_than_the_firmware_tick_counter_is_refused(monkeypatch, ex2):
-    import export.tables as tables_module
+    import elltio.export.firmware.tables as tables_module
 
     routine = ex2[0]
     monkeypatch.setattr(tables_module, "MAX_TICKS", 1000)

@@ -1,4 +1,4 @@
-"""export.verify and ``elltio verify``: refusal of bad references, scenarios, JSON, exit codes."""
+"""elltio.export.control.verify and ``elltio verify``: refusal of bad references, scenarios, JSON, exit codes."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from capture.config import load_config
-from export.errors import InputError
-from export.verify import verify_fit, verify_reference
-from fitting.model import PAPER_EXERCISES, clipped, evaluate
-from pipeline.cli import app
+from elltio.capture.config import load_config
+from elltio.export.errors import InputError
+from elltio.export.control.verify import verify_fit, verify_reference
+from elltio.fitting.model import PAPER_EXERCISES, clipped, evaluate
+from elltio.pipeline.cli import app
 
 RATE = 1000.0
 

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from export.errors import InputError
+from elltio.export.errors import InputError
 
 JOINT_NAMES = ("knee", "ankle")
 DEFAULT_CHECKS = {
@@ -93,7 +93,7 @@ def check_reference(
     out: dict[str, dict[str, float]] = {}
     hint = (
         "the derivatives look like finite differences of a hard-clipped trajectory; "
-        "use the smooth reference (fitting.model.evaluate) or an exported table"
+        "use the smooth reference (elltio.fitting.model.evaluate) or an exported table"
     )
     where = "[verification.reference_checks]"
     for j, name in enumerate(JOINT_NAMES):

@@ -15,11 +15,11 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from export import controller as K
-from export.continuous import run_continuous
-from export.dynamics import LegParameters
-from export.errors import InputError
-from export.regressor import PARAMETER_NAMES, check_kind, theta_of
+from elltio.export.control import controller as K
+from elltio.export.control.continuous import run_continuous
+from elltio.export.plant.dynamics import LegParameters
+from elltio.export.errors import InputError
+from elltio.export.plant.regressor import PARAMETER_NAMES, check_kind, theta_of
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from export.errors import InputError, TableFormatError
-from export.tables import KINDS, Scales, Tables, check_no_overflow
+from elltio.export.errors import InputError, TableFormatError
+from elltio.export.firmware.tables import KINDS, Scales, Tables, check_no_overflow, reference
 
 MAGIC = b"ELLTIOTB"
 VERSION = 1
@@ -155,3 +155,36 @@ def tables_from_json(doc: dict, source: str = "trajectory.json") -> Tables:
                       {k: int(v) for k, v in doc["structure"].items()})
     except (KeyError, TypeError, ValueError) as exc:
         raise TableFormatError(f"{source}: not a table document ({exc})") from None
+
+
+def load_table_reference(
+    table_dir: str | Path, control_rate_hz: float = 1000.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The reference an exported table directory gives the controller, as the firmware computes it.
+
+    Parameters
+    ----------
+    table_dir
+        A directory written by ``elltio export`` (its ``trajectory.bin`` is read and checked).
+    control_rate_hz
+        The controller's rate; must equal the rate the tables were made for.
+
+    Returns
+    -------
+    t, q_d, qd_d, qdd_d
+        Times (s) of every control tick to the end of the routine, and arrays (N, 2)
+        for [knee, ankle] in rad, rad/s, rad/s^2.
+
+    Raises
+    ------
+    TableFormatError
+        When the file is missing, damaged or of an unknown version.
+    InputError
+        When the control rate differs from the tables'.
+    """
+    tables = read_bin(Path(table_dir) / "trajectory.bin")
+    if abs(float(control_rate_hz) - tables.control_rate_hz) > 1e-9:
+        raise InputError(
+            f"{table_dir}: tables are for a {tables.control_rate_hz} Hz controller, asked for {control_rate_hz} Hz"
+        )
+    return reference(tables)

@@ -3,7 +3,7 @@
 Layout (one time base for both joints, table samples every ``h = 1/rate`` s):
 
 ``approach``
-    The model faded in from the rest pose (:mod:`export.fades`: q, qd, qdd and jerk
+    The model faded in from the rest pose (:mod:`elltio.export.routine.fades`: q, qd, qdd and jerk
     continuous), over the shortest whole number of samples that keeps velocity,
     acceleration and jerk within ``approach_fraction`` of their limits (or within the
     exercise's own peaks).
@@ -27,7 +27,7 @@ Layout (one time base for both joints, table samples every ``h = 1/rate`` s):
     ``final_hold_s`` (the controller settles there; the firmware holds it after the end).
 
 Every boundary is continuous in q and qd (and qdd): the firmware interpolates from a
-run's last sample to the next run's first (:mod:`export.tables`).
+run's last sample to the next run's first (:mod:`elltio.export.firmware.tables`).
 """
 
 from __future__ import annotations
@@ -38,14 +38,19 @@ from typing import Any
 
 import numpy as np
 
-from export.errors import InputError
-from export.fades import fade, fade_duration, model_peaks
-from export.motion import EXPORT_JOINTS, MotionLimits, Piece
-from export.holds import SETTLED_AT_S, hold_levels
-from fitting.model import TrajectoryParams, evaluate
+from elltio.export.errors import InputError
+from elltio.export.routine.fades import fade, fade_duration, model_peaks
+from elltio.export.routine.motion import EXPORT_JOINTS, MotionLimits, Piece
+from elltio.export.routine.holds import SETTLED_AT_S, hold_levels
+from elltio.fitting.model import TrajectoryParams, evaluate
 
 #: Scan this long (model time) for the ramps to settle before giving up.
 MAX_SETTLE_S = 600.0
+# The ramps count as settled once q, qd and qdd are within half a step of the
+# firmware's fixed-point scales (2^-14 rad, 2^-13 rad/s, 2^-12 rad/s^2; see
+# elltio.export.firmware.tables.SCALES, and tests/test_routine.py, which checks
+# that the two agree). Stated here because the routine sits below the firmware.
+SETTLE_THRESHOLDS: tuple[float, float, float] = (2.0**-15, 2.0**-14, 2.0**-13)
 
 
 @dataclass(frozen=True)
@@ -255,14 +260,14 @@ def build_routine(
     fit
         ``{"knee": TrajectoryParams, "ankle": TrajectoryParams}`` (radians, seconds).
     limits
-        The motion limits (:func:`export.motion.motion_limits`).
+        The motion limits (:func:`elltio.export.routine.motion.motion_limits`).
     repetitions, sets, rest_s
         Repetitions per set, number of sets, rest between sets (s).
     rate_hz
         Table rate (default: ``limits.table_rate_hz``).
     thresholds
         Remaining ramp allowed at the end of the warm-up (q, qd, qdd); default half a
-        quantisation step of :mod:`export.tables`' scales.
+        quantisation step of :mod:`elltio.export.firmware.tables`' scales.
 
     Raises
     ------
@@ -275,9 +280,7 @@ def build_routine(
     if sets > 1 and not (math.isfinite(rest_s) and rest_s >= 0):
         raise InputError(f"routine: rest must be a non-negative number of seconds, got {rest_s}")
     if not any(thresholds):
-        from export.tables import SCALES  # noqa: PLC0415 (tables imports this module)
-
-        thresholds = tuple(0.5 * s for s in SCALES.lsb)  # type: ignore[assignment]
+        thresholds = SETTLE_THRESHOLDS
     h = 1.0 / rate
     params, n_p = common_params(fit, rate, limits.omega_tolerance)
     params, notes = hold_levels(params, limits)

@@ -1,6 +1,6 @@
 """The ideal continuous-time closed loop (a numba kernel), for the Lyapunov property.
 
-The controller of :mod:`export.controller` is evaluated at every RK4 stage of the
+The controller of :mod:`elltio.export.control.controller` is evaluated at every RK4 stage of the
 plant (no sampling, no zero-order hold), theta_hat is integrated as part of the
 state (no Euler step) and the torque is not clipped. Along such a motion eq. (33)
 ``dV/dt = -ed^T Kv ed - e^T Lam^T Kv Lam e <= 0`` holds exactly; the kernel
@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from export.controller import FASTMATH, _accel_trig, _coeffs, _fill_regressor, _lyapunov
+from elltio.export.control.controller import FASTMATH, _accel_trig, _coeffs, _fill_regressor, _lyapunov
 
 
 @njit(cache=True, fastmath=FASTMATH)

@@ -22,9 +22,9 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from export.errors import InputError
-from export.motion import EXPORT_JOINTS
-from fitting.model import TrajectoryParams
+from elltio.export.errors import InputError
+from elltio.export.routine.motion import EXPORT_JOINTS
+from elltio.fitting.model import TrajectoryParams
 
 
 def sha256_file(path: Path) -> str:

@@ -48,13 +48,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from export.errors import InputError, SafetyError
-from export.routine import Routine
+from elltio.export.errors import InputError, SafetyError
+from elltio.export.routine.build import Routine
 
 KINDS = ("approach", "warmup", "period_tail", "period", "rest_in", "hold", "rest_out", "stop", "final")
 LEVELS = ("q", "qd", "qdd")
@@ -352,38 +351,3 @@ def build_tables(routine: Routine, control_rate_hz: int) -> tuple[Tables, dict[s
     """Quantise a routine and state its error bound: ``(tables, bound)``."""
     tables = quantise(routine, control_rate_hz)
     return tables, quantisation_bound(routine, tables)
-
-
-def load_table_reference(
-    table_dir: str | Path, control_rate_hz: float = 1000.0
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The reference an exported table directory gives the controller, as the firmware computes it.
-
-    Parameters
-    ----------
-    table_dir
-        A directory written by ``elltio export`` (its ``trajectory.bin`` is read and checked).
-    control_rate_hz
-        The controller's rate; must equal the rate the tables were made for.
-
-    Returns
-    -------
-    t, q_d, qd_d, qdd_d
-        Times (s) of every control tick to the end of the routine, and arrays (N, 2)
-        for [knee, ankle] in rad, rad/s, rad/s^2.
-
-    Raises
-    ------
-    TableFormatError
-        When the file is missing, damaged or of an unknown version.
-    InputError
-        When the control rate differs from the tables'.
-    """
-    from export.binfmt import read_bin  # noqa: PLC0415 (binfmt imports this module)
-
-    tables = read_bin(Path(table_dir) / "trajectory.bin")
-    if abs(float(control_rate_hz) - tables.control_rate_hz) > 1e-9:
-        raise InputError(
-            f"{table_dir}: tables are for a {tables.control_rate_hz} Hz controller, asked for {control_rate_hz} Hz"
-        )
-    return reference(tables)

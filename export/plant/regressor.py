@@ -7,7 +7,7 @@ Two parameterisations (``l1`` and ``g`` are known in both):
     theta = [I1 + m1 lc1^2 + m2 l1^2,  I2 + m2 lc2^2,  m2 lc2,  m1 lc1 + m2 l1].
 
 With ``s2 = sin q2, c2 = cos q2, s1 = sin q1, s12 = sin(q1+q2)`` (from
-:mod:`export.dynamics`: M11 = th1 + th2 + 2 l1 c2 th3, M12 = th2 + l1 c2 th3,
+:mod:`elltio.export.plant.dynamics`: M11 = th1 + th2 + 2 l1 c2 th3, M12 = th2 + l1 c2 th3,
 M22 = th2, h = l1 s2 th3, g1 = th4 g s1 + th3 g s12, g2 = th3 g s12):
 
     Y = [[u1, u1 + u2, l1 c2 (2 u1 + u2) - l1 s2 (qd2 v1 + (qd1 + qd2) v2) + g s12, g s1],
@@ -39,7 +39,7 @@ from typing import Literal
 
 import numpy as np
 
-from export.dynamics import LegParameters
+from elltio.export.plant.dynamics import LegParameters
 
 Kind = Literal["base", "paper"]
 PARAMETER_NAMES: dict[str, tuple[str, ...]] = {

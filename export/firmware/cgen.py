@@ -1,6 +1,6 @@
 """Generation of ``trajectory.h`` and ``trajectory.c`` (C89, integer arithmetic only).
 
-The C evaluation mirrors :mod:`export.tables` line for line (same formula, same
+The C evaluation mirrors :mod:`elltio.export.firmware.tables` line for line (same formula, same
 rounding, same program rule); ``tests/test_cgen.py`` compiles it with
 ``gcc -std=c89 -pedantic -Wall -Wextra -Werror`` and checks it bit for bit.
 """
@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from export.tables import KINDS, Tables
+from elltio.export.firmware.tables import KINDS, Tables
 
 PREFIX = "ELLTIO_TRAJ_"
 

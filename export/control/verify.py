@@ -2,12 +2,12 @@
 
 :func:`verify_reference` takes a reference sampled at the control rate (arrays,
 as the firmware tables give it), refuses one whose derivatives are inconsistent
-(:mod:`export.refcheck`), and simulates the sampled-data loop
-(:mod:`export.closedloop`) for the scenarios of :mod:`export.scenarios`.
+(:mod:`elltio.export.control.refcheck`), and simulates the sampled-data loop
+(:mod:`elltio.export.control.closedloop`) for the scenarios of :mod:`elltio.export.control.scenarios`.
 :func:`verify_fit` builds the smooth reference from a fit document first.
 
 Only identifiable quantities are called *estimated*: the four base combinations
-of :mod:`export.regressor` (with the paper's seven-parameter set, its base
+of :mod:`elltio.export.plant.regressor` (with the paper's seven-parameter set, its base
 combinations are reported as the estimates and the seven as "adapted").
 """
 
@@ -19,17 +19,17 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from capture.config import comfort_limits, load_config
-from export.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, simulate_batch
-from export.dynamics import LegParameters
-from export.envelope import check_envelope
-from export.errors import InputError
-from export.params import leg_parameters
-from export.refcheck import JOINT_NAMES, check_reference, check_shapes
-from export.regressor import PARAMETER_NAMES, paper_to_base
-from export.scenarios import mass_change_plants, monte_carlo_patients, nominal_plant
-from export.verify_fit import reference_from_fit
-from export.verify_report import joint_summary, lyapunov_summary, parameter_summary, segment_summary
+from elltio.capture.config import comfort_limits, load_config
+from elltio.export.control.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, simulate_batch
+from elltio.export.plant.dynamics import LegParameters
+from elltio.export.envelope import check_envelope
+from elltio.export.errors import InputError
+from elltio.export.plant.params import leg_parameters
+from elltio.export.control.refcheck import JOINT_NAMES, check_reference, check_shapes
+from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
+from elltio.export.control.scenarios import mass_change_plants, monte_carlo_patients, nominal_plant
+from elltio.export.control.verify_fit import reference_from_fit
+from elltio.export.control.verify_report import joint_summary, lyapunov_summary, parameter_summary, segment_summary
 
 SCENARIOS = ("nominal", "mass_change", "monte_carlo")
 
@@ -121,7 +121,7 @@ def verify_reference(
     leg
         The simulated patient (default: from ``body`` and the exoskeleton configuration).
     config
-        The configuration in force (sections as :func:`capture.config.load_config`).
+        The configuration in force (sections as :func:`elltio.capture.config.load_config`).
     scenarios
         Which of ``"nominal"`` (always run), ``"mass_change"``, ``"monte_carlo"``.
     body
@@ -259,9 +259,9 @@ def verify_fit(
 ) -> VerificationResult:
     """Verify the smooth reference of one session of a fit document.
 
-    The reference is :func:`fitting.model.evaluate` (smooth saturation, analytic
+    The reference is :func:`elltio.fitting.model.evaluate` (smooth saturation, analytic
     derivatives) of each joint's fitted parameters at the control rate; see
-    :func:`export.verify_fit.reference_from_fit` for durations and missing joints.
+    :func:`elltio.export.control.verify_fit.reference_from_fit` for durations and missing joints.
     """
     cfg = _full_config(config)
     t, q_d, qd_d, qdd_d, notes, body = reference_from_fit(fit_json, session_index, cfg)

@@ -17,10 +17,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from export.closedloop import Plant
-from export.dynamics import LegParameters
-from export.errors import InputError
-from export.params import body_parameters, leg_parameters, torque_limits
+from elltio.export.control.closedloop import Plant
+from elltio.export.plant.dynamics import LegParameters
+from elltio.export.errors import InputError
+from elltio.export.plant.params import body_parameters, leg_parameters, torque_limits
 
 
 def nominal_plant(leg: LegParameters, exoskeleton: Mapping[str, Any]) -> Plant:

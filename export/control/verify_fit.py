@@ -9,12 +9,12 @@
 - Duration: ``[verification] duration_s`` when positive, otherwise the paper's
   duration of the session's exercise (500 s / 100 s), otherwise 100 s.
 - When both the knee and the ankle are fitted, the reference is the routine that
-  ``elltio export`` would build from the session (:func:`export.routine.build_routine`:
+  ``elltio export`` would build from the session (:func:`elltio.export.routine.build.build_routine`:
   approach from rest, warm-up, repetitions covering the duration, stop), in its
   continuous form at the controller's rate: what the exoskeleton would run. The
   paper's raw trajectory is not verified as such: for exercise 2 its warm-up takes
   the knee to -13 deg, outside the comfort range, and the routine does not run it.
-- Otherwise (a joint static or missing) it is :func:`fitting.model.evaluate` of each
+- Otherwise (a joint static or missing) it is :func:`elltio.fitting.model.evaluate` of each
   fitted joint at the controller's rate.
 """
 
@@ -25,12 +25,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from export.errors import InputError
-from export.fitinput import params_from_entry
-from export.motion import motion_limits
-from export.refcheck import JOINT_NAMES
-from export.routine import build_routine
-from fitting.model import EXERCISE_DURATION_S, TrajectoryParams, evaluate
+from elltio.export.errors import InputError
+from elltio.export.routine.fitinput import params_from_entry
+from elltio.export.routine.motion import motion_limits
+from elltio.export.control.refcheck import JOINT_NAMES
+from elltio.export.routine.build import build_routine
+from elltio.fitting.model import EXERCISE_DURATION_S, TrajectoryParams, evaluate
 
 DEFAULT_DURATION_S = 100.0
 

@@ -19,7 +19,7 @@ of ``Mdot - 2C`` and ``Lam^T Kv = Kp^T = Kp`` (Kp symmetric),
 :func:`run_batch` is the sampled-data loop: the controller runs once per control
 period ``dt`` (zero-order hold, torque clipped to the actuator limits, theta_hat
 updated by explicit Euler, as a microcontroller does) and the plant is integrated
-between samples by classical RK4 (``nsub`` steps per period). :func:`export.continuous.run_continuous`
+between samples by classical RK4 (``nsub`` steps per period). :func:`elltio.export.control.continuous.run_continuous`
 integrates the ideal continuous-time closed loop: the setting in which the
 Lyapunov property holds exactly.
 
@@ -125,7 +125,7 @@ def _trig_update(nupd, q1, q2, qa1, qa2, sn1, cs1, sn2, cs2):
 
 @njit(cache=True, fastmath=FASTMATH)
 def plant_accel(q, qd, tau, pp):
-    """Forward dynamics of one state (for tests against :mod:`export.dynamics`)."""
+    """Forward dynamics of one state (for tests against :mod:`elltio.export.plant.dynamics`)."""
     a, b, c, gk1, gk2 = _coeffs(pp)
     a1, a2 = _accel(q[0], q[1], qd[0], qd[1], tau[0], tau[1], a, b, c, gk1, gk2)
     return np.array([a1, a2])
@@ -162,7 +162,7 @@ def _fill_regressor(Y, kind, s1, s2, c2, s12, w1, w2, u1, u2, v1, v2, l1, g):
 
 @njit(cache=True, fastmath=FASTMATH)
 def regressor_kernel(q, qd, u, v, l1, g, kind):
-    """The kernel's regressor for one state (for tests against :mod:`export.regressor`)."""
+    """The kernel's regressor for one state (for tests against :mod:`elltio.export.plant.regressor`)."""
     Y = np.zeros((2, 4 if kind == 0 else 7))
     s1, s2, c2, s12 = math.sin(q[0]), math.sin(q[1]), math.cos(q[1]), math.sin(q[0] + q[1])
     _fill_regressor(Y, kind, s1, s2, c2, s12, qd[0], qd[1], u[0], u[1], v[0], v[1], l1, g)

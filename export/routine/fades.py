@@ -25,8 +25,8 @@ from typing import Callable
 
 import numpy as np
 
-from export.errors import SafetyError
-from export.motion import MotionLimits, Piece
+from elltio.export.errors import SafetyError
+from elltio.export.routine.motion import MotionLimits, Piece
 
 #: Longest fade (s).
 MAX_FADE_S = 120.0

@@ -7,10 +7,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from export import controller as K
-from export.closedloop import BatchResult, Gains, Plant
-from export.refcheck import JOINT_NAMES
-from export.regressor import PARAMETER_NAMES, paper_to_base
+from elltio.export.control import controller as K
+from elltio.export.control.closedloop import BatchResult, Gains, Plant
+from elltio.export.control.refcheck import JOINT_NAMES
+from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 
 
 def _deg(x: float) -> float:

@@ -2,7 +2,7 @@
 
 The limits live in ``data/limits.toml`` (``[motion]``, ``[motion.<joint>]``,
 ``[firmware]``), in degrees because a clinician reads and types them; they are
-converted to radians here (the fades that use them are in :mod:`export.fades`).
+converted to radians here (the fades that use them are in :mod:`elltio.export.routine.fades`).
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from capture.config import comfort_limits, load_config
-from export.errors import InputError
+from elltio.capture.config import comfort_limits, load_config
+from elltio.export.errors import InputError
 
 #: The actuated joints of the exoskeleton, in table order (the hip is not actuated).
 EXPORT_JOINTS = ("knee", "ankle")
@@ -60,7 +60,7 @@ class MotionLimits:
         limit is placed ``hold_margin`` inside it (rad).
     comfort_snap
         A fitted end without a hold that passes its comfort limit by at most this much
-        gets a hold ``hold_margin`` inside the limit (rad); see :func:`export.routine.hold_levels`.
+        gets a hold ``hold_margin`` inside the limit (rad); see :func:`elltio.export.routine.build.hold_levels`.
     raw
         The ``limits`` section as read (for provenance).
     """
@@ -99,7 +99,7 @@ def motion_limits(config: dict[str, dict[str, Any]] | None = None) -> MotionLimi
     Parameters
     ----------
     config
-        The configuration (:func:`capture.config.load_config`); default: the defaults.
+        The configuration (:func:`elltio.capture.config.load_config`); default: the defaults.
 
     Raises
     ------

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from export.motion import MotionLimits
-from fitting.model import TrajectoryParams, trajectory_derivatives
+from elltio.export.routine.motion import MotionLimits
+from elltio.fitting.model import TrajectoryParams, trajectory_derivatives
 
 #: Evaluate the settled form this far out (s): exp(-0.02 t^2) underflows to 0 there.
 SETTLED_AT_S = 4000.0

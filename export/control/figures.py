@@ -16,8 +16,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from capture.session import atomic_write_bytes
-from export.regressor import PARAMETER_NAMES, paper_to_base
+from elltio.capture.session import atomic_write_bytes
+from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 
 JOINTS = ("knee", "ankle")
 

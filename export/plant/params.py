@@ -26,10 +26,10 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
-from capture.config import load_config
-from capture.session import TABLE1_BODY
-from export.dynamics import GRAVITY, LegParameters
-from export.errors import InputError
+from elltio.capture.config import load_config
+from elltio.capture.session import TABLE1_BODY
+from elltio.export.plant.dynamics import GRAVITY, LegParameters
+from elltio.export.errors import InputError
 
 WINTER = {
     "shank_mass_fraction": 0.046,

@@ -1,0 +1,1 @@
+"""elltio.export.control."""
