@@ -14,6 +14,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from elltio.capture.config_schema import Origin, validate_config
 from elltio.capture.errors import ConfigError
 
 #: Folder of the default configuration and example sessions.
@@ -42,8 +43,37 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _has(table: Any, path: tuple[str, ...]) -> bool:
+    for key in path:
+        if not isinstance(table, dict) or key not in table:
+            return False
+        table = table[key]
+    return True
+
+
+def origin_of(clinic_file: str | Path | None, over: dict[str, Any] | None = None) -> Origin:
+    """``origin(path) -> file``: the clinic file when it sets the key, else ``data/<section>.toml``.
+
+    Parameters
+    ----------
+    clinic_file
+        The clinic file (``None``: the defaults only).
+    over
+        Its content, when already read.
+    """
+    if clinic_file is not None and over is None:
+        over = _read_toml(Path(clinic_file))
+
+    def origin(path: tuple[str, ...]) -> str:
+        if clinic_file is not None and path and _has(over, path):
+            return str(clinic_file)
+        return str(DATA_DIR / f"{path[0]}.toml") if path and path[0] in SECTIONS else str(clinic_file or DATA_DIR)
+
+    return origin
+
+
 def load_config(clinic_file: str | Path | None = None) -> dict[str, dict[str, Any]]:
-    """Return the configuration in force, section by section.
+    """Return the configuration in force, section by section, checked against the schema.
 
     Parameters
     ----------
@@ -58,12 +88,15 @@ def load_config(clinic_file: str | Path | None = None) -> dict[str, dict[str, An
     Raises
     ------
     ConfigError
-        When a file is missing, is not TOML, or names an unknown section.
+        When a file is missing or is not TOML, or the merged configuration breaks the
+        schema (:mod:`elltio.capture.config_schema`: an unknown section or key, a value
+        of the wrong type, not finite or out of its physical range), one line per problem.
     """
     config: dict[str, dict[str, Any]] = {}
     for section in SECTIONS:
         path = DATA_DIR / f"{section}.toml"
         config[section] = _read_toml(path) if path.exists() else {}
+    over: dict[str, Any] | None = None
     if clinic_file is not None:
         path = Path(clinic_file)
         over = _read_toml(path)
@@ -76,7 +109,7 @@ def load_config(clinic_file: str | Path | None = None) -> dict[str, dict[str, An
             if not isinstance(table, dict):
                 raise ConfigError(f"{path}: [{section}] must be a table, got {table!r}")
             config[section] = _merge(config[section], table)
-    return config
+    return validate_config(config, origin_of(clinic_file, over))
 
 
 def comfort_limits(
