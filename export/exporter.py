@@ -21,16 +21,15 @@ import uuid
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from elltio.capture.config import load_config
 from elltio.export.firmware.binfmt import tables_to_json, to_bytes
 from elltio.export.firmware.cgen import header_text, source_text
-from elltio.export.envelope import check_envelope
+from elltio.export.envelope import load_checked_config
 from elltio.export.errors import InputError, SafetyError
-from elltio.export.routine.fitinput import load_fit, load_params, read_json
+from elltio.export.routine.fitinput import body_for, load_fit, load_params, read_json
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
 from elltio.export.routine.build import Routine, build_routine
@@ -257,6 +256,8 @@ def export_routine(
     session: str | int | None = None,
     config_file: str | Path | None = None,
     params_file: str | Path | None = None,
+    body: dict[str, Any] | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> ExportResult:
     """Export a fit (or typed parameters) as firmware tables, if and only if the gate passes.
 
@@ -274,6 +275,11 @@ def export_routine(
         Clinic configuration overriding ``data/*.toml``.
     params_file
         A therapist's parameter file (degrees) instead of a fit.
+    body
+        Table 1 fields for an input that records no body (``--body``); refused when
+        they disagree with the body the fit carries.
+    say
+        Called with the line naming the body simulated, before the verification runs.
 
     Raises
     ------
@@ -284,14 +290,17 @@ def export_routine(
     """
     if out_dir is not None:
         check_out_dir(out_dir)
-    config = load_config(config_file)
-    check_envelope(config)
+    config = load_checked_config(config_file)
     limits = motion_limits(config)
     if (fit_json is None) == (params_file is None):
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
+    chosen = body_for(provenance, body)
+    provenance.update(chosen.fields())
+    if say is not None:
+        say(chosen.describe())
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
-                                   config=config, body=provenance.get("body"))
+                                   config=config, body=chosen.values)
     if not report.passed or tables is None or routine is None:
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)

@@ -14,12 +14,14 @@ names the file, the column and what was expected.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
+from elltio.capture.body import Body, session_body, volunteer
 from elltio.capture.config import comfort_limits
 from elltio.capture.session import JOINTS, Recording
 from elltio.fitting.compare import Comparison, compare_models, fitted_cycles
@@ -106,9 +108,16 @@ class SessionFit:
     meta: dict[str, Any]
     time_origin_s: float
     joints: dict[str, JointResult | StaticJoint] = field(default_factory=dict)
+    #: The patient's body (the session's, else the paper's volunteer, saying so).
+    body: Body = field(default_factory=volunteer)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: source, session and patient IDs, exercise, synthetic flag, joints."""
+        """JSON-ready: source, session and patient IDs, exercise, synthetic flag, body, joints.
+
+        ``body`` is every Table 1 field the verification simulates, ``body_source`` where
+        it comes from (``session.json``, or the paper's volunteer when none is recorded)
+        and ``body_defaults`` the fields taken from Table 1.
+        """
         return {
             "source": self.source,
             "session_id": self.meta.get("session_id"),
@@ -116,6 +125,7 @@ class SessionFit:
             "exercise": self.meta.get("exercise"),
             "synthetic": bool(self.meta.get("synthetic", False)),
             "time_origin_s": self.time_origin_s,
+            **self.body.fields(),
             "joints": {name: j.to_dict() for name, j in self.joints.items()},
         }
 
@@ -253,6 +263,8 @@ def fit_recording(
         samples, or no joint moves at all.
     elltio.fitting.errors.ConvergenceError
         A joint's fit that did not converge (named the same way).
+    elltio.capture.errors.SessionError
+        A body in ``session.json`` that is malformed or implausible.
     """
     if form not in ("intended", "paper"):
         raise InputError(f"form: expected 'intended' or 'paper', got {form!r}")
@@ -276,7 +288,8 @@ def fit_recording(
         )
     origin = float(t0) if t0 is not None else 0.0
     t = rec.t[keep] - origin
-    out = SessionFit(rec.source, dict(rec.meta), origin)
+    where = str(Path(rec.source).parent / "session.json") if rec.meta else rec.source
+    out = SessionFit(rec.source, dict(rec.meta), origin, body=session_body(rec.meta, where) or volunteer())
     for joint in names:
         q = rec.angles[joint][keep]
         lsb = joint_lsb(rec.meta, joint)

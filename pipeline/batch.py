@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from elltio.capture.config import load_config
+from elltio.capture.body import recorded_body
 from elltio.capture.session import atomic_write_bytes, atomic_write_text, read_meta
 from elltio.pipeline.errors import PipelineError
 from elltio.pipeline.figures import new_figure, png_bytes
@@ -98,6 +98,14 @@ def _deg(value: Any) -> float | None:
     return None if value is None else math.degrees(float(value))
 
 
+def _body_columns(fit: Mapping[str, Any], verification: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The body simulated (the verification's when it ran, else the fit's) and its source."""
+    body = (verification or {}).get("body") or fit
+    values = body.get("body") or {}
+    return {"body_source": body.get("body_source"), "body_mass_kg": values.get("mass_kg"),
+            "body_height_m": values.get("height_m")}
+
+
 def joint_rows(fit: Mapping[str, Any], meta: Mapping[str, Any], verification: Mapping[str, Any] | None,
                source: str) -> list[dict[str, Any]]:
     """Table rows (one per moving joint) of one session: CPM terms, fit quality, verification."""
@@ -123,6 +131,7 @@ def joint_rows(fit: Mapping[str, Any], meta: Mapping[str, Any], verification: Ma
             "rmse_deg": _deg(jf.get("rmse")), "r2": jf.get("r2"), "n_cycles": cycles.get("n_cycles"),
             "verified": None if verification is None else bool(verification.get("pass")),
             "track_rms_deg": _g(vj.get(joint), "rms_deg"), "track_max_deg": _g(vj.get(joint), "max_deg"),
+            **_body_columns(fit, verification),
         })
     return rows
 
@@ -190,15 +199,19 @@ def _fit_all(paths: list[Path], workers: int | None) -> tuple[list[dict[str, Any
     return [dict(s) for s in result.sessions], [(str(f.source), str(f.error)) for f in result.failures]
 
 
-def verify_one(fit: dict[str, Any], config_file: str | Path | None) -> dict[str, Any]:
-    """Closed-loop verification of one session's fit (its smooth reference); the JSON."""
+def verify_one(fit: dict[str, Any], config: dict[str, Any], body: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Closed-loop verification of one session's fit (its smooth reference); the JSON.
+
+    The session's own body is simulated; ``body`` (``--body``) only for a session that records none.
+    """
     from elltio.pipeline.checks import verify_session
 
-    verification, _signals, _passed, _why = verify_session({"sessions": [fit]}, load_config(config_file))
+    given = body if recorded_body(fit, str(fit.get("source"))) is None else None
+    verification, _signals, _passed, _why = verify_session({"sessions": [fit]}, config, given)
     return verification
 
 
-def _verify_all(fits: list[dict[str, Any]], config_file: str | Path | None,
+def _verify_all(fits: list[dict[str, Any]], config: dict[str, Any], body: Mapping[str, Any] | None,
                 progress: Progress | None) -> list[dict[str, Any]]:
     """Verify every fit in this process, ``progress(done, total)`` after each.
 
@@ -208,7 +221,7 @@ def _verify_all(fits: list[dict[str, Any]], config_file: str | Path | None,
     """
     out = []
     for i, fit in enumerate(fits):
-        out.append(verify_one(fit, config_file))
+        out.append(verify_one(fit, config, body))
         if progress:
             progress(i + 1, len(fits))
     return out
@@ -216,7 +229,7 @@ def _verify_all(fits: list[dict[str, Any]], config_file: str | Path | None,
 
 def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv", workers: int | None = None,
               config_file: str | Path | None = None, verify: bool = True,
-              progress: Progress | None = None) -> BatchRunResult:
+              progress: Progress | None = None, body: Mapping[str, Any] | None = None) -> BatchRunResult:
     """Fit and verify every session under ``root``; write ``sessions.<csv|parquet>`` and ``summary.html``.
 
     Parameters
@@ -234,13 +247,18 @@ def run_batch(root: str | Path, out_dir: str | Path, *, table_format: str = "csv
     progress
         ``progress(done, total)`` after each session's verification (the fitting
         stage draws its own bar on a terminal).
+    body
+        Table 1 fields (``--body``) simulated for the sessions that record no body; the
+        table's ``body_source`` column says which body each session's verification used.
     """
+    from elltio.export.envelope import load_checked_config
+
     if table_format not in ("csv", "parquet"):
         raise PipelineError(f"--format: expected 'csv' or 'parquet', got {table_format!r}")
-    load_config(config_file)  # a bad clinic file fails before any work
+    config = load_checked_config(config_file)  # a bad clinic file fails before any work
     paths = find_sessions(root)
     fits, failures = _fit_all(paths, workers)
-    verifications = _verify_all(fits, config_file, progress) if verify else [None] * len(fits)
+    verifications = _verify_all(fits, config, body, progress) if verify else [None] * len(fits)
     rows: list[dict[str, Any]] = []
     failed_checks: list[str] = []
     for fit, verification in zip(fits, verifications):

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -122,11 +122,15 @@ def refused_routine(fit_file: Path, config_file: str | Path | None,
     return {joint: {"t": t, "q": values[0]} for joint, values in routine.continuous(t).items()}
 
 
-def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
-    """Closed-loop verification of a fit's smooth reference: (JSON, signals, passed, reasons)."""
+def verify_session(fit_json: dict[str, Any], config: dict[str, Any],
+                   body: Mapping[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
+    """Closed-loop verification of a fit's smooth reference: (JSON, signals, passed, reasons).
+
+    ``body``: Table 1 fields for a session that records none (see :func:`elltio.capture.body.choose_body`).
+    """
     from elltio.export.control.verify import verify_fit
 
-    res = verify_fit(fit_json, session_index=0, config=config)
+    res = verify_fit(fit_json, session_index=0, config=config, body=body)
     return res.to_json(), dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
 
 

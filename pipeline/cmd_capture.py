@@ -8,20 +8,8 @@ from typing import Optional
 import typer
 
 from elltio.capture.errors import ConfigError
+from elltio.pipeline.bodyopt import BODY_HELP, parse_body
 from elltio.pipeline.cliutil import handle_errors
-
-
-def _body(values: list[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for item in values:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--body {item!r}: expected KEY=VALUE, e.g. mass_kg=70")
-        try:
-            out[key.strip()] = float(value)
-        except ValueError as exc:
-            raise ConfigError(f"--body {item!r}: expected a number after '=', got {value!r}") from exc
-    return out
 
 
 FAULT_KINDS = ("drop", "corrupt", "truncate", "garbage", "dup", "overflow")
@@ -52,7 +40,7 @@ def capture_cmd(
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop after S seconds (default: Ctrl-C); with --simulate: S seconds of motion after the still pre-roll."),
     patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (never a name)."),
     exercise: Optional[str] = typer.Option(None, "--exercise", help="Exercise name (exercise1, exercise2 with --simulate)."),
-    body: list[str] = typer.Option([], "--body", help="Body parameter KEY=VALUE (SI: mass_kg=70, height_m=1.75, ...)."),
+    body: list[str] = typer.Option([], "--body", help=BODY_HELP),
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="Calibration file from `elltio calibrate`."),
     still: Optional[float] = typer.Option(None, "--still", help="Seconds held still at the start for calibration (default 2)."),
     reconnect: bool = typer.Option(False, "--reconnect", help="Wait for a vanished port and continue the session."),
@@ -65,9 +53,11 @@ def capture_cmd(
 ) -> None:
     """Record a demonstration from the brace into a session directory."""
     from elltio.capture.capture import capture_session, capture_simulated
+    from elltio.export.envelope import load_checked_config
 
+    config = load_checked_config(config) if config is not None else None  # type: ignore[assignment]
     common = dict(
-        api_mode=api_mode, duration_s=duration, patient_id=patient, body=_body(body),
+        api_mode=api_mode, duration_s=duration, patient_id=patient, body=parse_body(body),
         calibration=calibration, still_s=still, config=config,
     )
     if simulate:
@@ -104,8 +94,10 @@ def calibrate_cmd(
 ) -> None:
     """Zero the encoders: hold the leg still at the reference pose."""
     from elltio.capture.calibrate_port import calibrate_port
+    from elltio.export.envelope import load_checked_config
 
-    cal = calibrate_port(port, out, baud=baud, api_mode=api_mode, still_s=still, config=config)
+    cal = calibrate_port(port, out, baud=baud, api_mode=api_mode, still_s=still,
+                         config=load_checked_config(config) if config is not None else None)
     zeros = ", ".join(f"{j} {z:.2f}" for j, z in cal.zero_count.items())
     moved = ", ".join(f"{j} {m:.2f}" for j, m in cal.motion_deg.items())
     typer.echo(f"calibration written to {out}: zero counts {zeros} (motion_deg {moved})")

@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from elltio.export.errors import SafetyError
+from elltio.pipeline.bodyopt import SIMULATED_BODY_HELP, parse_body
 from elltio.pipeline.cliutil import handle_errors
 from elltio.pipeline.errors import EXIT_CHECK_FAILED
 
@@ -37,6 +38,7 @@ def register(app: typer.Typer) -> None:
         config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
         params: Optional[Path] = typer.Option(None, "--params", help="Therapist's parameters (TOML/JSON, degrees) instead of a fit."),
         as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+        body: list[str] = typer.Option([], "--body", help=SIMULATED_BODY_HELP),
     ) -> None:
         """Build the routine, check it (range, velocity, acceleration, jerk, table range,
         memory, closed-loop verification) and write trajectory.{h,c,bin,json}.
@@ -48,7 +50,8 @@ def register(app: typer.Typer) -> None:
         try:
             result = export_routine(
                 fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
-                session=session, config_file=config, params_file=params,
+                session=session, config_file=config, params_file=params, body=parse_body(body),
+                say=lambda line: typer.echo(line, err=as_json),
             )
         except SafetyError as exc:
             raise _report_failure(exc) from None
@@ -61,6 +64,7 @@ def register(app: typer.Typer) -> None:
             "quantisation_bound": result.bound,
             "gate": doc["gate"],
             "adjustments": result.routine.structure.get("adjustments", []),
+            "body": {k: doc["provenance"].get(k) for k in ("body", "body_source", "body_defaults")},
         }
         if as_json:
             typer.echo(json.dumps(summary, indent=1, default=str))

@@ -14,6 +14,7 @@ from typing import Any, Optional
 
 import typer
 
+from elltio.pipeline.bodyopt import SIMULATED_BODY_HELP, body_line, parse_body
 from elltio.pipeline.cliutil import fail, handle_errors, is_terminal
 from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED
 
@@ -79,6 +80,7 @@ def _say_session(res: Any) -> None:
     rms = ", ".join(f"{j} RMS {v['rms_deg']:.3f} deg" for j, v in joints.items()
                     if isinstance(v, dict) and isinstance(v.get("rms_deg"), (int, float)))
     typer.echo(f"{res.out_dir.name}: {verdict}" + (f" ({rms})" if rms else ""))
+    typer.echo(f"  {body_line(res.fit)}")
     for reason in res.reasons:
         typer.echo(f"  - {reason}")
 
@@ -116,6 +118,7 @@ def run(
     sets: int = typer.Option(1, "--sets", help="Sets (with --repetitions)."),
     rest: float = typer.Option(30.0, "--rest", help="Rest between sets, seconds (with --repetitions)."),
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
+    body: list[str] = typer.Option([], "--body", help=SIMULATED_BODY_HELP + " With --port: recorded in session.json."),
 ) -> None:
     """The whole flow on a real brace (--port) or on a recorded session (--session)."""
     from elltio.pipeline.run import run_port, run_session
@@ -124,11 +127,12 @@ def run(
         raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
     plan = None if repetitions is None else (repetitions, sets, rest)
     target = out or _stamp("run")
+    given = parse_body(body)
     if session is not None:
-        res = run_session(session, target, config_file=config, prescription=plan)
+        res = run_session(session, target, config_file=config, prescription=plan, body=given)
     else:
         res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise, config_file=config,
-                       prescription=plan)
+                       prescription=plan, capture_options={"body": given} if given else None)
     _say_session(res)
     typer.echo(f"report: {res.report}")
     if not res.passed:
@@ -142,15 +146,21 @@ def batch(
     table_format: str = typer.Option("csv", "--format", help="Table format: csv or parquet."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Fitting processes."),
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
+    body: list[str] = typer.Option([], "--body", help=SIMULATED_BODY_HELP + " Applies to the sessions that record none."),
 ) -> None:
     """Fit and verify every session under ROOT; a table and a per-patient summary."""
     from elltio.pipeline.batch import run_batch
 
     result = run_batch(root, out or _stamp("batch"), table_format=table_format, workers=workers,
-                       config_file=config, progress=ProgressBar("sessions"))
+                       config_file=config, progress=ProgressBar("sessions"), body=parse_body(body))
     sessions = len({r["session_id"] for r in result.rows})
     typer.echo(f"{sessions} sessions fitted and verified, {len(result.failed_checks)} failed verification, "
                f"{len(result.failures)} not processed")
+    sources: dict[str, int] = {}
+    for r in {r["session_id"]: r for r in result.rows}.values():
+        sources[str(r.get("body_source"))] = sources.get(str(r.get("body_source")), 0) + 1
+    for source, count in sources.items():
+        typer.echo(f"  body simulated ({source}): {count} session{'s' if count > 1 else ''}")
     for source, reason in result.failures:
         typer.echo(f"  - {source}: {reason}")
     for source in result.failed_checks:
@@ -165,10 +175,14 @@ def batch(
 def config_show(
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
 ) -> None:
-    """Print the configuration in force (the defaults in data/, overridden by --config) as TOML."""
-    from elltio.capture.config import load_config
+    """Print the configuration in force (the defaults in data/, overridden by --config) as TOML.
 
-    cfg = load_config(config)
+    The configuration is checked first (schema and safety envelope): one that would be
+    refused elsewhere is refused here too (exit 2), never printed as in force.
+    """
+    from elltio.export.envelope import load_checked_config
+
+    cfg = load_checked_config(config)
     source = f"defaults overridden by {config}" if config else "defaults"
     typer.echo(f"# elltio configuration in force ({source})\n")
     typer.echo(dump_toml(cfg).rstrip() + "\n")

@@ -8,7 +8,7 @@ from typing import Any, Optional
 
 import typer
 
-from elltio.capture.config import load_config
+from elltio.pipeline.bodyopt import SIMULATED_BODY_HELP, body_line, parse_body
 from elltio.pipeline.cliutil import handle_errors, json_safe
 from elltio.pipeline.errors import PipelineError
 
@@ -21,8 +21,13 @@ HELP = (
 )
 
 
-def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
-    """Verify a fit JSON file or an exported table directory (plain function under the command)."""
+def run_verify(path: Path, config: dict[str, Any], session: int, body: dict[str, Any] | None = None) -> Any:
+    """Verify a fit JSON file or an exported table directory (plain function under the command).
+
+    The patient simulated is the body the fit or the table's provenance carries, else
+    ``body`` (``--body``), else the paper's volunteer: ``result.details["body"]`` says which.
+    """
+    from elltio.capture.body import choose_body, recorded_body
     from elltio.export.control.verify import verify_fit, verify_reference
 
     if path.is_dir():
@@ -30,18 +35,20 @@ def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
         from elltio.export.firmware.binfmt import load_table_reference
 
         doc = check_table_dir(path)
-        body = (doc.get("provenance") or {}).get("body")
+        where = str(path / "trajectory.json")
+        chosen = choose_body(recorded_body(doc.get("provenance") or {}, f"{where}: provenance"), body, where)
         rate = float(config["controller"].get("rate_hz", 1000.0))
         t, q_d, qd_d, qdd_d = load_table_reference(path, rate)
-        extra = {"body": body} if isinstance(body, dict) and body else {}
-        return verify_reference(t, q_d, qd_d, qdd_d, config=config, **extra)
+        result = verify_reference(t, q_d, qd_d, qdd_d, config=config, body=chosen.values)
+        result.details["body"] = chosen.fields()
+        return result
     if not path.is_file():
         raise PipelineError(f"{path}: no such file or directory (expected a fit JSON or a table directory)")
     try:
         document = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise PipelineError(f"{path}: not a JSON fit document ({exc})") from None
-    return verify_fit(document, session_index=session, config=config)
+    return verify_fit(document, session_index=session, config=config, body=body)
 
 
 def short_json(result: Any) -> dict[str, Any]:
@@ -50,7 +57,7 @@ def short_json(result: Any) -> dict[str, Any]:
     keep = ("rms_deg", "max_deg", "peak_torque_nm", "torque_limit_nm", "torque_margin_nm", "limit_violations",
             "peak_velocity_deg_s", "peak_acceleration_deg_s2")
     data["joints"] = {n: {k: j[k] for k in keep} for n, j in data["joints"].items()}
-    return json_safe({k: data[k] for k in ("pass", "joints", "scenarios", "reasons", "parameters", "lyapunov")})
+    return json_safe({k: data.get(k) for k in ("pass", "joints", "scenarios", "reasons", "parameters", "lyapunov", "body")})
 
 
 def _print_table(result: Any) -> None:
@@ -93,9 +100,13 @@ def register(app: typer.Typer) -> None:
         config_file: Optional[Path] = typer.Option(None, "--config", help="Clinic TOML file over the defaults."),
         session: int = typer.Option(0, "--session", help="Session index in the fit document."),
         figures: Optional[Path] = typer.Option(None, "--figures", help="Write PNG figures into DIR."),
+        body: list[str] = typer.Option([], "--body", help=SIMULATED_BODY_HELP),
     ) -> None:
-        config = load_config(config_file)
-        result = run_verify(path, config, session)
+        from elltio.export.envelope import load_checked_config
+
+        config = load_checked_config(config_file)
+        result = run_verify(path, config, session, parse_body(body))
+        typer.echo(body_line(result.details["body"]), err=as_json)
         if figures is not None:
             from elltio.export.control.figures import write_figures
 

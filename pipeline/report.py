@@ -242,6 +242,25 @@ def verification_html(verification: Mapping[str, Any] | None) -> str:
     return out
 
 
+def body_html(fit: Mapping[str, Any], verification: Mapping[str, Any] | None) -> str:
+    """Which body was simulated, where it came from, and the leg model built from it."""
+    chosen = (verification or {}).get("body") or fit
+    values = chosen.get("body") or {}
+    source = chosen.get("body_source") or "not recorded"
+    defaults = set(chosen.get("body_defaults") or ())
+    out = f"<p>Body simulated: <b>{esc(source)}</b>.</p>"
+    rows = [[k, v, "Table 1 (default)" if k in defaults else source] for k, v in values.items()]
+    out += table(["field", "value (SI)", "from"], rows)
+    patient = ((verification or {}).get("simulation") or {}).get("patient")
+    if patient:
+        out += "<h3>leg model simulated (body segment + exoskeleton link)</h3>" + kv_table(patient)
+    limits = {j: v.get("torque_limit_nm") for j, v in ((verification or {}).get("joints") or {}).items()
+              if isinstance(v, Mapping)}
+    if limits:
+        out += "<h3>actuator torque limits (N m)</h3>" + kv_table(limits)
+    return out
+
+
 def _figure_set(report: SessionReport) -> dict[str, Any]:
     limits = (report.export or {}).get("limits") or {}
     routine = (report.export or {}).get("routine") or {}
@@ -280,6 +299,12 @@ def adjustments(export: Mapping[str, Any] | None) -> list[str]:
 def warnings(report: SessionReport) -> list[str]:
     """Facts the clinician must see beside the verdict: changes made, and how far the fit is."""
     out = [f"the exported routine differs from the fit: {a}" for a in adjustments(report.export)]
+    chosen = (report.verification or {}).get("body") or report.fit
+    if str(chosen.get("body_source", "")).startswith("default"):
+        out.append("the recording has no body: the verification simulated the paper's volunteer (Table 1: 38 kg, "
+                   "1.60 m), which may not be this patient; give the patient's body with --body")
+    elif chosen.get("body_defaults"):
+        out.append("the body simulated takes Table 1 values for " + ", ".join(map(str, chosen["body_defaults"])))
     for joint, entry in (report.fit.get("joints") or {}).items():
         comparison = entry.get("comparison") if isinstance(entry, Mapping) else None
         ratio = (comparison or {}).get("paper_rmse_over_noise")
@@ -309,6 +334,7 @@ def render(report: SessionReport, pngs: Mapping[str, bytes]) -> str:
     sections = [
         ("Verdict", f"<p class='{verdict.lower()}'>{verdict}</p><ul>{reasons}</ul>"),
         ("Session", kv_table(ident)),
+        ("Patient simulated", body_html(fit, report.verification)),
         ("Demonstration and fitted trajectory (Figure 7)", fit_table(fit) + fig("demonstration")),
         ("Residuals", fig("residuals")),
         ("Repetitions and consistency", cycles_html(fit) + fig("cycles")),

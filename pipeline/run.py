@@ -23,7 +23,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from elltio.capture.config import comfort_limits, load_config
+from elltio.capture.body import choose_body, recorded_body
+from elltio.capture.config import comfort_limits
 from elltio.capture.session import Recording, atomic_write_text, read_recording
 from elltio.pipeline.batch import run_batch  # noqa: F401  (re-exported: the batch flow lives in elltio.pipeline.batch)
 from elltio.pipeline.checks import control_rate, export_and_verify, prescription_for, refused_routine, routine_of
@@ -132,7 +133,8 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
 
 
 def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
-                    form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
+                    form: str = "intended", prescription: tuple[int, int, float] | None = None,
+                    body: Mapping[str, Any] | None = None) -> SessionResult:
     """Fit, export (through the safety gate), verify and report one recorded session.
 
     Parameters
@@ -150,18 +152,26 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
         (repetitions per set, sets, rest between sets in s) of the exported routine;
         default: the paper's for its exercises (:data:`elltio.pipeline.checks.PRESCRIPTIONS`),
         else the exporter's.
+    body
+        Table 1 fields for a recording without a body (``--body``); the session's own
+        body is simulated when it has one (a different ``body`` is refused), else the
+        paper's volunteer. ``fit.json``, ``trajectory.json``, ``verification.json`` and
+        the report say which (``body``, ``body_source``, ``body_defaults``).
 
     Raises
     ------
     elltio.capture.errors.SessionError, elltio.fitting.errors.InputError, elltio.export.errors.InputError
         Bad input (exit 2 at the command line); a failed check is a result, not an error.
     """
-    cfg = load_config(config_file)
+    from elltio.export.envelope import load_checked_config
+
+    cfg = load_checked_config(config_file)
     out = Path(out_dir)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     rec = read_recording(session)
     fit = fit_session(rec, form=form)
+    fit.update(choose_body(recorded_body(fit, str(session)), body, str(session)).fields())
     write_json(out / "fit.json", {"sessions": [fit]})
     timings["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -169,6 +179,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan)
     verification = checked.verification.to_json()
     verification["verified_on"] = checked.verified_on
+    verification["body"] = {k: fit[k] for k in ("body", "body_source", "body_defaults")}
     verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
     write_json(out / "verification.json", verification)
     timings["export_and_verify"] = time.perf_counter() - t0
@@ -207,9 +218,11 @@ def _link_summary(rec: Recording) -> dict[str, Any]:
 
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
-                form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
+                form: str = "intended", prescription: tuple[int, int, float] | None = None,
+                body: Mapping[str, Any] | None = None) -> SessionResult:
     """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`."""
-    return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription)
+    return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription,
+                           body=body)
 
 
 def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None, patient_id: str | None = None,
@@ -224,9 +237,10 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
         The port cannot be opened or vanishes (exit 3 at the command line).
     """
     from elltio.capture.capture import capture_session
+    from elltio.export.envelope import load_checked_config
 
     out = Path(out_dir)
-    cfg = load_config(config_file)
+    cfg = load_checked_config(config_file)
     link = cfg["brace"].get("link", {})
     options = {"baud": int(link.get("baud", 115200)), "api_mode": int(link.get("api_mode", 2)),
                **dict(capture_options or {})}
@@ -324,8 +338,10 @@ def run_demo(out_dir: str | Path, *, fast: bool = False, config_file: str | Path
         raise PipelineError(f"{out}: already holds a demo report; choose another --out (nothing is overwritten)")
     steps = plan or (FAST_PLAN if fast else DEMO_PLAN)
     workers = workers if workers is not None else min(len(steps), os.cpu_count() or 1)
+    from elltio.export.envelope import load_checked_config
+
     say = progress or (lambda _msg: None)
-    cfg = load_config(config_file)
+    cfg = load_checked_config(config_file)
     start = time.perf_counter()
     # The workers start (imports, kernels) while the captures stream: those wait on the pty.
     workers = min(workers, len(steps))

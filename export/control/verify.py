@@ -19,12 +19,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from elltio.capture.body import choose_body
 from elltio.capture.config import comfort_limits, load_config
 from elltio.export.control.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, simulate_batch
 from elltio.export.plant.dynamics import LegParameters
 from elltio.export.envelope import check_envelope
 from elltio.export.errors import InputError
-from elltio.export.plant.params import leg_parameters
+from elltio.export.plant.params import body_parameters, leg_parameters
 from elltio.export.control.refcheck import JOINT_NAMES, check_reference, check_shapes
 from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 from elltio.export.control.scenarios import mass_change_plants, monte_carlo_patients, nominal_plant
@@ -192,6 +193,7 @@ def verify_reference(
             "kp": np.diag(gains.Kp).tolist(),
             "kv": np.diag(gains.Kv).tolist(),
             "patient": patient.to_dict(),
+            "body": body_parameters(body) if leg is None else None,
         },
     }
     return VerificationResult(not reasons, reasons, joints, out_scen, signals, details)
@@ -256,15 +258,20 @@ def verify_fit(
     session_index: int = 0,
     config: Mapping[str, Any] | None = None,
     scenarios: Sequence[str] = SCENARIOS,
+    body: Mapping[str, Any] | None = None,
 ) -> VerificationResult:
     """Verify the smooth reference of one session of a fit document.
 
     The reference is :func:`elltio.fitting.model.evaluate` (smooth saturation, analytic
     derivatives) of each joint's fitted parameters at the control rate; see
     :func:`elltio.export.control.verify_fit.reference_from_fit` for durations and missing joints.
+    The patient simulated is the session's body, else ``body`` (``--body``), else the
+    paper's volunteer; ``details["body"]`` says which (:func:`elltio.capture.body.choose_body`).
     """
     cfg = _full_config(config)
-    t, q_d, qd_d, qdd_d, notes, body = reference_from_fit(fit_json, session_index, cfg)
-    res = verify_reference(t, q_d, qd_d, qdd_d, config=cfg, scenarios=scenarios, body=body)
+    t, q_d, qd_d, qdd_d, notes, recorded = reference_from_fit(fit_json, session_index, cfg)
+    chosen = choose_body(recorded, body, f"fit: sessions[{session_index}]")
+    res = verify_reference(t, q_d, qd_d, qdd_d, config=cfg, scenarios=scenarios, body=chosen.values)
     res.details["notes"] = notes
+    res.details["body"] = chosen.fields()
     return res

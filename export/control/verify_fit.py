@@ -25,6 +25,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from elltio.capture.body import Body, recorded_body
 from elltio.export.errors import InputError
 from elltio.export.routine.fitinput import params_from_entry
 from elltio.export.routine.motion import motion_limits
@@ -44,8 +45,11 @@ def _duration(session: Mapping[str, Any], vcfg: Mapping[str, Any]) -> float:
 
 def reference_from_fit(
     fit_json: Mapping[str, Any], session_index: int, config: Mapping[str, Any]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str], dict[str, Any] | None]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str], Body | None]:
     """``t, q_d, qd_d, qdd_d, notes, body`` for one session of a fit document.
+
+    ``body`` is the body the session carries (:func:`elltio.capture.body.recorded_body`),
+    ``None`` when it records none.
 
     Raises
     ------
@@ -66,7 +70,7 @@ def reference_from_fit(
         raise InputError(f"{src}: no 'knee' or 'ankle' in 'joints'; nothing to verify")
     rate = float(config["controller"].get("rate_hz", 1000.0))
     duration = _duration(session, config["verification"])
-    body = session.get("body") if isinstance(session.get("body"), Mapping) else None
+    body = recorded_body(session, f"fit: sessions[{session_index}]")
     held: dict[str, float] = {}
     notes: list[str] = []
     params: dict[str, TrajectoryParams] = {}

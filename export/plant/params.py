@@ -26,7 +26,9 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
+from elltio.capture.body import check_fields
 from elltio.capture.config import load_config
+from elltio.capture.errors import SessionError
 from elltio.capture.session import TABLE1_BODY
 from elltio.export.plant.dynamics import GRAVITY, LegParameters
 from elltio.export.errors import InputError
@@ -40,12 +42,6 @@ WINTER = {
     "foot_com_fraction": 0.50,
     "foot_gyration_fraction": 0.475,
 }
-_BODY_RANGES = {  # plausible ranges, to catch unit mistakes (mm for m, g for kg)
-    "height_m": (0.8, 2.3),
-    "mass_kg": (10.0, 250.0),
-    "knee_height_m": (0.2, 0.8),
-    "foot_length_m": (0.1, 0.4),
-}
 
 
 def body_parameters(body: Mapping[str, Any] | None = None, source: str = "body") -> dict[str, float]:
@@ -54,21 +50,13 @@ def body_parameters(body: Mapping[str, Any] | None = None, source: str = "body")
     Raises
     ------
     InputError
-        A field that is not a number or lies outside its plausible range.
+        An unknown field, or one that is not a finite number in its plausible range
+        (:data:`elltio.capture.body.PLAUSIBLE`).
     """
-    out = dict(TABLE1_BODY)
-    for key, value in (body or {}).items():
-        if key not in TABLE1_BODY:
-            continue
-        try:
-            out[key] = float(value)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"{source}: field {key!r} must be a number, got {value!r}") from exc
-    for key, (lo, hi) in _BODY_RANGES.items():
-        if not lo <= out[key] <= hi:
-            raise InputError(
-                f"{source}: field {key!r} = {out[key]!r} is outside the plausible range [{lo}, {hi}]"
-            )
+    try:
+        out = {**TABLE1_BODY, **check_fields(dict(body or {}), source)}
+    except SessionError as exc:
+        raise InputError(str(exc)) from None
     ankle = WINTER["ankle_height_fraction"] * out["height_m"]
     if out["knee_height_m"] <= ankle + 0.1:
         raise InputError(f"{source}: knee_height_m = {out['knee_height_m']} is too small for the height")

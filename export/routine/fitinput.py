@@ -22,6 +22,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from elltio.capture.body import Body, choose_body, recorded_body, volunteer
 from elltio.export.errors import InputError
 from elltio.export.routine.motion import EXPORT_JOINTS
 from elltio.fitting.model import TrajectoryParams
@@ -140,10 +141,22 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
         "fit_file": str(path), "fit_sha256": sha256_file(path),
         "session_index": index, "session_id": chosen.get("session_id"), "source": chosen.get("source"),
         "fit_parameters": {j: joints[j] for j in joints},
-        "body": chosen.get("body") if isinstance(chosen.get("body"), dict) else None,
+        **(recorded_body(chosen, where) or volunteer()).fields(),
     }
     provenance.update(_samples_hash(chosen.get("source"), path.parent))
     return fit, provenance
+
+
+def body_for(provenance: dict[str, Any], given: dict[str, Any] | None) -> Body:
+    """The body to simulate for an export's input: the one it carries, else ``--body``, else Table 1.
+
+    Raises
+    ------
+    elltio.capture.errors.SessionError
+        ``given`` disagreeing with a recorded body, or a malformed body.
+    """
+    where = provenance.get("fit_file") or provenance.get("params_file") or "input"
+    return choose_body(recorded_body(provenance, str(where)), given, str(where))
 
 
 def load_params(path: str | Path) -> tuple[dict[str, TrajectoryParams], dict[str, Any]]:
@@ -179,5 +192,6 @@ def load_params(path: str | Path) -> tuple[dict[str, TrajectoryParams], dict[str
                 for k in ("sat_low", "sat_high")}
         fit[joint] = TrajectoryParams(omega=omega, form=table.get("form", "intended"), **rad, **sats)
     provenance = {"kind": "params", "params_file": str(path), "params_sha256": sha256_file(path),
-                  "fit_parameters": {j: doc[j] for j in EXPORT_JOINTS}, "session_id": None}
+                  "fit_parameters": {j: doc[j] for j in EXPORT_JOINTS}, "session_id": None,
+                  **volunteer().fields()}
     return fit, provenance
