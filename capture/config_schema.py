@@ -13,6 +13,7 @@ was found.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Annotated, Any, Callable, Literal, Optional, Union, get_args, get_origin
 
@@ -315,7 +316,7 @@ def _found(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
-        return f'"{value}"'
+        return json.dumps(value)  # quoted, control characters escaped: one line
     return repr(value)
 
 

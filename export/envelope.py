@@ -87,7 +87,7 @@ class _Checker:
 
 
 def _comfort(c: _Checker) -> None:
-    brakes = " deg (ELLTIO's mechanical brakes)"
+    brakes = " deg, ELLTIO's mechanical brakes"
     for joint, (lo, hi) in COMFORT_DEG.items():
         c.at_least(("limits", "comfort", joint), {"min_deg": lo}, brakes)
         c.at_most(("limits", "comfort", joint), {"max_deg": hi}, brakes)

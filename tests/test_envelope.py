@@ -6,7 +6,7 @@ import pytest
 from typer.testing import CliRunner
 
 from elltio.capture.config import load_config
-from elltio.export.envelope import check_envelope
+from elltio.export.envelope import check_envelope, load_checked_config
 from elltio.export.errors import InputError
 from elltio.fitting.model import PAPER_EXERCISES
 from elltio.pipeline.cli import app
@@ -16,17 +16,17 @@ LAX = """
 min_deg = -10.0
 max_deg = 170.0
 [limits.motion]
-comfort_snap_deg = 30.0
+comfort_snap_deg = 5.0
 [limits.motion.knee]
 max_velocity_deg_s = 1000.0
 [verification]
-rms_max_deg = 1000.0
+rms_max_deg = 10.0
 allow_saturation = true
 torque_margin_min_nm = -5.0
 [verification.scenarios.monte_carlo]
 patients = 0
 [verification.scenarios.mass_change]
-delta_kg = []
+delta_kg = [0.5]
 """
 
 
@@ -41,13 +41,16 @@ def test_every_widened_value_is_named(tmp_path):
     clinic = tmp_path / "lax.toml"
     clinic.write_text(LAX)
     with pytest.raises(InputError) as info:
-        check_envelope(load_config(clinic))
-    message = str(info.value)
-    for fragment in ("[comfort.knee] min_deg = -10", "[comfort.knee] max_deg = 170", "comfort_snap_deg = 30",
-                     "max_velocity_deg_s = 1000", "rms_max_deg = 1000", "allow_saturation",
-                     "torque_margin_min_nm = -5", "patients must be at least 1", "delta_kg = []",
-                     "never widen"):
-        assert fragment in message
+        load_checked_config(clinic)
+    lines = str(info.value).splitlines()[1:]
+    assert len(lines) == 9 and all("lax.toml: [" in line and "never widen" in line for line in lines)
+    for fragment in ("[limits.comfort.knee] min_deg: expected at least 0", "found -10",
+                     "[limits.comfort.knee] max_deg: expected at most 60", "found 170",
+                     "comfort_snap_deg: expected at most 3", "max_velocity_deg_s: expected at most 60",
+                     "[verification] rms_max_deg: expected at most 2", "allow_saturation: expected false",
+                     "torque_margin_min_nm: expected at least 0", "patients: expected at least 1",
+                     "delta_kg: expected a change of at least 1 kg"):
+        assert sum(fragment in line for line in lines) == 1, fragment
 
 
 def test_a_lax_clinic_file_cannot_export_an_unsafe_fit(tmp_path):

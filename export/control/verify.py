@@ -100,6 +100,15 @@ def _reference_violations(q_d: np.ndarray, limits: np.ndarray, tol: float) -> li
     return [int(np.sum((q_d[:, j] < limits[j, 0] - tol) | (q_d[:, j] > limits[j, 1] + tol))) for j in range(2)]
 
 
+def transient_s(vcfg: Mapping[str, Any], duration_s: float) -> float:
+    """Seconds left out of the RMS at the start of a run (the adaptation transient).
+
+    ``transient_s``, but never more than ``max_transient_fraction`` of the run: the
+    envelope caps both (:mod:`elltio.export.envelope`), so the RMS covers at least half.
+    """
+    return min(float(vcfg.get("transient_s", 20.0)), float(vcfg.get("max_transient_fraction", 0.5)) * duration_s)
+
+
 def verify_reference(
     t: Any,
     q_d: Any,
@@ -149,7 +158,7 @@ def verify_reference(
     limits = _limits_array(cfg["limits"])
     n = t.size
     duration = n * float(dt)
-    skip_s = min(float(vcfg.get("transient_s", 20.0)), float(vcfg.get("max_transient_fraction", 0.5)) * duration)
+    skip_s = transient_s(vcfg, duration)
     common = dict(
         limits=limits,
         limit_tol=math.radians(float(vcfg.get("limit_tolerance_deg", 0.5))),
