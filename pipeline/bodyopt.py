@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from elltio.capture.body import Body, check_fields
 from elltio.capture.errors import ConfigError
 
 BODY_HELP = ("Body parameter KEY=VALUE of the paper's Table 1, SI units (mass_kg=70, height_m=1.75, "
@@ -24,6 +23,8 @@ def parse_body(values: list[str]) -> dict[str, float]:
     elltio.capture.errors.SessionError
         An unknown key or an implausible value (:func:`elltio.capture.body.check_fields`).
     """
+    from elltio.capture.body import check_fields  # the stage loads when a command runs
+
     out: dict[str, float] = {}
     for item in values:
         key, sep, value = item.partition("=")
@@ -38,5 +39,7 @@ def parse_body(values: list[str]) -> dict[str, float]:
 
 def body_line(fields: Mapping[str, Any]) -> str:
     """The line naming the body simulated and its source, from ``{"body", "body_source", "body_defaults"}``."""
+    from elltio.capture.body import Body
+
     defaults = tuple(fields.get("body_defaults") or ())
     return Body(dict(fields.get("body") or {}), str(fields.get("body_source")), defaults).describe()

@@ -299,7 +299,7 @@ def adjustments(export: Mapping[str, Any] | None) -> list[str]:
 def warnings(report: SessionReport) -> list[str]:
     """Facts the clinician must see beside the verdict: changes made, and how far the fit is."""
     out = [f"the exported routine differs from the fit: {a}" for a in adjustments(report.export)]
-    chosen = (report.verification or {}).get("body") or report.fit
+    chosen = (getattr(report, "verification", None) or {}).get("body") or report.fit
     if str(chosen.get("body_source", "")).startswith("default"):
         out.append("the recording has no body: the verification simulated the paper's volunteer (Table 1: 38 kg, "
                    "1.60 m), which may not be this patient; give the patient's body with --body")
