@@ -14,7 +14,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from elltio.capture.config_schema import Origin, validate_config
+from elltio.capture.config_check import Origin, validate_config
 from elltio.capture.errors import ConfigError
 
 #: Folder of the default configuration and example sessions.
@@ -89,7 +89,7 @@ def load_config(clinic_file: str | Path | None = None) -> dict[str, dict[str, An
     ------
     ConfigError
         When a file is missing or is not TOML, or the merged configuration breaks the
-        schema (:mod:`elltio.capture.config_schema`: an unknown section or key, a value
+        schema (:mod:`elltio.capture.config_check`: an unknown section or key, a value
         of the wrong type, not finite or out of its physical range), one line per problem.
     """
     config: dict[str, dict[str, Any]] = {}

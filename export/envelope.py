@@ -5,7 +5,7 @@ tighter tracking threshold, a weaker motor force); it may never widen these. The
 constants of the code, not of ``data/``, so a configuration cannot turn the safety gate
 off. A configuration beyond them is refused as bad input (exit status 2) before anything
 is built, simulated or written. :func:`check_envelope` first checks the configuration
-against its schema (:mod:`elltio.capture.config_schema`: every key known, every value
+against its schema (:mod:`elltio.capture.config_check`: every key known, every value
 typed, finite, in its physical range), so NaN, which every comparison lets through,
 never reaches the comparisons below.
 
@@ -31,10 +31,10 @@ never reaches the comparisons below.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
 from elltio.capture.config import load_config, origin_of
-from elltio.capture.config_schema import problem, validate_config
+from elltio.capture.config_check import Origin, problem, refusal, validate_config
 from elltio.export.errors import InputError
 
 COMFORT_DEG = {"knee": (0.0, 60.0), "ankle": (-14.0, 2.0)}
@@ -54,9 +54,6 @@ ACTUATORS_RATED = {
 RAISE_TORQUE = ("max_motor_force_n", "lever_oa_m", "lever_d1_m")
 LOWER_TORQUE = ("nut_mass_kg", "beta_deg")
 WHY = "the safety envelope: a clinic file may narrow it, never widen it"
-
-Origin = Callable[[tuple[str, ...]], str]
-
 
 class _Checker:
     """Collects one line per value beyond the envelope."""
@@ -132,7 +129,7 @@ def check_envelope(config: Mapping[str, Any], origin: Origin | None = None) -> N
     Raises
     ------
     elltio.capture.errors.ConfigError
-        The schema's problems (:func:`elltio.capture.config_schema.validate_config`).
+        The schema's problems (:func:`elltio.capture.config_check.validate_config`).
     InputError
         Every value beyond the envelope, one line each: file, key, expected, found.
     """
@@ -146,8 +143,7 @@ def check_envelope(config: Mapping[str, Any], origin: Origin | None = None) -> N
         c.at_most(("limits", "motion", joint), MOTION_MAX)
     _verification(c)
     if c.lines:
-        head = f"the configuration is refused: {len(c.lines)} value{'s' if len(c.lines) > 1 else ''} beyond the safety envelope"
-        raise InputError(head + "\n" + "\n".join(f"  - {line}" for line in c.lines))
+        raise InputError(refusal(c.lines, "value beyond the safety envelope", "values beyond the safety envelope"))
 
 
 def load_checked_config(clinic_file: str | Path | None = None) -> dict[str, dict[str, Any]]:
