@@ -19,12 +19,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from elltio.capture.body import choose_body
 from elltio.capture.config import comfort_limits, load_config
 from elltio.export.control.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, simulate_batch
 from elltio.export.plant.dynamics import LegParameters
 from elltio.export.envelope import check_envelope
 from elltio.export.errors import InputError
-from elltio.export.plant.params import leg_parameters
+from elltio.export.plant.params import body_parameters, leg_parameters
 from elltio.export.control.refcheck import JOINT_NAMES, check_reference, check_shapes
 from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 from elltio.export.control.scenarios import mass_change_plants, monte_carlo_patients, nominal_plant
@@ -99,6 +100,15 @@ def _reference_violations(q_d: np.ndarray, limits: np.ndarray, tol: float) -> li
     return [int(np.sum((q_d[:, j] < limits[j, 0] - tol) | (q_d[:, j] > limits[j, 1] + tol))) for j in range(2)]
 
 
+def transient_s(vcfg: Mapping[str, Any], duration_s: float) -> float:
+    """Seconds left out of the RMS at the start of a run (the adaptation transient).
+
+    ``transient_s``, but never more than ``max_transient_fraction`` of the run: the
+    envelope caps both (:mod:`elltio.export.envelope`), so the RMS covers at least half.
+    """
+    return min(float(vcfg.get("transient_s", 20.0)), float(vcfg.get("max_transient_fraction", 0.5)) * duration_s)
+
+
 def verify_reference(
     t: Any,
     q_d: Any,
@@ -148,7 +158,7 @@ def verify_reference(
     limits = _limits_array(cfg["limits"])
     n = t.size
     duration = n * float(dt)
-    skip_s = min(float(vcfg.get("transient_s", 20.0)), float(vcfg.get("max_transient_fraction", 0.5)) * duration)
+    skip_s = transient_s(vcfg, duration)
     common = dict(
         limits=limits,
         limit_tol=math.radians(float(vcfg.get("limit_tolerance_deg", 0.5))),
@@ -192,6 +202,7 @@ def verify_reference(
             "kp": np.diag(gains.Kp).tolist(),
             "kv": np.diag(gains.Kv).tolist(),
             "patient": patient.to_dict(),
+            "body": body_parameters(body) if leg is None else None,
         },
     }
     return VerificationResult(not reasons, reasons, joints, out_scen, signals, details)
@@ -256,15 +267,20 @@ def verify_fit(
     session_index: int = 0,
     config: Mapping[str, Any] | None = None,
     scenarios: Sequence[str] = SCENARIOS,
+    body: Mapping[str, Any] | None = None,
 ) -> VerificationResult:
     """Verify the smooth reference of one session of a fit document.
 
     The reference is :func:`elltio.fitting.model.evaluate` (smooth saturation, analytic
     derivatives) of each joint's fitted parameters at the control rate; see
     :func:`elltio.export.control.verify_fit.reference_from_fit` for durations and missing joints.
+    The patient simulated is the session's body, else ``body`` (``--body``), else the
+    paper's volunteer; ``details["body"]`` says which (:func:`elltio.capture.body.choose_body`).
     """
     cfg = _full_config(config)
-    t, q_d, qd_d, qdd_d, notes, body = reference_from_fit(fit_json, session_index, cfg)
-    res = verify_reference(t, q_d, qd_d, qdd_d, config=cfg, scenarios=scenarios, body=body)
+    t, q_d, qd_d, qdd_d, notes, recorded = reference_from_fit(fit_json, session_index, cfg)
+    chosen = choose_body(recorded, body, f"fit: sessions[{session_index}]")
+    res = verify_reference(t, q_d, qd_d, qdd_d, config=cfg, scenarios=scenarios, body=chosen.values)
     res.details["notes"] = notes
+    res.details["body"] = chosen.fields()
     return res
