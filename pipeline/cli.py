@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "elltio.pipeline.cmd_verify",
     "elltio.pipeline.cmd_export",
     "elltio.pipeline.cmd_run",
+    "elltio.pipeline.cmd_view",
 )
 
 app = typer.Typer(

@@ -62,21 +62,24 @@ def capture_cmd(
     fault: list[str] = typer.Option([], "--fault", help="Simulated radio fault KIND=P (with --simulate): "
                                     "drop, corrupt, truncate, garbage, dup or overflow, P a probability."),
     config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
+    view: bool = typer.Option(False, "--view", help="Also show the capture live in a web page (this PC only)."),
 ) -> None:
     """Record a demonstration from the brace into a session directory."""
     from elltio.capture.capture import capture_session, capture_simulated
+    from elltio.pipeline.webserver import capture_page
 
-    common = dict(
-        api_mode=api_mode, duration_s=duration, patient_id=patient, body=_body(body),
-        calibration=calibration, still_s=still, config=config,
-    )
-    if simulate:
-        capture_simulated(out, exercise=exercise or "exercise1", speed=speed, seed=seed,
-                          faults=_faults(fault), **common)
-    else:
-        if not port:
-            raise ConfigError("--port: expected the serial port of the coordinator (or --simulate)")
-        capture_session(port, out, baud=baud, exercise=exercise, reconnect=reconnect, **common)
+    if not simulate and not port:
+        raise ConfigError("--port: expected the serial port of the coordinator (or --simulate)")
+    with capture_page(view, config, patient, exercise or ("exercise1" if simulate else None)) as live:
+        common = dict(
+            api_mode=api_mode, duration_s=duration, patient_id=patient, body=_body(body),
+            calibration=calibration, still_s=still, config=config, live=live,
+        )
+        if simulate:
+            capture_simulated(out, exercise=exercise or "exercise1", speed=speed, seed=seed,
+                              faults=_faults(fault), **common)
+        else:
+            capture_session(port, out, baud=baud, exercise=exercise, reconnect=reconnect, **common)
 
 
 @handle_errors

@@ -116,19 +116,25 @@ def run(
     sets: int = typer.Option(1, "--sets", help="Sets (with --repetitions)."),
     rest: float = typer.Option(30.0, "--rest", help="Rest between sets, seconds (with --repetitions)."),
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
+    view: bool = typer.Option(False, "--view", help="Show the capture, the fit and the verdict live in a web "
+                              "page (with --port; `elltio view` replays a recorded session)."),
 ) -> None:
     """The whole flow on a real brace (--port) or on a recorded session (--session)."""
     from elltio.pipeline.run import run_port, run_session
+    from elltio.pipeline.webserver import capture_page
 
     if (port is None) == (session is None):
         raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
+    if view and port is None:
+        raise fail("--view: only with --port (replay a recorded session with `elltio view SESSION`)", EXIT_BAD_INPUT)
     plan = None if repetitions is None else (repetitions, sets, rest)
     target = out or _stamp("run")
     if session is not None:
         res = run_session(session, target, config_file=config, prescription=plan)
     else:
-        res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise, config_file=config,
-                       prescription=plan)
+        with capture_page(view, config, patient, exercise) as live:
+            res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise,
+                           config_file=config, prescription=plan, view=live and live.web)
     _say_session(res)
     typer.echo(f"report: {res.report}")
     if not res.passed:

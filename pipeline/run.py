@@ -132,7 +132,8 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
 
 
 def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
-                    form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
+                    form: str = "intended", prescription: tuple[int, int, float] | None = None,
+                    view: Any = None) -> SessionResult:
     """Fit, export (through the safety gate), verify and report one recorded session.
 
     Parameters
@@ -150,6 +151,8 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
         (repetitions per set, sets, rest between sets in s) of the exported routine;
         default: the paper's for its exercises (:data:`elltio.pipeline.checks.PRESCRIPTIONS`),
         else the exporter's.
+    view
+        A :class:`elltio.pipeline.webview.WebView` that shows the fit and the verdict as they come.
 
     Raises
     ------
@@ -161,7 +164,9 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     rec = read_recording(session)
+    _show(view, "status", text="fitting the trajectory…")
     fit = fit_session(rec, form=form)
+    _show(view, "fit", rec=rec, fit=fit)
     write_json(out / "fit.json", {"sessions": [fit]})
     timings["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -171,6 +176,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     verification["verified_on"] = checked.verified_on
     verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
     write_json(out / "verification.json", verification)
+    _show(view, "verdict", passed=checked.passed, reasons=checked.reasons, verification=verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     export_info = _export_info(checked, cfg, out / "fit.json", config_file, plan)
@@ -179,6 +185,14 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     timings["report"] = time.perf_counter() - t0
     return SessionResult(Path(session), out, report, checked.passed, checked.reasons, fit, verification,
                          checked.export_dir, timings, _link_summary(rec))
+
+
+def _show(view: Any, stage: str, **data: Any) -> None:
+    """Hand a stage's result to the live page, if one is open."""
+    if view is not None:
+        from elltio.pipeline.webreplay import show_stage
+
+        show_stage(view, stage, **data)
 
 
 def _export_info(checked: Any, cfg: dict[str, Any], fit_file: Path, config_file: str | Path | None,
@@ -215,8 +229,10 @@ def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: st
 def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None, patient_id: str | None = None,
              exercise: str | None = None, config_file: str | Path | None = None,
              prescription: tuple[int, int, float] | None = None,
-             capture_options: Mapping[str, Any] | None = None) -> SessionResult:
+             capture_options: Mapping[str, Any] | None = None, view: Any = None) -> SessionResult:
     """Record a session from a real brace on ``port``, then the whole flow (``elltio run --port``).
+
+    ``view``: a :class:`elltio.pipeline.webview.WebView` showing the capture, the fit and the verdict.
 
     Raises
     ------
@@ -236,8 +252,12 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
         options["patient_id"] = patient_id
     if exercise is not None:
         options["exercise"] = exercise
+    if view is not None:
+        from elltio.pipeline.webview import TeeView
+
+        options.setdefault("live", TeeView(view))
     summary = capture_session(port, out / "session", config=cfg, **options)
-    return process_session(summary.directory, out, config_file=config_file, prescription=prescription)
+    return process_session(summary.directory, out, config_file=config_file, prescription=prescription, view=view)
 
 
 def _capture_one(out: Path, exercise: str, speed: float, duration: float | None, seed: int,
