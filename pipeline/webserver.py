@@ -22,6 +22,7 @@ import hmac
 import json
 import os
 import secrets
+import socket
 import sys
 import threading
 import time
@@ -39,6 +40,7 @@ from elltio.pipeline.webview import TeeView, WebView, make_view, session_title
 
 HANDLER_TIMEOUT_S = 10.0
 MAX_STREAMS = 8
+STREAM_SNDBUF = 64 * 1024
 PAGE_FILE = "webpage.html"
 
 
@@ -115,6 +117,9 @@ class _Handler(BaseHTTPRequestHandler):
             self._plain(HTTPStatus.SERVICE_UNAVAILABLE, "too many open views\n")
             return
         try:
+            # a fixed, small send buffer (no autotuning to megabytes): a browser that stops
+            # reading holds little memory and blocks only its own stream, early
+            self.connection.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, STREAM_SNDBUF)
             self._headers(HTTPStatus.OK, "text/event-stream")
             self._stream()
         except OSError:  # the browser went away or stopped reading (timeout): only this stream ends
@@ -124,19 +129,22 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _stream(self) -> None:
         view, stop = self.server.view, self.server.stopping
-        self.wfile.write(b"retry: 1000\n\n" + _sse("config", view.config))
         cursor: int | None = None
         stage_seen = -1
         version = view.version
         period = 1.0 / self.server.push_hz
+        key = threading.get_ident()
+        self.server.written[key] = 0
         while not stop.is_set():
+            first = cursor is None
             msg, cursor = view.message(cursor)
-            out = _sse("state", msg)
+            out = (b"retry: 1000\n\n" + _sse("config", view.config) if first else b"") + _sse("state", msg)
             if view.stage_version != stage_seen:
                 stage_seen = view.stage_version
                 out += _sse("stage", view.stages())
             self.wfile.write(out)
             self.wfile.flush()
+            self.server.written[key] = self.server.written.get(key, 0) + 1
             version = view.wait(version, period)
 
 
@@ -149,6 +157,7 @@ class _Server(ThreadingHTTPServer):
         self.page = _page_template()
         self.stopping = threading.Event()
         self.streams = threading.BoundedSemaphore(MAX_STREAMS)
+        self.written: dict[int, int] = {}  # event-stream thread -> messages written to its browser
         super().__init__(("127.0.0.1", 0), _Handler)
 
 
@@ -174,6 +183,10 @@ class ViewServer:
     def url(self) -> str:
         """The page's address, token included."""
         return f"http://127.0.0.1:{self._server.server_address[1]}/?token={self.token}"
+
+    def messages_written(self) -> list[int]:
+        """Messages written so far to each event stream opened (a stalled browser's count stops)."""
+        return list(self._server.written.values())
 
     def start(self) -> "ViewServer":
         """Start serving in a background thread."""

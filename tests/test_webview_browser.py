@@ -132,6 +132,7 @@ def test_no_data_within_half_a_second_of_an_outage_and_gone_when_the_link_return
         thread.join()
         stop.set()
         monitor.join()
+        browser.wait_for("document.body.dataset.state === 'ended'", 5)
         states = browser.evaluate("window.elltio.states")
     states = [(ms / 1000.0, s) for ms, s in states]
     after = [(t, s) for t, s in states if t > cut - 0.3]
