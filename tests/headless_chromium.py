@@ -104,8 +104,10 @@ class Chromium:
             time.sleep(poll_s)
 
     def screenshot(self, path: Path) -> Path:
-        """Save a PNG screenshot of the page."""
-        data = self.send("Page.captureScreenshot", format="png")["data"]
+        """Save a PNG screenshot of the whole page (beyond the window too)."""
+        size = self.send("Page.getLayoutMetrics")["cssContentSize"]
+        clip = {"x": 0, "y": 0, "width": size["width"], "height": size["height"], "scale": 1}
+        data = self.send("Page.captureScreenshot", format="png", clip=clip, captureBeyondViewport=True)["data"]
         path.write_bytes(base64.b64decode(data))
         return path
 
