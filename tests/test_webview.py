@@ -196,3 +196,26 @@ def test_elltio_view_replays_a_session_and_exits(tmp_path):
                           env={"BROWSER": "true", "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 0, proc.stderr
     assert "live view: http://127.0.0.1:" in proc.stdout and "replayed 10" in proc.stdout
+
+
+def test_run_port_with_a_view_shows_the_fit_then_the_verdict(tmp_path):
+    from elltio.pipeline.run import run_port
+
+    sim = BraceSimulator.from_exercise("exercise2", 30.0, seed=9, speed=20.0, baud=20 * 115200)
+    web = make_view(load_config())
+    order = []
+    stage = web.stage
+    web.stage = lambda name, payload: (order.append(name), stage(name, payload))
+    sim.start_when_opened(timeout=30)
+    try:
+        res = run_port(sim.port, tmp_path / "run", duration_s=3.0, view=web,
+                       capture_options={"live": TeeView(web, out=StringIO(), interactive=False)})
+    finally:
+        sim.stop()
+    stages = web.stages()
+    assert order.index("fit") < order.index("verdict")
+    assert sorted(stages["fit"]["joints"]) == ["ankle", "knee"]
+    fit = stages["fit"]["joints"]["knee"]
+    assert len(fit["t"]) == len(fit["recorded"]) == len(fit["fitted"]) > 100
+    assert stages["verdict"]["passed"] == res.passed
+    assert web.message()[0]["state"] == "ended" and web.message()[0]["samples"] > 1000
