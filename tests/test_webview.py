@@ -219,3 +219,14 @@ def test_run_port_with_a_view_shows_the_fit_then_the_verdict(tmp_path):
     assert len(fit["t"]) == len(fit["recorded"]) == len(fit["fitted"]) > 100
     assert stages["verdict"]["passed"] == res.passed
     assert web.message()[0]["state"] == "ended" and web.message()[0]["samples"] > 1000
+
+
+def test_tee_forwards_with_or_without_the_watchers_clock():
+    web = WebView()
+    tee = TeeView(web, out=StringIO(), interactive=False)
+    tee.update(_snap(5))
+    tee.update(_snap(10), time.monotonic())
+    out = StringIO()
+    TeeView(web, out=out, interactive=False).close("session: done")
+    msg = web.message()[0]
+    assert msg["samples"] == 10 and msg["summary"] == "session: done" and "session: done" in out.getvalue()
