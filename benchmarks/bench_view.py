@@ -11,7 +11,7 @@ browser's clock is matched to this process's with a DevTools round trip).
 
 The page can only be as fresh as the capture's snapshots: the capture's watcher
 (``elltio.capture.capture.REFRESH_S``) hands one to the view every REFRESH_S seconds.
-The table shows the watcher as shipped and at 20 Hz side by side, against the
+The table shows the watcher as shipped, at 10 Hz and at 20 Hz side by side, against the
 issue's figure (99th percentile under 200 ms, updates at 10 Hz or more).
 
 Run: ``.venv/bin/python benchmarks/bench_view.py [--seconds 15]`` (needs Debian's chromium).
@@ -124,22 +124,25 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as profile:
         browser = Chromium(Path(profile))
         try:
-            rows = [(f"watcher as shipped (REFRESH_S {shipped:g} s)", one_run(browser, shipped, args.seconds)),
-                    ("watcher at 20 Hz (REFRESH_S 0.05 s)", one_run(browser, 0.05, args.seconds))]
+            rows = [(f"watcher as shipped (REFRESH_S {shipped:g} s)", one_run(browser, shipped, args.seconds))]
+            rows += [(f"watcher at {1 / r:g} Hz (REFRESH_S {r:g} s)", one_run(browser, r, args.seconds))
+                     for r in (0.1, 0.05) if r != shipped]
         finally:
             browser.close()
             capture_module.REFRESH_S = shipped
     print("Live view latency: packet bytes on the serial port -> headless Chromium draws them "
           f"({args.seconds:g} s at 100 Hz, 5 samples a packet, 115200 baud)")
     head = f"{'configuration':42s} {'packets':>7s} {'p50 ms':>7s} {'p99 ms':>7s} {'max ms':>7s} " \
-           f"{'frames/s':>8s} {'new data/s':>10s} {'hip=count':>9s}  target: p99 < 200 ms, >= 10 Hz"
+           f"{'frames/s':>8s} {'new data/s':>10s} {'hip=count':>9s}  {'p99 < 200 ms':>12s} {'new data >= 10/s':>16s}"
     print(head)
     print("-" * len(head))
     for name, r in rows:
-        ok = r["p99"] < 200.0 and r["new_data_per_s"] >= 10.0
+        fast, often = r["p99"] < 200.0, r["new_data_per_s"] >= 10.0
         print(f"{name:42s} {r['packets']:7d} {r['p50']:7.1f} {r['p99']:7.1f} {r['max']:7.1f} "
               f"{r['frames_per_s']:8.1f} {r['new_data_per_s']:10.1f} {r['consistent']:9.0%}  "
-              f"{'meets' if ok else 'MISSES'}")
+              f"{'meets' if fast else 'MISSES':>12s} {'meets' if often else 'MISSES':>16s}")
+    print("frames/s: frames the page drew (it redraws the link state at 20 Hz); new data/s: frames with "
+          "new samples; hip=count: the drawn hip angle names the sample the count says (a check)")
 
 
 if __name__ == "__main__":
