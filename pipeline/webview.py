@@ -154,8 +154,10 @@ class WebView:
         with self._cond:
             snap = dict(self._snap or {})
             total, ring = self._ring_total, self._ring
-            fresh = total - cursor if cursor is not None else len(ring)
-            points = list(ring)[-fresh:] if 0 < fresh <= len(ring) else (list(ring) if fresh > 0 else [])
+            # a new browser, or one that fell further behind than the ring reaches, starts afresh
+            reset = cursor is None or total - cursor > len(ring)
+            fresh = len(ring) if reset else total - cursor
+            points = list(ring) if reset else [ring[k] for k in range(len(ring) - fresh, len(ring))]
             counts = list(self._counts)
             last_change, summary = self._last_change, self._summary
             interval = sorted(self._intervals)[len(self._intervals) // 2] if self._intervals else None
@@ -166,7 +168,7 @@ class WebView:
         msg.update(link_figures(snap, counts))
         msg.update(link_state(snap, now, last_change, interval, summary is not None))
         msg["points"] = [list(p) for p in points]
-        msg["reset"] = cursor is None
+        msg["reset"] = reset
         msg["summary"] = summary
         msg["view_errors"] = self.errors
         return msg, total

@@ -230,3 +230,13 @@ def test_tee_forwards_with_or_without_the_watchers_clock():
     TeeView(web, out=out, interactive=False).close("session: done")
     msg = web.message()[0]
     assert msg["samples"] == 10 and msg["summary"] == "session: done" and "session: done" in out.getvalue()
+
+
+def test_a_browser_behind_the_ring_starts_afresh():
+    web = WebView()
+    web.update(_snap(1), 0.0)
+    _, cursor = web.message()
+    for k in range(2, 13_000):
+        web.update(_snap(k), float(k))
+    msg, _ = web.message(cursor)
+    assert msg["reset"] is True and len(msg["points"]) == 12_000
