@@ -11,8 +11,16 @@ class InputError(ExportError):
     """A fit, table or configuration that cannot be used as given."""
 
 
-class SafetyError(ExportError):
+class CheckFailure(ExportError):
+    """A check failed: the export is refused with a verdict, nothing is written (exit status 1)."""
+
+
+class SafetyError(CheckFailure):
     """A routine or table that leaves the safety envelope; nothing is written."""
+
+
+class ModelMismatch(CheckFailure):
+    """A demonstration the paper's model does not describe; nothing is written."""
 
 
 class TableFormatError(ExportError):

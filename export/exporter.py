@@ -29,7 +29,8 @@ from elltio.capture.config import load_config
 from elltio.export.firmware.binfmt import tables_to_json, to_bytes
 from elltio.export.firmware.cgen import header_text, source_text
 from elltio.export.envelope import check_envelope
-from elltio.export.errors import InputError, SafetyError
+from elltio.export.errors import InputError, ModelMismatch, SafetyError
+from elltio.export.routine.exercise import Demonstration, exercise_joints
 from elltio.export.routine.fitinput import load_fit, load_params, read_json
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
@@ -70,21 +71,43 @@ def _estimate_bytes(routine: Routine) -> int:
 
 
 def plan(
-    fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
+    fit: Demonstration | dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
     config: dict[str, Any] | None = None,
     body: dict[str, Any] | None = None,
 ) -> tuple[Routine | None, GateReport, Tables | None]:
-    """Build the routine at the highest table rate within the memory budget, then gate it."""
+    """Build the routine at the highest table rate within the memory budget, then gate it.
+
+    A demonstration the paper's model does not describe, or a blend that cannot be made
+    safe, is a refused report (no routine), not an error; so is a prescription the routine
+    cannot hold (a rest too short for its blends) when the exercise itself breaks a limit:
+    that is what the user must hear first.
+    """
     rates = candidate_rates(limits)
     try:
         for rate in rates:
             routine = build_routine(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s, rate_hz=rate)
             if _estimate_bytes(routine) <= limits.memory_budget_bytes:
                 break
-    except SafetyError as exc:  # a blend that cannot be made safe
-        return None, GateReport(passed=False, failures=[str(exc), *model_diagnostics(fit, limits)]), None
+    except ModelMismatch as exc:
+        report = GateReport(passed=False, failures=[str(exc)], described=False)
+        return None, report.conclude(None, limits), None
+    except (SafetyError, InputError) as exc:  # a blend that cannot be made safe, or too long for the rest
+        report = GateReport(passed=False, failures=[str(exc)])
+        report.failures += model_diagnostics(exercise_joints(fit, limits, rates[-1]).joints, limits,
+                                             breaches=report.breaches)
+        if isinstance(exc, InputError) and not report.breaches:
+            raise
+        return None, _conclude_without_routine(report, fit, limits, rates[-1]), None
     report, tables = run_gate(routine, limits, config=config, body=body)
     return routine, report, tables
+
+
+def _conclude_without_routine(report: GateReport, fit: Demonstration | dict, limits: MotionLimits,
+                              rate: int) -> GateReport:
+    """The verdict of a routine that could not be built, from its joints' bare model."""
+    shell = Routine(rate_hz=rate, joints=(), samples={}, segments=[], pieces={},
+                    params=exercise_joints(fit, limits, rate).joints, demonstration=Demonstration.of(fit))
+    return report.conclude(shell, limits)
 
 
 def _summary(value: Any, depth: int = 0) -> Any:
@@ -109,8 +132,9 @@ def _summary(value: Any, depth: int = 0) -> Any:
 def _params_json(routine: Routine) -> dict[str, Any]:
     out = {}
     for joint, p in routine.params.items():
-        out[joint] = {"B": p.B, "C": p.C, "Ci": p.Ci, "omega": p.omega, "sat_low": p.sat_low,
-                      "sat_high": p.sat_high, "ramp_a": p.ramp_a, "ramp_b": p.ramp_b, "form": p.form}
+        out[joint] = {"B": p.B, "C": p.C, "Ci": p.Ci, "omega": p.omega, "phase": p.phase, "sat_low": p.sat_low,
+                      "sat_high": p.sat_high, "ramp_a": p.ramp_a, "ramp_b": p.ramp_b, "form": "intended",
+                      "held": p.held}
     return out
 
 

@@ -8,17 +8,26 @@ from typing import Optional
 
 import typer
 
-from elltio.export.errors import SafetyError
+from elltio.export.errors import CheckFailure
 from elltio.pipeline.cliutil import handle_errors
 from elltio.pipeline.errors import EXIT_CHECK_FAILED
 
 
-def _report_failure(exc: SafetyError) -> typer.Exit:
+def refusal_lines(exc: CheckFailure) -> list[str]:
+    """A refusal as printed: the verdict (at most five lines), then the details under a heading."""
     report = getattr(exc, "report", None)
-    lines = report.failures if report is not None else [str(exc)]
-    typer.echo("elltio: export refused by the safety gate, nothing written:", err=True)
-    for line in lines:
-        typer.echo(f"  - {line}", err=True)
+    if report is None:
+        return [f"elltio: export refused, nothing written: {exc}"]
+    lines = [f"elltio: {report.headline}"] + [f"  {v}" for v in report.verdict]
+    details = [f for f in report.failures if f not in report.verdict]
+    if details:
+        lines += ["details (every check that failed, on the routine's clock):"] + [f"  - {d}" for d in details]
+    return lines
+
+
+def _report_failure(exc: CheckFailure) -> typer.Exit:
+    for line in refusal_lines(exc):
+        typer.echo(line, err=True)
     return typer.Exit(EXIT_CHECK_FAILED)
 
 
@@ -50,7 +59,7 @@ def register(app: typer.Typer) -> None:
                 fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
                 session=session, config_file=config, params_file=params,
             )
-        except SafetyError as exc:
+        except CheckFailure as exc:
             raise _report_failure(exc) from None
         doc = result.document
         summary = {

@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from elltio.export.errors import InputError
+from elltio.export.errors import InputError, ModelMismatch
 from elltio.export.routine.fades import fade
 from elltio.export.routine.motion import motion_limits
-from elltio.export.routine.build import SETTLE_THRESHOLDS, build_routine, common_params, settle_time
+from elltio.export.routine.build import SETTLE_THRESHOLDS, build_routine, settle_time
+from elltio.export.routine.exercise import Demonstration, StillJoint, exercise_joints
 from elltio.export.firmware.tables import SCALES
 from elltio.fitting.model import PAPER_EXERCISES, evaluate
 
@@ -75,16 +76,17 @@ def test_every_run_boundary_is_continuous(ex2):
 
 
 def test_warmup_lasts_until_the_ramps_are_below_half_a_step():
-    params, n_p = common_params(PAPER_EXERCISES["exercise1"], 100, 0.05)
+    plan = exercise_joints(PAPER_EXERCISES["exercise1"], LIMITS, 100)
+    params, n_p = plan.joints, plan.n_period
     tau_s = settle_time(params, n_p, 100, HALF_LSB)
     period = n_p / 100
     early = False
     for p in params.values():
         tau = np.arange(tau_s, tau_s + 2 * period, 0.01)
-        for now, settled, half in zip(evaluate(tau, p), evaluate(tau + 100 * period, p), HALF_LSB):
+        for now, settled, half in zip(p.evaluate(tau), p.evaluate(tau + 100 * period), HALF_LSB):
             assert np.max(np.abs(now - settled)) < half
         tau = np.arange(tau_s - 0.5, tau_s, 0.01)  # not longer than needed
-        for now, settled, half in zip(evaluate(tau, p), evaluate(tau + 100 * period, p), HALF_LSB):
+        for now, settled, half in zip(p.evaluate(tau), p.evaluate(tau + 100 * period), HALF_LSB):
             early |= bool(np.max(np.abs(now - settled)) >= half)
     assert early
     assert 15.0 < tau_s < 40.0  # the offset ramp exp(-0.02 t^2) needs about 22 s
@@ -138,23 +140,98 @@ def test_bad_prescriptions_are_refused():
     with pytest.raises(InputError, match="too short"):
         build_routine(ex, LIMITS, repetitions=1, sets=2, rest_s=0.01)
     skewed = {"knee": ex["knee"], "ankle": ex["ankle"].with_(omega=ex["knee"].omega * 1.2)}
-    with pytest.raises(InputError, match="frequencies differ by 20.0%"):
+    with pytest.raises(ModelMismatch, match="do not move at one common rhythm: the knee repeats every 6.16 s, "
+                       "the ankle every 5.13 s"):
         build_routine(skewed, LIMITS)
-    with pytest.raises(InputError, match="'ankle' is missing"):
-        build_routine({"knee": ex["knee"]}, LIMITS)
+    with pytest.raises(InputError, match="neither knee nor ankle moves"):
+        build_routine({}, LIMITS)
 
 
 def test_the_recorded_coordination_of_knee_and_ankle_is_kept():
     ex = PAPER_EXERCISES["exercise2"]
     fit = {"knee": ex["knee"].with_(t_shift=-6.6), "ankle": ex["ankle"].with_(t_shift=-7.1)}
     routine = build_routine(fit, LIMITS, repetitions=2)
-    assert routine.params["knee"].t_shift == 0.0
-    assert routine.params["ankle"].t_shift == pytest.approx(-0.5)
+    knee, ankle = routine.params["knee"], routine.params["ankle"]
+    assert knee.phase == 0.0 and knee.Ci == ankle.Ci == 0.0  # both warm up together, from the rest pose
+    assert ankle.phase == pytest.approx(-0.5 * ex["ankle"].omega, abs=1e-8)
+    assert routine.structure["phase_s"]["ankle"] == pytest.approx(-0.5, abs=2e-3)
     # in the settled period, the ankle lags the knee by 0.5 s as in the recording
     seg = next(s for s in routine.segments if s.kind == "period")
     u = seg.u0 + np.arange(seg.length) / routine.rate_hz
-    shifted = evaluate(u - 0.5, routine.params["ankle"].with_(t_shift=0.0))[0]
-    assert np.max(np.abs(routine.samples["ankle"][seg.start:seg.start + seg.length, 0] - shifted)) < 1e-3
+    shifted = ankle.with_(phase=0.0).evaluate(u + ankle.phase / ankle.omega)[0]
+    assert np.max(np.abs(routine.samples["ankle"][seg.start:seg.start + seg.length, 0] - shifted)) < 2 * HALF_LSB[0]
+
+
+def _fit_at(t_shift_knee: float, t_shift_ankle: float, ex: str = "exercise2") -> Demonstration:
+    p = PAPER_EXERCISES[ex]
+    return Demonstration(moving={"knee": p["knee"].with_(t_shift=t_shift_knee, Ci=0.2),
+                                 "ankle": p["ankle"].with_(t_shift=t_shift_ankle, Ci=-0.1)},
+                         stderr={"knee": {"omega": 2e-3}, "ankle": {"omega": 1e-3}}, span_s=(0.0, 100.0))
+
+
+def test_whole_periods_of_t_shift_change_nothing():
+    """t_shift is known only modulo the period: 10 more knee periods give the same routine, sample for sample."""
+    period = 2 * math.pi / PAPER_EXERCISES["exercise2"]["knee"].omega
+    a = build_routine(_fit_at(37.7, 1.14), LIMITS, repetitions=3, sets=2, rest_s=10.0)
+    b = build_routine(_fit_at(37.7 + 10 * period, 1.14), LIMITS, repetitions=3, sets=2, rest_s=10.0)
+    c = build_routine(_fit_at(37.7 - 3 * period, 1.14 + 2 * period), LIMITS, repetitions=3, sets=2, rest_s=10.0)
+    for other in (b, c):
+        assert other.duration_s == a.duration_s and other.segments == a.segments
+        for joint in a.joints:
+            assert np.array_equal(other.samples[joint], a.samples[joint])
+    # the warm-up is the exporter's: both joints start their ramps together from the rest pose,
+    # and no joint waits for the other (the knee's 36.6 s of "extra onset" play no part)
+    assert a.structure["warmup_s"] < 30.0 and a.duration_s < 4 + 30 + 6 * period + 10 + 4 + 5 + 5
+
+
+def test_joints_that_disagree_on_the_phase_relation_are_refused_with_that_reason():
+    demo = _fit_at(0.0, 0.0)
+    demo.moving["ankle"] = demo.moving["ankle"].with_(omega=demo.moving["knee"].omega * 1.002)
+    demo.stderr = {"knee": {"omega": 1e-4}, "ankle": {"omega": 1e-4}}
+    with pytest.raises(ModelMismatch, match=r"do not keep one phase relation: .* over the 100 s recording the "
+                       r"ankle drifts 12 deg of its cycle against the knee, more than the fit's uncertainty "
+                       r"\(2 deg, 3 standard errors\)"):
+        build_routine(demo, LIMITS)
+    demo.stderr = {"knee": {"omega": 2e-3}, "ankle": {"omega": 1e-3}}  # within the uncertainty: one frequency
+    routine = build_routine(demo, LIMITS, repetitions=1)
+    w = routine.structure["omega_fitted"]
+    assert w["knee"] < routine.structure["omega_common"] < w["ankle"]  # weighted towards the surer ankle
+    assert routine.structure["omega_common"] - w["knee"] == pytest.approx(0.8 * (w["ankle"] - w["knee"]))
+
+
+def test_a_joint_the_fit_says_the_model_does_not_describe_is_refused():
+    demo = _fit_at(0.0, 0.0)
+    demo.verdicts = {"knee": ("does not describe", "two flexions per cycle (walking)")}
+    with pytest.raises(ModelMismatch, match="knee: the paper's model does not describe this demonstration: two "
+                       "flexions per cycle"):
+        build_routine(demo, LIMITS)
+    demo.verdicts = {"knee": ("approximate", "drift")}
+    build_routine(demo, LIMITS, repetitions=1)
+
+
+@pytest.mark.parametrize("still, held_deg, says", [
+    (None, 0.0, "ankle: not demonstrated (not in the fit): held at its rest pose 0.0 deg"),
+    (StillJoint(math.radians(-5.0), 0.001, "does not move"), -5.0,
+     "ankle: did not move (does not move): held at its recorded mean -5.0 deg"),
+    (StillJoint(math.radians(10.0), 0.001, "does not move"), 1.8,
+     "its recorded mean 10.0 deg is outside the comfort range [-14, 2] deg: held at 1.8 deg, the nearest "
+     "comfortable angle (0.2 deg inside the limit)"),
+])
+def test_a_knee_only_exercise_holds_the_ankle(still, held_deg, says):
+    knee = PAPER_EXERCISES["exercise2"]["knee"]
+    fit = {"knee": knee} if still is None else Demonstration(moving={"knee": knee}, still={"ankle": still})
+    routine = build_routine(fit, LIMITS, repetitions=2, sets=2, rest_s=10.0)
+    assert any(says in note for note in routine.structure["adjustments"])
+    assert routine.params["ankle"].held and routine.structure["held"]["ankle"]["angle_deg"] == pytest.approx(held_deg)
+    t = np.arange(0.0, routine.duration_s, 0.01)
+    q, qd, _ = routine.continuous(t)["ankle"]
+    periods = [s for s in routine.segments if s.kind == "period"]
+    h = 1.0 / routine.rate_hz
+    t0 = sum(s.length * s.repeats for s in routine.segments[:routine.segments.index(periods[0])]) * h
+    during = (t >= t0) & (t < t0 + periods[0].length * periods[0].repeats * h)
+    assert np.max(np.abs(q[during] - math.radians(held_deg))) < HALF_LSB[0]  # held while the knee exercises
+    assert q[0] == q[-1] == 0.0  # from rest, back to rest
+    assert np.max(np.abs(qd)) <= LIMITS.joints["ankle"].velocity * LIMITS.approach_fraction
 
 
 def test_holds_at_the_comfort_limit_are_placed_inside_it_and_beyond_it_refused_later():

@@ -1,5 +1,11 @@
 """The whole routine the exoskeleton runs: approach, warm-up, repetitions, rests, stop.
 
+The routine is built from what the demonstration determines only: the common frequency,
+each joint's settled offset, amplitude and holds, and the phase between the joints
+(:mod:`elltio.export.routine.exercise`, which also holds a joint that was not demonstrated
+or did not move). The approach from rest and the warm-up are the exporter's own: the same
+whatever multiple of the period the fit reported in ``t_shift``.
+
 Layout (one time base for both joints, table samples every ``h = 1/rate`` s):
 
 ``approach``
@@ -8,7 +14,7 @@ Layout (one time base for both joints, table samples every ``h = 1/rate`` s):
     acceleration and jerk within ``approach_fraction`` of their limits (or within the
     exercise's own peaks).
 ``warmup``
-    The model (the paper's ramps, smooth saturation) for tau in [0, tau_s): tau_s is the
+    The model (the paper's ramps from the rest pose, smooth saturation) for tau in [0, tau_s): tau_s is the
     first sample after which the remaining ramp (model minus its settled periodic
     form) is below half a quantisation step in q, qd and qdd.
 ``period``
@@ -34,15 +40,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
 from elltio.export.errors import InputError
+from elltio.export.routine.exercise import Demonstration, RoutineJoint, exercise_joints
 from elltio.export.routine.fades import fade, fade_duration, model_peaks
 from elltio.export.routine.motion import EXPORT_JOINTS, MotionLimits, Piece
 from elltio.export.routine.holds import SETTLED_AT_S, hold_levels
-from elltio.fitting.model import TrajectoryParams, evaluate
+from elltio.fitting.model import TrajectoryParams
 
 #: Scan this long (model time) for the ramps to settle before giving up.
 MAX_SETTLE_S = 600.0
@@ -88,7 +95,9 @@ class Routine:
     structure
         Sets, repetitions, durations, frequencies (for the JSON and the report).
     params
-        Joint -> the model parameters used (tau from 0, omega').
+        Joint -> the routine's joint model (tau from 0, omega').
+    demonstration
+        What the routine was built from (for locating a refusal on the demonstration's clock).
     """
 
     rate_hz: int
@@ -97,7 +106,8 @@ class Routine:
     segments: list[Segment]
     pieces: dict[str, dict[str, Piece]]
     structure: dict[str, Any] = field(default_factory=dict)
-    params: dict[str, TrajectoryParams] = field(default_factory=dict)
+    params: dict[str, RoutineJoint] = field(default_factory=dict)
+    demonstration: Demonstration | None = None
 
     @property
     def n_samples(self) -> int:
@@ -134,9 +144,9 @@ class Routine:
         return out
 
 
-def _model_piece(p: TrajectoryParams, offset: float = 0.0) -> Piece:
+def _model_piece(p: RoutineJoint) -> Piece:
     def piece(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return evaluate(np.asarray(u, dtype=float) + offset, p)
+        return p.evaluate(u)
 
     return piece
 
@@ -149,35 +159,7 @@ def _const_piece(q: float) -> Piece:
     return piece
 
 
-def common_params(
-    fit: dict[str, TrajectoryParams], rate_hz: int, tolerance: float
-) -> tuple[dict[str, TrajectoryParams], int]:
-    """Parameters with tau from the knee's onset and one frequency making the period whole samples.
-
-    Returns the parameters and the period length in samples. The knee's frequency is
-    used for both joints; the ankle's may differ from it by ``tolerance`` (relative).
-    """
-    for joint in EXPORT_JOINTS:
-        if joint not in fit:
-            raise InputError(f"fit: joint {joint!r} is missing (expected {list(EXPORT_JOINTS)})")
-        if not (math.isfinite(fit[joint].omega) and fit[joint].omega > 0):
-            raise InputError(f"fit: {joint}.omega must be a positive frequency, got {fit[joint].omega}")
-    w_knee, w_ankle = fit["knee"].omega, fit["ankle"].omega
-    if abs(w_ankle - w_knee) > tolerance * w_knee:
-        raise InputError(
-            f"fit: knee and ankle frequencies differ by {abs(w_ankle - w_knee) / w_knee:.1%} "
-            f"({w_knee:.4f} vs {w_ankle:.4f} rad/s), more than the {tolerance:.0%} a common "
-            "period allows ([motion] omega_tolerance)"
-        )
-    n_period = max(2, round(2 * math.pi / w_knee * rate_hz))
-    omega = 2 * math.pi * rate_hz / n_period
-    # Model time starts at the knee's onset; every joint keeps its offset from the knee
-    # (t_shift_j - t_shift_knee), i.e. the coordination recorded in the session.
-    ref = fit["knee"].t_shift
-    return {j: fit[j].with_(t_shift=fit[j].t_shift - ref, omega=omega) for j in EXPORT_JOINTS}, n_period
-
-
-def settle_time(params: dict[str, TrajectoryParams], n_period: int, rate_hz: int,
+def settle_time(params: dict[str, RoutineJoint], n_period: int, rate_hz: int,
                 thresholds: tuple[float, float, float]) -> float:
     """First table sample after which the ramps' remainder is below ``thresholds``
     (q, qd, qdd; half a quantisation step each) for every joint."""
@@ -187,8 +169,8 @@ def settle_time(params: dict[str, TrajectoryParams], n_period: int, rate_hz: int
     tau = np.arange(0.0, MAX_SETTLE_S, h)
     last_bad = -1
     for p in params.values():
-        now = evaluate(tau, p)
-        settled = evaluate(tau + shift, p)
+        now = p.evaluate(tau)
+        settled = p.evaluate(tau + shift)
         bad = np.zeros(tau.shape, dtype=bool)
         for a, b, thr in zip(now, settled, thresholds):
             bad |= np.abs(a - b) >= thr
@@ -200,51 +182,56 @@ def settle_time(params: dict[str, TrajectoryParams], n_period: int, rate_hz: int
     return (last_bad + 1) * h
 
 
-def _bottom_offset(params: dict[str, TrajectoryParams], limits: MotionLimits, tau_s: float,
+def _bottom_offset(params: dict[str, RoutineJoint], limits: MotionLimits, tau_s: float,
                    n_period: int, rate_hz: int) -> int:
     """Samples from tau_s to the phase nearest the rest pose (summed over the joints)."""
     h = 1.0 / rate_hz
     tau = tau_s + np.arange(n_period) * h
     dist = np.zeros(n_period)
     for joint, p in params.items():
-        q, qd, _ = evaluate(tau, p)
+        q, qd, _ = p.evaluate(tau)
         dist += np.abs(q - limits.joints[joint].rest) + 0.2 * np.abs(qd)
     return int(np.argmin(dist))
 
 
-def start_sample(params: dict[str, TrajectoryParams], limits: MotionLimits, n_w: int, n_p: int,
-                 rate_hz: int) -> int:
+def start_sample(params: dict[str, RoutineJoint], limits: MotionLimits, n_w: int, n_p: int,
+                 rate_hz: int, reference: str = "knee") -> int:
     """Table sample of model time where the routine joins the model (0 unless the early warm-up is unsafe).
 
     The paper's amplitude ramp (about 1 s) is much faster than its offset ramp (about 7 s):
     with the paper's exercise 2 (Ci = 0) the knee's first trough reaches -13.6 deg at
     tau = 4.45 s, outside the comfort range [0, 60] deg, and the ramp's jerk exceeds the
-    limits. When every violation of the range or of a limit lies inside the warm-up, the
-    approach goes instead to the knee's first turning point (velocity about zero) after the
-    last violation, and the warm-up runs from there: what follows is the paper's warm-up
-    unchanged. A violation in the settled part is left for the safety gate to refuse.
+    limits. Where the warm-up breaks the range or a limit at a moment the settled motion (the
+    same phase, whole periods later) does not, the approach goes instead to the reference
+    joint's first turning point (velocity about zero) after the last such moment, and the
+    warm-up runs from there: what follows is the paper's warm-up unchanged. A violation of the
+    settled motion itself is left for the safety gate to refuse (and is then all it refuses).
     """
     h = 1.0 / rate_hz
     tau = np.arange(n_w + n_p) * h
-    bad = np.zeros(tau.shape, dtype=bool)
+    shift = math.ceil(SETTLED_AT_S / (n_p * h)) * n_p * h
+    own = np.zeros(tau.shape, dtype=bool)
     for joint, p in params.items():
-        q, qd, qdd = evaluate(tau, p)
         lim = limits.joints[joint]
-        jerk = np.gradient(qdd, h)
-        bad |= (q < lim.q_min - 1e-9) | (q > lim.q_max + 1e-9) | (np.abs(qd) > lim.velocity)
-        bad |= (np.abs(qdd) > lim.acceleration) | (np.abs(jerk) > lim.jerk)
-    idx = np.flatnonzero(bad)
+        flags = []
+        for at in (tau, tau + shift):
+            q, qd, qdd = p.evaluate(at)
+            jerk = np.gradient(qdd, h)
+            flags.append((q < lim.q_min - 1e-9) | (q > lim.q_max + 1e-9) | (np.abs(qd) > lim.velocity)
+                         | (np.abs(qdd) > lim.acceleration) | (np.abs(jerk) > lim.jerk))
+        own |= flags[0] & ~flags[1]
+    idx = np.flatnonzero(own)
     if idx.size == 0 or idx[-1] >= n_w - 2:
         return 0
-    qd_knee = evaluate(tau, params["knee"])[1]
+    qd_ref = params[reference].evaluate(tau)[1]
     for i in range(int(idx[-1]) + 1, n_w - 1):
-        if qd_knee[i] * qd_knee[i + 1] <= 0:
-            return i if abs(qd_knee[i]) <= abs(qd_knee[i + 1]) else i + 1
+        if qd_ref[i] * qd_ref[i + 1] <= 0:
+            return i if abs(qd_ref[i]) <= abs(qd_ref[i + 1]) else i + 1
     return int(idx[-1]) + 1
 
 
 def build_routine(
-    fit: dict[str, TrajectoryParams],
+    fit: Demonstration | Mapping[str, TrajectoryParams],
     limits: MotionLimits,
     *,
     repetitions: int = 10,
@@ -258,7 +245,10 @@ def build_routine(
     Parameters
     ----------
     fit
-        ``{"knee": TrajectoryParams, "ankle": TrajectoryParams}`` (radians, seconds).
+        The demonstration (:class:`elltio.export.routine.exercise.Demonstration`), or bare
+        parameters ``{"knee": TrajectoryParams, "ankle": TrajectoryParams}`` (radians,
+        seconds; a joint left out is held). Only what the data determine is used
+        (:func:`elltio.export.routine.exercise.exercise_joints`).
     limits
         The motion limits (:func:`elltio.export.routine.motion.motion_limits`).
     repetitions, sets, rest_s
@@ -273,6 +263,9 @@ def build_routine(
     ------
     InputError
         For a non-positive count or a rest too short for its blends.
+    ModelMismatch
+        For a demonstration the paper's model does not describe (joints that disagree on
+        their phase relation, or judged so by the fitting stage).
     """
     rate = limits.table_rate_hz if rate_hz is None else int(rate_hz)
     if repetitions < 1 or sets < 1:
@@ -282,11 +275,14 @@ def build_routine(
     if not any(thresholds):
         thresholds = SETTLE_THRESHOLDS
     h = 1.0 / rate
-    params, n_p = common_params(fit, rate, limits.omega_tolerance)
+    demo = Demonstration.of(fit)
+    plan = exercise_joints(demo, limits, rate)
+    params, n_p = plan.joints, plan.n_period
     params, notes = hold_levels(params, limits)
+    notes = plan.notes + notes
     tau_s = settle_time(params, n_p, rate, thresholds)
     n_w = round(tau_s * rate)
-    i0 = start_sample(params, limits, n_w, n_p, rate)
+    i0 = start_sample(params, limits, n_w, n_p, rate, plan.reference)
     model = {j: _model_piece(p) for j, p in params.items()}
     peaks = model_peaks(model, n_w * h, n_p * h, rate)  # the settled exercise's own peaks
     rest = {j: limits.joints[j].rest for j in EXPORT_JOINTS}
@@ -356,7 +352,7 @@ def build_routine(
     routine = Routine(
         rate_hz=rate, joints=EXPORT_JOINTS,
         samples={j: np.vstack(v) for j, v in samples.items()},
-        segments=segments, pieces=pieces, params=params,
+        segments=segments, pieces=pieces, params=params, demonstration=demo,
     )
     routine.structure = {
         "sets": sets, "repetitions_per_set": repetitions,
@@ -364,9 +360,8 @@ def build_routine(
         "approach_s": t_app, "warmup_start_tau_s": i0 * h, "warmup_s": (n_w - i0 - n_a) * h, "period_tail_s": m * h,
         "period_s": period, "stop_s": t_stop, "final_hold_s": max(1, round(limits.final_hold_s * rate)) * h,
         "duration_s": routine.duration_s,
-        "omega_used": params["knee"].omega,
-        "joint_time_offset_s": {j: params[j].t_shift for j in EXPORT_JOINTS},
-        "omega_fitted": {j: fit[j].omega for j in EXPORT_JOINTS},
+        "omega_used": params[plan.reference].omega,
+        **plan.info,
         "bottom_time_s": t_b,
         "adjustments": notes + ([f"warm-up joined at tau = {i0 * h:.2f} s: the paper's warm-up before it leaves "
                                  "the comfort range or a motion limit"] if i0 else []),

@@ -1,8 +1,10 @@
 """Inputs of the export: a fit JSON (``elltio fit --json``) or parameters a therapist types.
 
 Fit JSON: ``{"sessions": [{"source", "session_id"?, "joints": {"knee": {"B", "C", "Ci",
-"omega", "t_shift", "sat_low", "sat_high", "form", ...}, "ankle": {...}, "hip"?: ...}}]}``
-in radians, rad/s and seconds. Parameter file (TOML, or JSON with the same tables),
+"omega", "t_shift", "sat_low", "sat_high", "form", "stderr", "verdict"?, ...}, "ankle": {...},
+"hip"?: ...}}]}`` in radians, rad/s and seconds. A joint that did not move is ``{"static": true,
+"mean", "std"}``; a joint left out was not demonstrated: both are held
+(:mod:`elltio.export.routine.exercise`). Parameter file (TOML, or JSON with the same tables),
 degrees where a person types them::
 
     [knee]
@@ -23,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from elltio.export.errors import InputError
+from elltio.export.routine.exercise import Demonstration, StillJoint
 from elltio.export.routine.motion import EXPORT_JOINTS
 from elltio.fitting.model import TrajectoryParams
 
@@ -111,8 +114,69 @@ def read_json(path: Path, missing: str, what: str) -> Any:
         raise InputError(f"{path}: not a readable {what} ({exc})") from None
 
 
-def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[str, TrajectoryParams], dict[str, Any]]:
-    """Read a fit JSON and pick one session: ``(params per joint, provenance)``.
+def _span(joints: dict[str, Any]) -> tuple[float, float] | None:
+    """The fitted recording's span on the fit's clock, from the joints' cycles (None when unknown)."""
+    ends: list[float] = []
+    for entry in joints.values():
+        cycles = entry.get("cycles") if isinstance(entry, dict) else None
+        starts = cycles.get("start_s") if isinstance(cycles, dict) else None
+        periods = cycles.get("period_s") if isinstance(cycles, dict) else None
+        if isinstance(starts, list) and starts and isinstance(periods, list) and periods:
+            try:
+                ends += [float(starts[0]), float(starts[-1]) + float(periods[-1])]
+            except (TypeError, ValueError):
+                continue
+    return (min(0.0, min(ends)), max(ends)) if ends else None
+
+
+def _still(entry: dict[str, Any], where: str) -> StillJoint:
+    mean = _num(entry.get("mean"), f"{where}.mean")
+    std = _num(entry.get("std"), f"{where}.std", optional=True)
+    return StillJoint(mean, std, str(entry.get("reason") or "did not move"))
+
+
+def _stderr(entry: dict[str, Any]) -> dict[str, float | None]:
+    se = entry.get("stderr")
+    if not isinstance(se, dict):
+        return {}
+    return {k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None)
+            for k, v in se.items()}
+
+
+def demonstration_of(session: dict[str, Any], where: str) -> Demonstration:
+    """The exported joints of one session of a fit document.
+
+    A joint ``{"static": true, ...}`` or left out is held; the fitting stage's ``verdict`` and
+    ``verdict_reason`` are kept when it reports them (a missing verdict is unknown).
+
+    Raises
+    ------
+    InputError
+        No ``joints`` table, or a malformed joint entry (naming ``where`` and the field).
+    """
+    joints = session.get("joints") if isinstance(session, dict) else None
+    if not isinstance(joints, dict):
+        raise InputError(f"{where}.joints: missing (expected knee and ankle parameters)")
+    demo = Demonstration(moving={}, span_s=_span(joints))
+    origin = session.get("time_origin_s")
+    if isinstance(origin, (int, float)) and not isinstance(origin, bool) and math.isfinite(origin):
+        demo.time_origin_s = float(origin)
+    for joint in EXPORT_JOINTS:
+        entry, at = joints.get(joint), f"{where}.joints.{joint}"
+        if entry is None:
+            demo.still[joint] = StillJoint(None, None, "not in the recording")
+        elif isinstance(entry, dict) and entry.get("static"):
+            demo.still[joint] = _still(entry, at)
+        else:
+            demo.moving[joint] = params_from_entry(entry, at)
+            demo.stderr[joint] = _stderr(entry)
+            if isinstance(entry.get("verdict"), str):
+                demo.verdicts[joint] = (entry["verdict"], str(entry.get("verdict_reason") or ""))
+    return demo
+
+
+def load_fit(path: str | Path, session: str | int | None = None) -> tuple[Demonstration, dict[str, Any]]:
+    """Read a fit JSON and pick one session: ``(the demonstration, provenance)``.
 
     Raises
     ------
@@ -127,14 +191,8 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
         raise InputError(f"{path}: expected a JSON object with a 'sessions' list (elltio fit --json)")
     index, chosen = _select(sessions, session, path)
     where = f"{path}: sessions[{index}]"
-    joints = chosen.get("joints") if isinstance(chosen, dict) else None
-    if not isinstance(joints, dict):
-        raise InputError(f"{where}.joints: missing (expected knee and ankle parameters)")
-    fit = {}
-    for joint in EXPORT_JOINTS:
-        if joint not in joints:
-            raise InputError(f"{where}.joints.{joint}: missing (the exoskeleton drives {list(EXPORT_JOINTS)})")
-        fit[joint] = params_from_entry(joints[joint], f"{where}.joints.{joint}")
+    fit = demonstration_of(chosen, where)
+    joints = chosen["joints"]
     provenance = {
         "kind": "fit",
         "fit_file": str(path), "fit_sha256": sha256_file(path),
@@ -146,7 +204,7 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
     return fit, provenance
 
 
-def load_params(path: str | Path) -> tuple[dict[str, TrajectoryParams], dict[str, Any]]:
+def load_params(path: str | Path) -> tuple[Demonstration, dict[str, Any]]:
     """Read a therapist's parameter file (TOML or JSON, degrees): ``(params, provenance)``."""
     path = Path(path)
     try:
@@ -180,4 +238,4 @@ def load_params(path: str | Path) -> tuple[dict[str, TrajectoryParams], dict[str
         fit[joint] = TrajectoryParams(omega=omega, form=table.get("form", "intended"), **rad, **sats)
     provenance = {"kind": "params", "params_file": str(path), "params_sha256": sha256_file(path),
                   "fit_parameters": {j: doc[j] for j in EXPORT_JOINTS}, "session_id": None}
-    return fit, provenance
+    return Demonstration(moving=fit), provenance

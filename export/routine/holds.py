@@ -4,25 +4,20 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
+from elltio.export.routine.exercise import RoutineJoint
 from elltio.export.routine.motion import MotionLimits
-from elltio.fitting.model import TrajectoryParams, trajectory_derivatives
 
 #: Evaluate the settled form this far out (s): exp(-0.02 t^2) underflows to 0 there.
 SETTLED_AT_S = 4000.0
 
 
-def _settled_range(p: TrajectoryParams) -> tuple[float, float]:
-    """Lowest and highest angle of the unsaturated trajectory over one settled period."""
-    bare = p.with_(sat_low=None, sat_high=None, t_shift=0.0)
-    tau = SETTLED_AT_S + np.linspace(0.0, 2 * math.pi / p.omega, 721)
-    q = trajectory_derivatives(tau, bare)[0]
-    return float(q.min()), float(q.max())
+def _settled_range(p: RoutineJoint) -> tuple[float, float]:
+    """Lowest and highest angle of the unsaturated settled trajectory, B -+ |C|."""
+    return p.B - abs(p.C), p.B + abs(p.C)
 
 
-def hold_levels(params: dict[str, TrajectoryParams], limits: MotionLimits
-                ) -> tuple[dict[str, TrajectoryParams], list[str]]:
+def hold_levels(params: dict[str, RoutineJoint], limits: MotionLimits
+                ) -> tuple[dict[str, RoutineJoint], list[str]]:
     """Place a hold at its comfort limit ``hold_margin`` inside it; returns params and notes.
 
     The paper holds the ankle at 2 deg, exactly its comfort limit: the closed loop's tracking
