@@ -11,6 +11,18 @@ class InputError(ExportError):
     """A fit, table or configuration that cannot be used as given."""
 
 
+class RoughReference(InputError):
+    """A reference the closed loop cannot follow: impulsive or inconsistent derivatives.
+
+    ``joint``, ``quantity`` ("acceleration", "jerk", "q_d", "qd_d"), ``value`` and ``limit``
+    (degrees, deg/s^2, deg/s^3) say what was found.
+    """
+
+    def __init__(self, message: str, joint: str, quantity: str, value: float, limit: float) -> None:
+        super().__init__(message)
+        self.joint, self.quantity, self.value, self.limit = joint, quantity, value, limit
+
+
 class CheckFailure(ExportError):
     """A check failed: the export is refused with a verdict, nothing is written (exit status 1)."""
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from elltio.export.errors import ExportError, SafetyError
+from elltio.export.errors import ExportError, RoughReference, SafetyError
 from elltio.export.routine.exercise import RoutineJoint
 from elltio.export.routine.motion import MotionLimits
 from elltio.export.routine.build import Routine
@@ -188,6 +188,15 @@ def _tolerances(routine: Routine, tables: Tables) -> dict[str, tuple[float, floa
     return {j: (b["q_rad"], b["qd_rad_s"], b["qdd_rad_s2"], 2 * step) for j, b in bound.items()}
 
 
+def untrackable(exc: Exception) -> str:
+    """A reference the closed loop refused, in words (the routine is ours: no hint about finite differences)."""
+    if isinstance(exc, RoughReference) and exc.quantity in ("acceleration", "jerk"):
+        unit = "deg/s^2" if exc.quantity == "acceleration" else "deg/s^3"
+        return (f"closed loop: the controller cannot track this routine: it asks the {exc.joint} for "
+                f"{exc.value:.0f} {unit} of {exc.quantity}, where the controller follows at most {exc.limit:g} {unit}")
+    return f"closed loop: the controller cannot track this routine ({exc})"
+
+
 def closed_loop_lines(result: Any) -> list[str]:
     """The closed-loop verification's failure in words: a loop that diverged cannot track the routine."""
     if result.passed:
@@ -274,7 +283,7 @@ def _verification(report: GateReport, t: np.ndarray, q: np.ndarray, qd: np.ndarr
         extra = {"body": body} if body is not None else {}
         result = verify_reference(t, q, qd, qdd, leg=leg, config=config, **extra)
     except ExportError as exc:
-        return [f"closed loop: the controller cannot track this routine (its reference was refused: {exc})"]
+        return [untrackable(exc)]
     report.verification = result.to_json()
     report.verification_result = result
     return closed_loop_lines(result)

@@ -7,7 +7,7 @@ Used by :mod:`elltio.pipeline.run`; the stages are imported inside the functions
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,18 +33,47 @@ def prescription_for(exercise: str | None, given: tuple[int, int, float] | None 
 
 @dataclass
 class Checked:
-    """Outcome of :func:`export_and_verify`."""
+    """Outcome of :func:`export_and_verify`.
+
+    ``reasons`` are the verdict's lines (at most four: each limit broken, with the joint, the
+    amount, where in the demonstration and what would pass), ``headline`` the verdict in one
+    sentence and ``details`` every failed check; ``described`` is False when the paper's model
+    does not describe the demonstration.
+    """
 
     export_dir: Path | None
     gate: dict[str, Any] | None
-    verification: Any  # elltio.export.control.verify.VerificationResult, or None
+    verification: Any  # elltio.export.control.verify.VerificationResult, or None (not simulated)
     reasons: list[str]
     verified_on: str
+    headline: str = ""
+    details: list[str] = field(default_factory=list)
+    described: bool = True
 
     @property
     def passed(self) -> bool:
         """Exported (the gate passed, verification included) and nothing else failed."""
         return self.export_dir is not None and not self.reasons
+
+
+#: At most this many verdict lines (the headline makes the fifth).
+LEAD_LINES = 4
+
+
+def _fitted_verification(fit_file: Path, config: dict[str, Any]) -> tuple[Any, list[str]]:
+    """The closed loop on the routine built from the fit (when the gate stopped before it): result, lines."""
+    from elltio.export.control.verify import verify_fit
+    from elltio.export.errors import CheckFailure, RoughReference
+    from elltio.export.gate import closed_loop_lines, untrackable
+
+    fit_json = json.loads(Path(fit_file).read_text(encoding="utf-8"))
+    try:
+        res = verify_fit(fit_json, session_index=0, config=config)
+    except RoughReference as exc:
+        return None, [untrackable(exc)]
+    except CheckFailure as exc:
+        return None, [f"closed loop: not simulated ({exc})"]
+    return res, closed_loop_lines(res)
 
 
 def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
@@ -55,30 +84,40 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
     The gate verifies the table itself, evaluated as the firmware will; that result
     (with its signals, for the paper's Figures 8 and 9) is the session's verification.
     When an earlier check of the gate fails, the verification is not reached there, so
-    the fit's smooth reference is verified instead (:func:`elltio.export.control.verify.verify_fit`),
-    for the report. ``prescription`` is (repetitions per set, sets, rest between sets in s).
+    the routine built from the fit is verified instead (:func:`elltio.export.control.verify.verify_fit`),
+    for the report; a loop that diverges there says "the controller cannot track this
+    routine". A demonstration the paper's model does not describe is not simulated.
+    ``prescription`` is (repetitions per set, sets, rest between sets in s).
     """
-    from elltio.export.errors import SafetyError
+    from elltio.export.errors import CheckFailure
     from elltio.export.exporter import export_routine
-    from elltio.export.control.verify import verify_fit
 
     try:
         reps, sets, rest = prescription
         result = export_routine(fit_file, export_dir, repetitions=reps, sets=sets, rest_s=rest,
                                 config_file=config_file)
-        report, reasons, exported = result.report, [], Path(result.out_dir)
-    except SafetyError as exc:
+        report, exported = result.report, Path(result.out_dir)
+        checked = Checked(exported, report.to_json(), None, [], "the exported table", report.headline)
+    except CheckFailure as exc:
         report = getattr(exc, "report", None)
-        reasons = list(report.failures) if report is not None else [str(exc)]
-        reasons = [f"safety gate: {r}" for r in reasons]
-        exported = None
-    gate = report.to_json() if report is not None else None
+        lines = list(report.verdict) if report is not None else [str(exc)]
+        details = list(report.failures) if report is not None else [str(exc)]
+        checked = Checked(None, report.to_json() if report is not None else None, None, lines, "",
+                          report.headline if report is not None else f"export refused, nothing written: {exc}",
+                          details, report.described if report is not None else True)
     if report is not None and report.verification_result is not None:
-        return Checked(exported, gate, report.verification_result, reasons, "the exported table")
-    fit_json = json.loads(Path(fit_file).read_text(encoding="utf-8"))
-    res = verify_fit(fit_json, session_index=0, config=config)
-    reasons += [f"closed-loop verification (fitted reference): {r}" for r in res.reasons]
-    return Checked(exported, gate, res, reasons, "the fitted reference (the gate stopped before it)")
+        checked.verification = report.verification_result
+        return checked
+    if not checked.described:
+        checked.verified_on = "nothing: the paper's model does not describe this demonstration"
+        return checked
+    checked.verification, lines = _fitted_verification(fit_file, config)
+    checked.verified_on = "the routine built from the fit (the gate stopped before it)"
+    checked.details += [line for line in lines if line not in checked.details]
+    for line in lines:
+        if len(checked.reasons) < LEAD_LINES and line not in checked.reasons:
+            checked.reasons.append(line)
+    return checked
 
 
 def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
@@ -123,10 +162,19 @@ def refused_routine(fit_file: Path, config_file: str | Path | None,
 
 
 def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], bool, list[str]]:
-    """Closed-loop verification of a fit's smooth reference: (JSON, signals, passed, reasons)."""
-    from elltio.export.control.verify import verify_fit
+    """Closed-loop verification of the routine a fit gives: (JSON, signals, passed, reasons).
 
-    res = verify_fit(fit_json, session_index=0, config=config)
+    A routine that cannot be built or tracked is a failed verification with its reason, not an error.
+    """
+    from elltio.export.control.verify import verify_fit
+    from elltio.export.errors import CheckFailure, RoughReference
+    from elltio.export.gate import untrackable
+
+    try:
+        res = verify_fit(fit_json, session_index=0, config=config)
+    except (CheckFailure, RoughReference) as exc:
+        why = untrackable(exc) if isinstance(exc, RoughReference) else str(exc)
+        return {"pass": False, "joints": {}, "scenarios": {}, "reasons": [why]}, {}, False, [why]
     return res.to_json(), dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
 
 

@@ -78,7 +78,9 @@ def _say_session(res: Any) -> None:
     joints = (res.verification or {}).get("joints") or {}
     rms = ", ".join(f"{j} RMS {v['rms_deg']:.3f} deg" for j, v in joints.items()
                     if isinstance(v, dict) and isinstance(v.get("rms_deg"), (int, float)))
-    typer.echo(f"{res.out_dir.name}: {verdict}" + (f" ({rms})" if rms else ""))
+    headline = getattr(res, "headline", "")
+    typer.echo(f"{res.out_dir.name}: {verdict}" + (f" ({rms})" if rms else "")
+               + (f": {headline}" if headline and not res.passed else ""))
     for reason in res.reasons:
         typer.echo(f"  - {reason}")
 

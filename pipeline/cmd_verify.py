@@ -94,8 +94,14 @@ def register(app: typer.Typer) -> None:
         session: int = typer.Option(0, "--session", help="Session index in the fit document."),
         figures: Optional[Path] = typer.Option(None, "--figures", help="Write PNG figures into DIR."),
     ) -> None:
+        from elltio.export.errors import CheckFailure
+
         config = load_config(config_file)
-        result = run_verify(path, config, session)
+        try:
+            result = run_verify(path, config, session)
+        except CheckFailure as exc:  # no routine can be built from this fit: a failed check
+            typer.echo(f"FAIL: {exc}")
+            raise typer.Exit(1) from None
         if figures is not None:
             from elltio.export.control.figures import write_figures
 

@@ -50,7 +50,11 @@ class SessionReport:
         ``{"dir", "files", "routine": {joint: {"t", "q"}}, "limits": {joint: (lo, hi)}}``,
         or ``None`` when nothing was exported.
     passed, reasons
-        The session's verdict and why.
+        The session's verdict and why (the verdict's lines: each limit broken, where and what would pass).
+    headline, details
+        The verdict in one sentence, and every failed check behind it.
+    described
+        False when the paper's model does not describe the demonstration.
     """
 
     rec: Recording
@@ -60,6 +64,9 @@ class SessionReport:
     export: Mapping[str, Any] | None = None
     passed: bool = False
     reasons: list[str] = field(default_factory=list)
+    headline: str = ""
+    details: list[str] = field(default_factory=list)
+    described: bool = True
 
 
 def esc(value: Any) -> str:
@@ -202,7 +209,7 @@ def export_html(export: Mapping[str, Any] | None) -> str:
         return "<p class='fail'>nothing exported</p>"
     parts = []
     if export.get("error"):
-        parts.append(f"<p class='fail'>refused by the safety gate: {esc(export['error'])}</p>")
+        parts.append(f"<p class='fail'>{esc(export['error'])}</p>")
     files = export.get("files") or []
     if files:
         parts.append("<p>files: " + ", ".join(f"<code>{esc(Path(f).name)}</code>" for f in files) + "</p>")
@@ -291,14 +298,58 @@ def warnings(report: SessionReport) -> list[str]:
     return out
 
 
+#: The demonstration against the fit, side by side: (label, key of ``cpm`` and ``cpm.measured``).
+SIDE_BY_SIDE = (("lowest angle (deg)", "rom_min_deg"), ("highest angle (deg)", "rom_max_deg"),
+                ("range (deg)", "rom_span_deg"), ("one repetition every (s)", "period_s"),
+                ("mean speed (deg/min)", "speed_deg_min"), ("held at the top (s)", "pause_high_s"),
+                ("held at the bottom (s)", "pause_low_s"))
+
+
+def side_by_side(fit: Mapping[str, Any]) -> str:
+    """The recording and the paper's model fitted to it, per moving joint, in a clinician's terms."""
+    rows = []
+    for joint in F.moving_joints(fit):
+        jf = fit["joints"][joint]
+        cpm = jf.get("cpm") or {}
+        measured = cpm.get("measured") or {}
+        for label, key in SIDE_BY_SIDE:
+            if key in cpm or key in measured:
+                rows.append([joint, label, measured.get(key), cpm.get(key)])
+        rows.append([joint, "how far the fit is from the recording (RMS, deg)", None, _deg(jf.get("rmse"))])
+        if jf.get("verdict"):
+            rows.append([joint, "the fitting stage's verdict", None, f"{jf['verdict']}: {jf.get('verdict_reason', '')}"])
+    return table(["joint", "", "the recording", "the paper's model fitted to it"], rows) if rows else ""
+
+
+def verdict_html(report: SessionReport, notes: Sequence[str] = ()) -> str:
+    """The verdict: one sentence, its lines, what to note (``notes``), then for a refusal the
+    recording beside the fit and every failed check."""
+    verdict = "PASS" if report.passed else "FAIL"
+    head = f"<p class='{verdict.lower()}'>{verdict}</p>"
+    if report.headline and not report.passed:
+        head += f"<p><b>{esc(report.headline)}</b></p>"
+    reasons = "".join(f"<li>{esc(r)}</li>" for r in report.reasons) or "<li>every check passed</li>"
+    out = f"{head}<ul>{reasons}</ul>"
+    if notes:
+        out += "<p><b>to note</b></p><ul class='notes'>" + "".join(f"<li>{esc(w)}</li>" for w in notes) + "</ul>"
+    if not report.passed:
+        if not report.described:
+            out += ("<p>The paper's model repeats one smooth sine per joint, at one frequency for both joints, "
+                    "with holds at the comfort limits. This demonstration is not such a motion, so no routine is "
+                    "built from it and nothing is simulated. The recording and the model fitted to it:</p>")
+        else:
+            out += "<p>The recording and the paper's model fitted to it:</p>"
+        out += side_by_side(report.fit) + "<p>(and Figure 7 below)</p>"
+        details = [d for d in report.details if d not in report.reasons]
+        if details:
+            out += ("<h3>details: every check that failed</h3><ul>"
+                    + "".join(f"<li>{esc(d)}</li>" for d in details) + "</ul>")
+    return out
+
+
 def render(report: SessionReport, pngs: Mapping[str, bytes]) -> str:
     """The HTML page of one session."""
     meta, fit = report.rec.meta, report.fit
-    verdict = "PASS" if report.passed else "FAIL"
-    reasons = "".join(f"<li>{esc(r)}</li>" for r in report.reasons) or "<li>every check passed</li>"
-    notes = "".join(f"<li>{esc(w)}</li>" for w in warnings(report))
-    if notes:
-        reasons += f"</ul><p><b>to note</b></p><ul class='notes'>{notes}"
     source = Path(report.rec.source)
     folder = source.parent.name if source.name == "samples.csv" else source.stem
     ident = {"session": meta.get("session_id") or fit.get("session_id") or folder, "patient": meta.get("patient_id"),
@@ -307,7 +358,7 @@ def render(report: SessionReport, pngs: Mapping[str, bytes]) -> str:
              "synthetic": meta.get("synthetic"), "source": report.rec.source}
     fig = lambda name: _img(name, pngs[name]) if name in pngs else ""  # noqa: E731
     sections = [
-        ("Verdict", f"<p class='{verdict.lower()}'>{verdict}</p><ul>{reasons}</ul>"),
+        ("Verdict", verdict_html(report, warnings(report))),
         ("Session", kv_table(ident)),
         ("Demonstration and fitted trajectory (Figure 7)", fit_table(fit) + fig("demonstration")),
         ("Residuals", fig("residuals")),

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -57,7 +58,7 @@ class SessionResult:
     passed
         True when the export's safety gate and the verification both passed.
     reasons
-        Why it failed (empty when it passed).
+        Why it failed (empty when it passed): the verdict's lines.
     fit
         The fitting stage's JSON for the session.
     verification
@@ -66,6 +67,10 @@ class SessionResult:
         The exported tables' directory (``None`` when the gate refused them).
     timings_s
         Wall time of each step (s).
+    link
+        Samples, gaps and samples lost.
+    headline
+        The verdict in one sentence.
     """
 
     session: Path
@@ -78,6 +83,7 @@ class SessionResult:
     export_dir: Path | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     link: dict[str, Any] = field(default_factory=dict)
+    headline: str = ""
 
     def summary(self) -> dict[str, Any]:
         """One line of the index page."""
@@ -155,9 +161,33 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     ------
     elltio.capture.errors.SessionError, elltio.fitting.errors.InputError, elltio.export.errors.InputError
         Bad input (exit 2 at the command line); a failed check is a result, not an error.
+        Whatever this call wrote into ``out_dir`` is removed first (a recorded session stays).
     """
-    cfg = load_config(config_file)
     out = Path(out_dir)
+    before = set(os.listdir(out)) if out.is_dir() else None
+    try:
+        return _process(session, out, config_file, form, prescription)
+    except BaseException:
+        _remove_new_outputs(out, before)
+        raise
+
+
+def _remove_new_outputs(out: Path, before: set[str] | None) -> None:
+    """Remove what appeared in ``out`` since ``before`` (never a session directory)."""
+    if not out.is_dir():
+        return
+    for name in sorted(set(os.listdir(out)) - (before or set())):
+        path = out / name
+        if name == "session" or (path / "session.json").exists():
+            continue
+        shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
+    if before is None and not any(out.iterdir()):
+        out.rmdir()
+
+
+def _process(session: str | Path, out: Path, config_file: str | Path | None, form: str,
+             prescription: tuple[int, int, float] | None) -> SessionResult:
+    cfg = load_config(config_file)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     rec = read_recording(session)
@@ -167,18 +197,22 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     t0 = time.perf_counter()
     plan = prescription_for(fit.get("exercise"), prescription)
     checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan)
-    verification = checked.verification.to_json()
+    result = checked.verification
+    verification = result.to_json() if result is not None else {"pass": False, "joints": {}, "scenarios": {},
+                                                                 "reasons": list(checked.details)}
     verification["verified_on"] = checked.verified_on
     verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
     write_json(out / "verification.json", verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     export_info = _export_info(checked, cfg, out / "fit.json", config_file, plan)
-    report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
-                                                     export_info, checked.passed, checked.reasons))
+    signals = dict(result.signals or {}) if result is not None else {}
+    report = write_session_report(out, SessionReport(rec, fit, verification, signals, export_info, checked.passed,
+                                                     checked.reasons, checked.headline, checked.details,
+                                                     checked.described))
     timings["report"] = time.perf_counter() - t0
     return SessionResult(Path(session), out, report, checked.passed, checked.reasons, fit, verification,
-                         checked.export_dir, timings, _link_summary(rec))
+                         checked.export_dir, timings, _link_summary(rec), checked.headline)
 
 
 def _export_info(checked: Any, cfg: dict[str, Any], fit_file: Path, config_file: str | Path | None,
@@ -189,7 +223,7 @@ def _export_info(checked: Any, cfg: dict[str, Any], fit_file: Path, config_file:
     return {
         "prescription": {"repetitions_per_set": plan[0], "sets": plan[1], "rest_s": plan[2]},
         "routine_summary": {k: doc.get(k) for k in ("routine", "memory_bytes", "quantisation_bound") if k in doc},
-        "dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
+        "dir": export_dir, "error": checked.headline if export_dir is None else None,
         "limits": comfort_limits(cfg["limits"]),
         "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
         "routine": (routine_of(export_dir, control_rate(export_dir)) if export_dir

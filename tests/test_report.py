@@ -127,7 +127,9 @@ def test_a_refused_export_still_reports_every_figure_and_why(session, tmp_path, 
     assert not res.passed and res.export_dir is None and not (tmp_path / "tight" / "export").exists()
     page = parse(res.report.read_text(encoding="utf-8"))
     text = " ".join(page.text)
-    assert "FAIL" in text and "refused by the safety gate" in text and "rms" in text.lower()
+    assert "FAIL" in text and "export refused, nothing written: the routine fails the safety gate" in text
+    assert "closed loop: knee: RMS error" in text  # the verdict's line, and the recording beside the fit
+    assert "the recording" in text and "one repetition every (s)" in text
     assert {f.stem for f in (tmp_path / "tight" / "figures").glob("*.png")} == ALL_FIGURES
     assert len(embedded_pngs(page)) == len(ALL_FIGURES)
 

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from elltio.export.errors import InputError
+from elltio.export.errors import InputError, RoughReference
 
 JOINT_NAMES = ("knee", "ankle")
 DEFAULT_CHECKS = {
@@ -108,24 +108,22 @@ def check_reference(
             "qd_mismatch_deg_s": mqd,
         }
         if acc > float(cfg["max_acceleration_deg_s2"]):
-            raise InputError(
+            raise RoughReference(
                 f"reference: {name} acceleration reaches {acc:.4g} deg/s^2, above "
-                f"{where} max_acceleration_deg_s2 = {cfg['max_acceleration_deg_s2']}: {hint}"
-            )
+                f"{where} max_acceleration_deg_s2 = {cfg['max_acceleration_deg_s2']}: {hint}",
+                name, "acceleration", acc, float(cfg["max_acceleration_deg_s2"]))
         if jerk > float(cfg["max_jerk_deg_s3"]):
-            raise InputError(
+            raise RoughReference(
                 f"reference: {name} jerk reaches {jerk:.4g} deg/s^3, above "
-                f"{where} max_jerk_deg_s3 = {cfg['max_jerk_deg_s3']}: {hint}"
-            )
+                f"{where} max_jerk_deg_s3 = {cfg['max_jerk_deg_s3']}: {hint}",
+                name, "jerk", jerk, float(cfg["max_jerk_deg_s3"]))
         tol = float(cfg["consistency_tol_deg"])
         if mq > tol:
-            raise InputError(
+            raise RoughReference(
                 f"reference: {name} q_d is not the integral of qd_d (mismatch {mq:.4g} deg over "
-                f"{cfg['consistency_window_s']} s, {where} consistency_tol_deg = {tol})"
-            )
+                f"{cfg['consistency_window_s']} s, {where} consistency_tol_deg = {tol})", name, "q_d", mq, tol)
         if mqd > tol:
-            raise InputError(
+            raise RoughReference(
                 f"reference: {name} qd_d is not the integral of qdd_d (mismatch {mqd:.4g} deg/s over "
-                f"{cfg['consistency_window_s']} s, {where} consistency_tol_deg = {tol})"
-            )
+                f"{cfg['consistency_window_s']} s, {where} consistency_tol_deg = {tol})", name, "qd_d", mqd, tol)
     return out

@@ -217,9 +217,9 @@ def start_sample(params: dict[str, RoutineJoint], limits: MotionLimits, n_w: int
         for at in (tau, tau + shift):
             q, qd, qdd = p.evaluate(at)
             jerk = np.gradient(qdd, h)
-            flags.append((q < lim.q_min - 1e-9) | (q > lim.q_max + 1e-9) | (np.abs(qd) > lim.velocity)
-                         | (np.abs(qdd) > lim.acceleration) | (np.abs(jerk) > lim.jerk))
-        own |= flags[0] & ~flags[1]
+            flags.append(np.stack([q < lim.q_min - 1e-9, q > lim.q_max + 1e-9, np.abs(qd) > lim.velocity,
+                                   np.abs(qdd) > lim.acceleration, np.abs(jerk) > lim.jerk]))
+        own |= np.any(flags[0] & ~flags[1], axis=0)  # a limit the settled motion keeps there
     idx = np.flatnonzero(own)
     if idx.size == 0 or idx[-1] >= n_w - 2:
         return 0

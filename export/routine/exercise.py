@@ -6,7 +6,9 @@ modulo the joint's period, and ``Ci`` only when the recording holds the onset
 (:mod:`elltio.fitting.fit`). The routine therefore uses only:
 
 - one common frequency: the joints' fitted frequencies weighted by their inverse variances
-  (the fit's standard errors; equal weights when a fit reports none);
+  (equal weights when a fit reports none). A frequency's uncertainty is the larger of the fit's
+  standard error and the standard error of the mean from the cycle-to-cycle spread of the
+  periods: a therapist's rhythm drifts, and the least-squares error alone does not see it;
 - per joint, the settled offset (B; for the paper's printed reading A (1 + Ci)), the
   amplitude |C| and the hold levels;
 - the phase between the joints: each joint's phase in the middle of the recording, relative
@@ -30,7 +32,8 @@ warm-up is the paper's offset ramp from the rest pose to that angle.
 Refused as a verdict (:class:`elltio.export.errors.ModelMismatch`, a failed check): a joint the
 fitting stage judged "does not describe", and joints that disagree on the phase relation, that
 is frequencies that differ by more than :data:`AGREEMENT_SIGMAS` standard errors of the fit (the
-phase between the joints then drifts through the recording) or by more than ``omega_tolerance``.
+phase between the joints then drifts through the recording by more than the fit can tell apart
+from nothing) or by more than ``omega_tolerance``.
 """
 
 from __future__ import annotations
@@ -171,8 +174,11 @@ def recording_phase(p: TrajectoryParams, t: float) -> float:
 
 
 def _sigma(demo: Demonstration, joint: str, key: str) -> float | None:
-    v = demo.stderr.get(joint, {}).get(key)
-    return float(v) if isinstance(v, (int, float)) and math.isfinite(v) and v > 0 else None
+    """A standard error of the fit; for ``omega`` the larger of the fit's and the cycles' own."""
+    keys = (key, "omega_cycles") if key == "omega" else (key,)
+    found = [float(v) for k in keys if isinstance(v := demo.stderr.get(joint, {}).get(k), (int, float))
+             and math.isfinite(v) and v > 0]
+    return max(found) if found else None
 
 
 def _check_frequencies(demo: Demonstration, tolerance: float) -> None:

@@ -30,7 +30,7 @@ from elltio.export.routine.motion import MotionLimits, Piece
 
 #: Longest fade (s).
 MAX_FADE_S = 120.0
-#: A fade may pass the exercise's own peaks by this factor, never a limit: where the joints are
+#: A fade may pass the exercise's own peaks by this factor, never a limit they keep: where the joints are
 #: out of phase, a fade cannot start with every joint at a turning point, and it adds a little to
 #: the motion it fades (exactly the exercise's peaks would need a fade of a minute or more).
 PEAK_SLACK = 1.05
@@ -73,8 +73,9 @@ def model_peaks(model: dict[str, Piece], u0: float, span: float, rate_hz: int) -
 def fade_duration(make: dict[str, Callable[[float], Piece]], limits: MotionLimits, rate_hz: int, minimum: float,
                   peaks: dict[str, np.ndarray], what: str) -> float:
     """Shortest fade (whole samples, >= ``minimum``) within ``approach_fraction`` of every limit
-    or within the exercise's own peaks (``peaks``, times :data:`PEAK_SLACK`, at most the limit). (A fade is inside the comfort range
-    whenever the model and the anchor are; where the model is not, the gate refuses.)
+    or within the exercise's own peaks (``peaks``, times :data:`PEAK_SLACK`, but not past a
+    limit the exercise keeps). (A fade is inside the comfort range whenever the model and the
+    anchor are; where the model is not, or its peaks pass a limit, the gate refuses.)
 
     ``make[joint](T)`` builds the joint's fade of duration T.
 
@@ -94,7 +95,8 @@ def fade_duration(make: dict[str, Callable[[float], Piece]], limits: MotionLimit
             _, qd, qdd = build(T)(u)
             got = np.array([np.max(np.abs(qd)), np.max(np.abs(qdd)), np.max(np.abs(np.diff(qdd))) * 1e3])
             full = np.array([lim.velocity, lim.acceleration, lim.jerk])
-            own = np.minimum(peaks[joint] * PEAK_SLACK, np.maximum(full, peaks[joint]))  # never past a limit
+            own = peaks[joint] * PEAK_SLACK  # never past a limit the exercise itself keeps
+            own = np.where(peaks[joint] <= full, np.minimum(own, full), own)
             allowed = np.maximum(limits.approach_fraction * full, own)
             bad = np.flatnonzero(got > allowed)
             if bad.size:

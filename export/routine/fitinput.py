@@ -135,12 +135,23 @@ def _still(entry: dict[str, Any], where: str) -> StillJoint:
     return StillJoint(mean, std, str(entry.get("reason") or "did not move"))
 
 
+def _finite(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+
 def _stderr(entry: dict[str, Any]) -> dict[str, float | None]:
+    """The fit's standard errors, and ``omega_cycles``: the standard error of the mean frequency
+    from the cycle-to-cycle spread of the periods (the therapist's own variability)."""
     se = entry.get("stderr")
-    if not isinstance(se, dict):
-        return {}
-    return {k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None)
-            for k, v in se.items()}
+    out = {k: _finite(v) for k, v in se.items()} if isinstance(se, dict) else {}
+    cycles = entry.get("cycles") if isinstance(entry.get("cycles"), dict) else {}
+    period = ((cycles.get("consistency") or {}).get("period_s") or {}) if isinstance(cycles, dict) else {}
+    cv = _finite(period.get("cv")) if isinstance(period, dict) else None
+    n = _finite(cycles.get("n_settled") or cycles.get("n_cycles"))
+    omega = _finite(entry.get("omega"))
+    if cv is not None and n and n >= 2 and omega:
+        out["omega_cycles"] = omega * cv / math.sqrt(n)
+    return out
 
 
 def demonstration_of(session: dict[str, Any], where: str) -> Demonstration:

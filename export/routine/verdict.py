@@ -74,20 +74,23 @@ def _where(demo: Demonstration | None, breach: Breach, limit: float) -> str:
 
 def range_line(joint: str, breaches: list[Breach], p: RoutineJoint, limits: MotionLimits,
                demo: Demonstration | None) -> str:
-    """One line for a joint that leaves its comfort range."""
+    """One line for a joint that leaves its comfort range (the demonstration's breach first)."""
     lim = limits.joints[joint]
-    worst = max(breaches, key=lambda b: abs(b.value - b.limit))
+    shown = [b for b in breaches if first_time(demo, joint, b.kind, b.limit) is not None] or breaches
+    worst = max(shown, key=lambda b: abs(b.value - b.limit))
     side = "above" if worst.kind == "range_high" else "below"
     lo = max(p.B - p.C, p.sat_low) if p.sat_low is not None else p.B - p.C
     hi = min(p.B + p.C, p.sat_high) if p.sat_high is not None else p.B + p.C
     new_lo, new_hi = max(lo, lim.q_min), min(hi, lim.q_max)
-    if new_lo >= new_hi:
-        new_lo, new_hi = lim.q_min, lim.q_max
+    demonstrated = f"(demonstrated {math.degrees(lo):.0f} to {math.degrees(hi):.0f} deg)"
+    if new_hi - new_lo >= math.radians(1.0):
+        remedy = f"would pass with the range reduced to {math.degrees(new_lo):.0f} to {math.degrees(new_hi):.0f} deg"
+    else:
+        remedy = (f"would pass only moved into its comfort range, {math.degrees(lim.q_min):g} to "
+                  f"{math.degrees(lim.q_max):g} deg")
     return (f"{joint} range: reaches {math.degrees(worst.value):.1f} deg, "
             f"{abs(math.degrees(worst.value - worst.limit)):.1f} deg {side} its comfort limit of "
-            f"{math.degrees(worst.limit):g} deg, {_where(demo, worst, worst.limit)}; would pass with the range "
-            f"reduced to {math.degrees(new_lo):.0f} to {math.degrees(new_hi):.0f} deg "
-            f"(demonstrated {math.degrees(lo):.0f} to {math.degrees(hi):.0f} deg)")
+            f"{math.degrees(worst.limit):g} deg, {_where(demo, worst, worst.limit)}; {remedy} {demonstrated}")
 
 
 def slower_factor(breaches: list[Breach]) -> float:
