@@ -30,11 +30,11 @@ from elltio.export.firmware.binfmt import tables_to_json, to_bytes
 from elltio.export.firmware.cgen import header_text, source_text
 from elltio.export.envelope import check_envelope
 from elltio.export.errors import InputError, ModelMismatch, SafetyError
-from elltio.export.routine.exercise import Demonstration, exercise_joints
+from elltio.export.routine.exercise import Demonstration
 from elltio.export.routine.fitinput import load_fit, load_params, read_json
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
-from elltio.export.routine.build import Routine, build_routine
+from elltio.export.routine.build import Routine, build_routine, check_prescription, routine_joints
 from elltio.export.firmware.tables import Tables, quantisation_bound
 
 FILES = ("trajectory.h", "trajectory.c", "trajectory.bin", "trajectory.json")
@@ -93,7 +93,7 @@ def plan(
         return None, report.conclude(None, limits), None
     except (SafetyError, InputError) as exc:  # a blend that cannot be made safe, or too long for the rest
         report = GateReport(passed=False, failures=[str(exc)])
-        report.failures += model_diagnostics(exercise_joints(fit, limits, rates[-1]).joints, limits,
+        report.failures += model_diagnostics(routine_joints(fit, limits, rates[-1]), limits,
                                              breaches=report.breaches)
         if isinstance(exc, InputError) and not report.breaches:
             raise
@@ -106,7 +106,7 @@ def _conclude_without_routine(report: GateReport, fit: Demonstration | dict, lim
                               rate: int) -> GateReport:
     """The verdict of a routine that could not be built, from its joints' bare model."""
     shell = Routine(rate_hz=rate, joints=(), samples={}, segments=[], pieces={},
-                    params=exercise_joints(fit, limits, rate).joints, demonstration=Demonstration.of(fit))
+                    params=routine_joints(fit, limits, rate), demonstration=Demonstration.of(fit))
     return report.conclude(shell, limits)
 
 
@@ -313,6 +313,7 @@ def export_routine(
     limits = motion_limits(config)
     if (fit_json is None) == (params_file is None):
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
+    check_prescription(repetitions, sets, rest_s)
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
                                    config=config, body=provenance.get("body"))

@@ -29,11 +29,14 @@ from elltio.export.routine.exercise import RoutineJoint
 from elltio.export.routine.motion import MotionLimits
 from elltio.export.routine.build import Routine
 from elltio.export.routine.verdict import Breach, limit_lines
-from elltio.export.firmware.tables import Tables, quantisation_bound, quantise, reference, tick_indices
+from elltio.export.firmware.tables import SCALES, Tables, quantisation_bound, quantise, reference, tick_indices
 from elltio.export.control.verify import verify_reference
 
 #: Model time (s) by which the paper's ramps are over (exp(-0.02 t^2) < 1e-30).
 SETTLED_TAU_S = 60.0
+#: What rounding alone can add to the continuous routine's q, qd, qdd, jerk (rad, ...): half a
+#: table step (the checks on the continuous routine, when no table can be made).
+CONTINUOUS_TOL = (0.5 * SCALES.lsb[0], 0.5 * SCALES.lsb[1], 0.5 * SCALES.lsb[2], 0.0)
 #: At most this many verdict lines lead a refusal (then the details).
 VERDICT_LINES = 4
 #: A simulated joint this far off its reference (deg), or asking this many times its actuator's
@@ -159,7 +162,7 @@ def _continuous_diagnostics(routine: Routine, limits: MotionLimits, rate_hz: int
     for joint in routine.joints:
         q, qd, qdd = cont[joint]
         jerk = np.diff(qdd) * rate_hz
-        out += _limit_failures(joint, t, q, qd, qdd, (jerk, t[:-1]), limits, {}, breaches=breaches)
+        out += _limit_failures(joint, t, q, qd, qdd, (jerk, t[:-1]), limits, {}, CONTINUOUS_TOL, breaches)
     return out
 
 
@@ -177,7 +180,7 @@ def model_diagnostics(params: dict[str, RoutineJoint], limits: MotionLimits, per
         q, qd, qdd = p.evaluate(t)
         jerk = np.diff(qdd) * rate_hz
         out += [f"model: {m}" for m in _limit_failures(joint, t, q, qd, qdd, (jerk, t[:-1]), limits, {},
-                                                       breaches=breaches)]
+                                                       CONTINUOUS_TOL, breaches)]
     return out
 
 

@@ -1,0 +1,204 @@
+"""From a real demonstration to a routine: identifiable quantities only, one-joint exercises, refusals as verdicts.
+
+Real recordings (data/real/, see data/README.md): an OpenCap squat and a gait2392 walking trial.
+"""
+
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from elltio.capture.demonstration import generate
+from elltio.capture.session import Recording, read_recording, write_session
+from elltio.export.gate import _limit_failures
+from elltio.export.routine.motion import motion_limits
+from elltio.fitting.model import PAPER_EXERCISES
+from elltio.fitting.session_fit import fit_recording
+from elltio.pipeline.cli import app
+
+RUNNER = CliRunner()
+REAL = Path(__file__).resolve().parent.parent / "data" / "real"
+#: Two patients in the Monte-Carlo instead of 20: the tests' own speed, nothing else changed.
+FAST = "[verification.scenarios.monte_carlo]\npatients = 2\n"
+
+
+def _write_fit(path, session):
+    path.write_text(json.dumps({"sessions": [session]}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def squat_fit(tmp_path_factory):
+    fit = fit_recording(read_recording(REAL / "opencap_squats.mot")).to_dict()
+    return _write_fit(tmp_path_factory.mktemp("squat") / "fit.json", fit)
+
+
+@pytest.fixture()
+def fast(tmp_path):
+    path = tmp_path / "fast.toml"
+    path.write_text(FAST)
+    return path
+
+
+def _lead(output):
+    """The refusal's lines before its details."""
+    lines = output.splitlines()
+    return lines[:lines.index(next(x for x in lines if x.startswith("details")))] if any(
+        x.startswith("details") for x in lines) else lines
+
+
+def test_a_real_squat_is_refused_with_a_verdict_a_clinician_reads(squat_fit, tmp_path):
+    out = tmp_path / "tables"
+    res = RUNNER.invoke(app, ["export", str(squat_fit), "--out", str(out)])
+    assert res.exit_code == 1, res.output
+    lead = _lead(res.output)
+    assert 2 <= len(lead) <= 5, res.output
+    assert lead[0] == ("elltio: export refused, nothing written: the exoskeleton must not reproduce this "
+                       "demonstration (4 limits broken)")
+    knee_range, knee_speed, ankle_range = lead[1], lead[2], lead[3]
+    assert knee_range.startswith("  knee range: reaches 86.1 deg, 26.1 deg above its comfort limit of 60 deg, "
+                                 "first at 0.0 s of the demonstration")
+    assert "would pass with the range reduced to 12 to 60 deg (demonstrated 12 to 86 deg)" in knee_range
+    assert knee_speed.startswith("  knee speed: moves at 165 deg/s against its limit of 40 deg/s")
+    assert "would pass about 5.4 times slower (a period of 8.4 s instead of 1.6 s)" in knee_speed
+    assert ankle_range.startswith("  ankle range: reaches 24.8 deg, 22.8 deg above its comfort limit of 2 deg")
+    assert "N m" not in "\n".join(lead) and "by 0.000" not in res.output  # no torque numbers, no rounding
+    assert "velocity: knee |qd_d| = 16" in res.output  # the details follow, on the routine's clock
+    assert not out.exists()
+
+
+def test_the_squats_closed_loop_is_a_verdict_not_a_torque_number(squat_fit, tmp_path):
+    from elltio.capture.config import load_config
+    from elltio.pipeline.checks import export_and_verify
+
+    checked = export_and_verify(squat_fit, tmp_path / "export", load_config(), None, (2, 1, 10.0))
+    assert not checked.passed and len(checked.reasons) == 4 and checked.export_dir is None
+    loop = [d for d in checked.details if d.startswith("closed loop")]
+    assert loop and loop[0].startswith("closed loop: the controller cannot track this routine (")
+    assert not any("e+0" in d or "N m" in d for d in checked.details)
+
+
+def test_rounding_does_not_break_a_limit():
+    limits = motion_limits()
+    t = np.arange(5) * 0.01
+    q = np.array([0.0, -1e-17, -2e-9, 0.0, 0.0])  # a knee at rest on its comfort range's lower end
+    zero = np.zeros(5)
+    assert _limit_failures("knee", t, q, zero, zero, (zero, t), limits, {}, (2.0**-15, 0, 0, 0)) == []
+    q[2] = -1e-3  # a real excursion is still one
+    got = _limit_failures("knee", t, q, zero, zero, (zero, t), limits, {}, (2.0**-15, 0, 0, 0))
+    assert got == ["range of motion: knee q_d = -0.057 deg at t = 0.020 s is below [comfort.knee] min_deg = 0 "
+                   "by 0.057 deg"]
+
+
+def test_walking_is_a_failed_check_with_a_report_not_bad_input(tmp_path, fast):
+    out = tmp_path / "walk"
+    res = RUNNER.invoke(app, ["run", "--session", str(REAL / "gait2392_walk.mot"), "--out", str(out),
+                              "--config", str(fast)])
+    assert res.exit_code == 1, res.output
+    assert "finite differences" not in res.output and "differ by" not in res.output
+    head = res.output.splitlines()[0]
+    assert head.startswith("walk: FAIL: export refused, nothing written:")
+    assert len([x for x in res.output.splitlines() if x.startswith("  - ")]) <= 4
+    report = (out / "report.html").read_text(encoding="utf-8")
+    assert "the recording" in report and "the paper&#x27;s model fitted to it" in report
+    assert "highest angle (deg)" in report and not (out / "export").exists()
+
+
+def _fit_doc(**joints):
+    ex = PAPER_EXERCISES["exercise2"]
+    base = {j: {"B": ex[j].B, "C": ex[j].C, "Ci": 0.0, "omega": ex[j].omega, "t_shift": 0.0, "sat_low": None,
+                "sat_high": ex[j].sat_high, "form": "intended", "stderr": {"omega": 2e-3}} for j in ("knee", "ankle")}
+    base.update(joints)
+    return {"session_id": "S1", "source": "nowhere", "joints": {k: v for k, v in base.items() if v is not None}}
+
+
+def test_a_demonstration_the_model_does_not_describe_is_exit_1_saying_why(tmp_path):
+    doc = _fit_doc()
+    doc["joints"]["knee"]["verdict"] = "does not describe"
+    doc["joints"]["knee"]["verdict_reason"] = "two flexions per stride: a gait cycle, not one sine"
+    res = RUNNER.invoke(app, ["export", str(_write_fit(tmp_path / "f.json", doc)), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 1, res.output
+    assert res.output.splitlines()[:2] == [
+        "elltio: export refused, nothing written: the paper's model does not describe this demonstration",
+        "  knee: the paper's model does not describe this demonstration: two flexions per stride: a gait cycle, "
+        "not one sine"]
+    doc = _fit_doc()
+    doc["joints"]["ankle"]["omega"] *= 2  # the ankle at twice the knee's rhythm
+    res = RUNNER.invoke(app, ["export", str(_write_fit(tmp_path / "g.json", doc)), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 1, res.output
+    assert "knee and ankle do not move at one common rhythm: the knee repeats every 6.16 s, the ankle every " \
+           "3.08 s (ratio 2.00)" in res.output
+    assert not (tmp_path / "o").exists()
+
+
+def _export_bytes(fit_path, out):
+    res = RUNNER.invoke(app, ["export", str(fit_path), "--out", str(out), "--repetitions", "3", "--sets", "2",
+                              "--rest", "10"])
+    assert res.exit_code == 0, res.output
+    return {n: hashlib.sha256((out / n).read_bytes()).hexdigest() for n in ("trajectory.h", "trajectory.c",
+                                                                           "trajectory.bin")}, res.output
+
+
+def test_shifting_the_knees_t_shift_by_ten_periods_gives_the_same_routine_and_tables(tmp_path):
+    doc = _fit_doc()
+    doc["joints"]["knee"]["t_shift"], doc["joints"]["ankle"]["t_shift"] = 37.7, 1.14
+    a, said_a = _export_bytes(_write_fit(tmp_path / "a.json", doc), tmp_path / "a")
+    doc["joints"]["knee"]["t_shift"] += 10 * 2 * math.pi / doc["joints"]["knee"]["omega"]
+    b, said_b = _export_bytes(_write_fit(tmp_path / "b.json", doc), tmp_path / "b")
+    assert a == b and said_a.replace("/a:", "/b:").splitlines()[0] == said_b.splitlines()[0]
+    ra = json.loads((tmp_path / "a" / "trajectory.json").read_text())
+    rb = json.loads((tmp_path / "b" / "trajectory.json").read_text())
+    assert ra["routine"] == rb["routine"] and ra["tables"] == rb["tables"]
+    assert ra["routine"]["duration_s"] < 100.0  # no joint waits 36 s for the other
+
+
+@pytest.mark.parametrize("ankle, held_deg, says", [
+    (None, 0.0, "ankle: not demonstrated (not in the recording): held at its rest pose 0.0 deg"),
+    ({"static": True, "mean": math.radians(10.0), "std": 0.001, "reason": "does not move"}, 1.8,
+     "its recorded mean 10.0 deg is outside the comfort range [-14, 2] deg: held at 1.8 deg"),
+])
+def test_a_knee_only_fit_exports_and_verifies_with_the_ankle_held(tmp_path, fast, ankle, held_deg, says):
+    doc = _fit_doc(ankle=ankle)
+    fit = _write_fit(tmp_path / "fit.json", doc)
+    out = tmp_path / "tables"
+    res = RUNNER.invoke(app, ["export", str(fit), "--out", str(out), "--repetitions", "2", "--config", str(fast)])
+    assert res.exit_code == 0, res.output
+    assert says in res.output
+    routine = json.loads((out / "trajectory.json").read_text())["routine"]
+    assert routine["held"]["ankle"]["angle_deg"] == pytest.approx(held_deg)
+    assert any(says in a for a in routine["adjustments"])
+    for target in (out, fit):  # the closed loop runs with both joints, on the table and on the fit
+        res = RUNNER.invoke(app, ["verify", str(target), "--config", str(fast)])
+        assert res.exit_code == 0, res.output
+        assert res.output.splitlines()[1].startswith("knee") and res.output.splitlines()[2].startswith("ankle")
+
+
+def test_a_knee_only_recording_runs_through_and_says_the_ankle_is_held(tmp_path, fast):
+    t, angles = generate("exercise2", duration_s=40.0, seed=3, preroll_s=2.0)
+    angles["ankle"] = np.full_like(t, math.radians(-5.0)) + 0.002 * np.sin(7.0 * t)  # a still ankle
+    session = write_session(tmp_path / "s", Recording("x", t, angles), {"patient_id": "P1", "synthetic": True})
+    res = RUNNER.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "o"), "--config", str(fast),
+                              "--repetitions", "2"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "o" / "export" / "trajectory.json").read_text())
+    held = doc["routine"]["held"]["ankle"]
+    assert held["angle_deg"] == pytest.approx(held["recorded_mean_deg"]) == pytest.approx(-5.0, abs=0.05)
+    report = (tmp_path / "o" / "report.html").read_text(encoding="utf-8")
+    assert "ankle: did not move" in report and "held at its recorded mean -5.0 deg" in report
+
+
+def test_run_leaves_nothing_behind_when_it_exits_2(tmp_path):
+    t, angles = generate("exercise2", duration_s=30.0, seed=4, preroll_s=2.0)
+    session = write_session(tmp_path / "s", Recording("x", t, angles), {"patient_id": "P1", "synthetic": True})
+    out = tmp_path / "o"
+    res = RUNNER.invoke(app, ["run", "--session", str(session), "--out", str(out), "--repetitions", "0"])
+    assert res.exit_code == 2 and "repetitions and sets must be >= 1" in res.output
+    assert not out.exists()
+    out.mkdir()
+    (out / "mine.txt").write_text("kept")
+    res = RUNNER.invoke(app, ["run", "--session", str(session), "--out", str(out), "--repetitions", "0"])
+    assert res.exit_code == 2 and sorted(p.name for p in out.iterdir()) == ["mine.txt"]
