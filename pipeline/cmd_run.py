@@ -77,7 +77,8 @@ def _say_session(res: Any) -> None:
     verdict = "PASS" if res.passed else "FAIL"
     joints = (res.verification or {}).get("joints") or {}
     rms = ", ".join(f"{j} RMS {v['rms_deg']:.3f} deg" for j, v in joints.items()
-                    if isinstance(v, dict) and isinstance(v.get("rms_deg"), (int, float)))
+                    if isinstance(v, dict) and isinstance(v.get("rms_deg"), (int, float))
+                    and getattr(res, "export_dir", None) is not None)  # a refused routine's loop is no result
     headline = getattr(res, "headline", "")
     typer.echo(f"{res.out_dir.name}: {verdict}" + (f" ({rms})" if rms else "")
                + (f": {headline}" if headline and not res.passed else ""))

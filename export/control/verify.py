@@ -4,7 +4,7 @@
 as the firmware tables give it), refuses one whose derivatives are inconsistent
 (:mod:`elltio.export.control.refcheck`), and simulates the sampled-data loop
 (:mod:`elltio.export.control.closedloop`) for the scenarios of :mod:`elltio.export.control.scenarios`.
-:func:`verify_fit` builds the smooth reference from a fit document first.
+:func:`verify_fit` builds the reference (the routine export would build) from a fit document first.
 
 Only identifiable quantities are called *estimated*: the four base combinations
 of :mod:`elltio.export.plant.regressor` (with the paper's seven-parameter set, its base
@@ -257,11 +257,11 @@ def verify_fit(
     config: Mapping[str, Any] | None = None,
     scenarios: Sequence[str] = SCENARIOS,
 ) -> VerificationResult:
-    """Verify the smooth reference of one session of a fit document.
+    """Verify the routine one session of a fit document gives.
 
-    The reference is :func:`elltio.fitting.model.evaluate` (smooth saturation, analytic
-    derivatives) of each joint's fitted parameters at the control rate; see
-    :func:`elltio.export.control.verify_fit.reference_from_fit` for durations and missing joints.
+    The reference is the routine ``elltio export`` builds from the fit (smooth saturation,
+    analytic derivatives, a joint that did not move held), continuous at the control rate; see
+    :func:`elltio.export.control.verify_fit.reference_from_fit` for durations and held joints.
     """
     cfg = _full_config(config)
     t, q_d, qd_d, qdd_d, notes, body = reference_from_fit(fit_json, session_index, cfg)
