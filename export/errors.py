@@ -32,7 +32,14 @@ class SafetyError(CheckFailure):
 
 
 class ModelMismatch(CheckFailure):
-    """A demonstration the paper's model does not describe; nothing is written."""
+    """A demonstration the paper's model does not describe; nothing is written.
+
+    ``lines`` says why, one line per joint or reason (the message joins them).
+    """
+
+    def __init__(self, *lines: str) -> None:
+        super().__init__("; ".join(lines))
+        self.lines = list(lines)
 
 
 class TableFormatError(ExportError):

@@ -89,7 +89,7 @@ def plan(
             if _estimate_bytes(routine) <= limits.memory_budget_bytes:
                 break
     except ModelMismatch as exc:
-        report = GateReport(passed=False, failures=[str(exc)], described=False)
+        report = GateReport(passed=False, failures=list(exc.lines), described=False)
         return None, report.conclude(None, limits), None
     except (SafetyError, InputError) as exc:  # a blend that cannot be made safe, or too long for the rest
         report = GateReport(passed=False, failures=[str(exc)])

@@ -202,3 +202,37 @@ def test_run_leaves_nothing_behind_when_it_exits_2(tmp_path):
     (out / "mine.txt").write_text("kept")
     res = RUNNER.invoke(app, ["run", "--session", str(session), "--out", str(out), "--repetitions", "0"])
     assert res.exit_code == 2 and sorted(p.name for p in out.iterdir()) == ["mine.txt"]
+
+
+def test_the_fits_verdict_leads_the_refusal_and_the_report_shows_recording_and_fit(tmp_path):
+    """The fitting stage's per-joint verdict (joints.<joint>.verdict) is consumed; a missing one is unknown."""
+    from elltio.capture.config import load_config
+    from elltio.pipeline.checks import export_and_verify
+    from elltio.pipeline.report import SessionReport, write_session_report
+
+    rec = read_recording(REAL / "gait2392_walk.mot")
+    fit = fit_recording(rec).to_dict()
+    for joint in ("knee", "ankle"):
+        fit["joints"][joint].update(verdict="does not describe", verdict_reason=(
+            f"The paper's model does not describe this {joint}: two bumps per cycle"))
+    fit_file = _write_fit(tmp_path / "fit.json", fit)
+    checked = export_and_verify(fit_file, tmp_path / "export", load_config(), None, (2, 1, 10.0))
+    assert not checked.passed and not checked.described and checked.verification is None
+    assert checked.headline.endswith("the paper's model does not describe this demonstration")
+    assert checked.reasons == ["knee: The paper's model does not describe this knee: two bumps per cycle",
+                               "ankle: The paper's model does not describe this ankle: two bumps per cycle"]
+    res = RUNNER.invoke(app, ["verify", str(fit_file)])
+    assert res.exit_code == 1 and res.output.startswith("FAIL: knee: The paper's model does not describe")
+    page = write_session_report(tmp_path, SessionReport(rec, fit, None, {}, None, False, checked.reasons,
+                                                         checked.headline, checked.details, False))
+    html = page.read_text(encoding="utf-8")
+    assert "no routine is built from it and nothing is simulated" in html and "highest angle (deg)" in html
+    assert "two bumps per cycle" in html
+
+
+def test_a_joint_that_moved_but_could_not_be_fitted_is_not_held(tmp_path):
+    doc = _fit_doc(ankle={"static": True, "mean": 0.1, "std": 0.2, "moving": True, "verdict": "does not describe",
+                          "verdict_reason": "The ankle moves but the paper's model could not be fitted"})
+    res = RUNNER.invoke(app, ["export", str(_write_fit(tmp_path / "f.json", doc)), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 1 and ("ankle: the paper's model does not describe this demonstration: The ankle moves "
+                                   "but the paper's model could not be fitted") in res.output

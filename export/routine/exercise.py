@@ -234,10 +234,15 @@ def _held_joint(joint: str, still: StillJoint, limits: MotionLimits, omega: floa
 
 
 def _check_verdicts(demo: Demonstration) -> None:
+    """Refuse the joints the fitting stage judged "does not describe" (moving, or moving but not fitted)."""
+    lines = []
     for joint, (verdict, reason) in demo.verdicts.items():
-        if joint in EXPORT_JOINTS and joint in demo.moving and verdict == VERDICT_NOT_DESCRIBED:
-            raise ModelMismatch(f"{joint}: the paper's model does not describe this demonstration"
-                                + (f": {reason}" if reason else ""))
+        if joint in EXPORT_JOINTS and verdict == VERDICT_NOT_DESCRIBED:
+            said = "does not describe" in reason
+            lines.append(f"{joint}: " + (reason if said else "the paper's model does not describe this demonstration"
+                                         + (f": {reason}" if reason else "")))
+    if lines:
+        raise ModelMismatch(*lines)
 
 
 def exercise_joints(fit: Demonstration | Mapping[str, TrajectoryParams], limits: MotionLimits,
@@ -255,9 +260,9 @@ def exercise_joints(fit: Demonstration | Mapping[str, TrajectoryParams], limits:
     for joint, p in demo.moving.items():
         if not (math.isfinite(p.omega) and p.omega > 0):
             raise InputError(f"fit: {joint}.omega must be a positive frequency, got {p.omega}")
+    _check_verdicts(demo)
     if not demo.moving:
         raise InputError(f"fit: neither {' nor '.join(EXPORT_JOINTS)} moves; there is no exercise to export")
-    _check_verdicts(demo)
     _check_frequencies(demo, limits.omega_tolerance)
     omega_c = common_omega(demo)
     n_period = max(2, round(2 * math.pi / omega_c * rate_hz))

@@ -181,8 +181,8 @@ def demonstration_of(session: dict[str, Any], where: str) -> Demonstration:
         else:
             demo.moving[joint] = params_from_entry(entry, at)
             demo.stderr[joint] = _stderr(entry)
-            if isinstance(entry.get("verdict"), str):
-                demo.verdicts[joint] = (entry["verdict"], str(entry.get("verdict_reason") or ""))
+        if isinstance(entry, dict) and isinstance(entry.get("verdict"), str):  # a joint that moved but was not
+            demo.verdicts[joint] = (entry["verdict"], str(entry.get("verdict_reason") or ""))  # fitted has one too
     return demo
 
 
