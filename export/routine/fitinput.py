@@ -10,7 +10,7 @@ degrees where a person types them::
     [knee]
     B_deg = 37.2        # settling mid-range
     C_deg = 25.8        # amplitude
-    Ci_deg = 0.0        # start value
+    Ci_deg = 0.0        # the paper's start value (recorded; the routine warms up from the rest pose)
     period_s = 6.155    # or omega_rad_s
     sat_high_deg = 60   # optional hold levels: sat_low_deg, sat_high_deg
 """
