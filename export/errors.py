@@ -11,8 +11,35 @@ class InputError(ExportError):
     """A fit, table or configuration that cannot be used as given."""
 
 
-class SafetyError(ExportError):
+class RoughReference(InputError):
+    """A reference the closed loop cannot follow: impulsive or inconsistent derivatives.
+
+    ``joint``, ``quantity`` ("acceleration", "jerk", "q_d", "qd_d"), ``value`` and ``limit``
+    (degrees, deg/s^2, deg/s^3) say what was found.
+    """
+
+    def __init__(self, message: str, joint: str, quantity: str, value: float, limit: float) -> None:
+        super().__init__(message)
+        self.joint, self.quantity, self.value, self.limit = joint, quantity, value, limit
+
+
+class CheckFailure(ExportError):
+    """A check failed: the export is refused with a verdict, nothing is written (exit status 1)."""
+
+
+class SafetyError(CheckFailure):
     """A routine or table that leaves the safety envelope; nothing is written."""
+
+
+class ModelMismatch(CheckFailure):
+    """A demonstration the paper's model does not describe; nothing is written.
+
+    ``lines`` says why, one line per joint or reason (the message joins them).
+    """
+
+    def __init__(self, *lines: str) -> None:
+        super().__init__("; ".join(lines))
+        self.lines = list(lines)
 
 
 class TableFormatError(ExportError):

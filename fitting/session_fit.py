@@ -126,6 +126,7 @@ class SessionFit:
             "synthetic": bool(self.meta.get("synthetic", False)),
             "time_origin_s": self.time_origin_s,
             **self.body.fields(),
+            "input_conventions": list(self.meta.get("notes") or []),
             "joints": {name: j.to_dict() for name, j in self.joints.items()},
         }
 

@@ -103,9 +103,14 @@ def register(app: typer.Typer) -> None:
         body: list[str] = typer.Option([], "--body", help=SIMULATED_BODY_HELP),
     ) -> None:
         from elltio.export.envelope import load_checked_config
+        from elltio.export.errors import CheckFailure
 
         config = load_checked_config(config_file)
-        result = run_verify(path, config, session, parse_body(body))
+        try:
+            result = run_verify(path, config, session, parse_body(body))
+        except CheckFailure as exc:  # no routine can be built from this fit: a failed check
+            typer.echo(f"FAIL: {exc}")
+            raise typer.Exit(1) from None
         typer.echo(body_line(result.details["body"]), err=as_json)
         if figures is not None:
             from elltio.export.control.figures import write_figures
