@@ -45,8 +45,8 @@ def fast(tmp_path):
 
 
 def _lead(output):
-    """The refusal's lines before its details."""
-    lines = output.splitlines()
+    """The refusal's lines before its details (after the line naming the body simulated)."""
+    lines = [x for x in output.splitlines() if not x.startswith("body simulated")]
     return lines[:lines.index(next(x for x in lines if x.startswith("details")))] if any(
         x.startswith("details") for x in lines) else lines
 
@@ -122,7 +122,7 @@ def test_a_demonstration_the_model_does_not_describe_is_exit_1_saying_why(tmp_pa
     doc["joints"]["knee"]["verdict_reason"] = "two flexions per stride: a gait cycle, not one sine"
     res = RUNNER.invoke(app, ["export", str(_write_fit(tmp_path / "f.json", doc)), "--out", str(tmp_path / "o")])
     assert res.exit_code == 1, res.output
-    assert res.output.splitlines()[:2] == [
+    assert _lead(res.output)[:2] == [
         "elltio: export refused, nothing written: the paper's model does not describe this demonstration",
         "  knee: the paper's model does not describe this demonstration: two flexions per stride: a gait cycle, "
         "not one sine"]
@@ -174,7 +174,9 @@ def test_a_knee_only_fit_exports_and_verifies_with_the_ankle_held(tmp_path, fast
     for target in (out, fit):  # the closed loop runs with both joints, on the table and on the fit
         res = RUNNER.invoke(app, ["verify", str(target), "--config", str(fast)])
         assert res.exit_code == 0, res.output
-        assert res.output.splitlines()[1].startswith("knee") and res.output.splitlines()[2].startswith("ankle")
+        lines = res.output.splitlines()
+        header = next(i for i, x in enumerate(lines) if x.startswith("joint "))
+        assert lines[header + 1].startswith("knee") and lines[header + 2].startswith("ankle")
 
 
 def test_a_knee_only_recording_runs_through_and_says_the_ankle_is_held(tmp_path, fast):
