@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from elltio.capture.config import comfort_limits
+from elltio.capture.errors import ConfigError
 
 LSB_RAD = 2 * math.pi / 512
 #: (B, C, Ci, period_s) per joint and the session length, from the paper (Ci = 0: from rest).
@@ -93,7 +94,7 @@ def generate(
         Times (s) from 0, and ``{"hip", "knee", "ankle"}`` angles in radians.
     """
     if exercise not in EXERCISES:
-        raise ValueError(f"exercise: expected one of {sorted(EXERCISES)}, got {exercise!r}")
+        raise ConfigError(f"exercise: expected one of {sorted(EXERCISES)}, got {exercise!r}")
     duration = DURATION_S[exercise] if duration_s is None else float(duration_s)
     rng = np.random.default_rng(seed)
     n = int(round((preroll_s + duration) * rate_hz))

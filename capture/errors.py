@@ -27,5 +27,10 @@ class ConfigError(CaptureError, ValueError):
     """A configuration file or value that is missing, malformed or out of range."""
 
 
+class WriteError(CaptureError, OSError):
+    """A file of the user's that cannot be written (permission denied, read-only or full
+    disk, a directory in the way...): bad input at the command line, not a device error."""
+
+
 class LinkError(CaptureError, OSError):
     """The serial link failed: the port vanished, cannot be opened, or nothing answers."""

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from elltio.capture.errors import SessionError
+from elltio.capture.errors import SessionError, WriteError
 
 SCHEMA_VERSION = 1
 JOINTS = ("hip", "knee", "ankle")
@@ -269,10 +269,20 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write a file atomically: a temporary file in the same folder, fsync, then rename."""
+    """Write a file atomically: a temporary file in the same folder, fsync, then rename.
+
+    Raises
+    ------
+    WriteError
+        The file cannot be written (permission denied, read-only or full disk, a
+        directory in the way...); the message names ``path``, never the temporary file.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise WriteError(f"{path}: cannot be written ({_reason(exc)})") from exc
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # as open() would create it (mkstemp makes 0600)
         with os.fdopen(fd, "wb") as fh:
@@ -280,9 +290,16 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise WriteError(f"{path}: cannot be written ({_reason(exc)})") from exc
         raise
+
+
+def _reason(exc: OSError) -> str:
+    """The system's reason, without the temporary file's name."""
+    return exc.strerror or str(exc) or type(exc).__name__
 
 
 def write_session(

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from elltio.capture.config import load_config
+from elltio.capture.errors import WriteError
 from elltio.export.firmware.binfmt import tables_to_json, to_bytes
 from elltio.export.firmware.cgen import header_text, source_text
 from elltio.export.envelope import check_envelope
@@ -224,8 +225,11 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
+        raise WriteError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
+    except OSError as exc:
+        raise WriteError(f"{out_dir}: --out cannot be written ({exc.strerror or exc})") from exc
     try:
         for name in FILES:
             _write_file(tmp / name, files[name])
@@ -241,8 +245,10 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
         else:
             os.rename(tmp, out_dir)
         _fsync_dir(parent)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError):  # read-only, full disk...: name the user's folder, not the temporary one
+            raise WriteError(f"{out_dir}: --out cannot be written ({exc.strerror or exc})") from exc
         raise
     return out_dir
 

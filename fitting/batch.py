@@ -18,7 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, TextIO
 
+from elltio.capture.errors import CaptureError, LinkError
 from elltio.capture.session import read_recording
+from elltio.fitting.errors import FittingError
 from elltio.fitting.model import Form
 from elltio.fitting.session_fit import fit_recording
 
@@ -31,10 +33,12 @@ class Failure:
 
     source: str
     error: str
+    #: True for a bug (an error that is not one of the stages' own), not bad input.
+    internal: bool = False
 
-    def to_dict(self) -> dict[str, str]:
-        """``{"source": ..., "error": ...}``."""
-        return {"source": self.source, "error": self.error}
+    def to_dict(self) -> dict[str, Any]:
+        """``{"source": ..., "error": ...}``, with ``"internal": true`` for a bug."""
+        return {"source": self.source, "error": self.error, **({"internal": True} if self.internal else {})}
 
 
 @dataclass
@@ -105,15 +109,26 @@ def fit_path(path: str, joints: list[str] | None = None, form: Form = "intended"
     return fit_recording(read_recording(path), joints=joints, form=form).to_dict()
 
 
-def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form) -> list[tuple[str, Any, str | None]]:
-    out: list[tuple[str, Any, str | None]] = []
+def is_input_error(exc: BaseException) -> bool:
+    """Bad input, not a bug: the stages' own errors, or the file system refusing a path."""
+    if isinstance(exc, (CaptureError, FittingError)):
+        return not isinstance(exc, LinkError)
+    return isinstance(exc, OSError) and exc.filename is not None
+
+
+def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form) -> list[tuple[str, Any, Failure | None]]:
+    out: list[tuple[str, Any, Failure | None]] = []
     for path in paths:
         try:
             out.append((path, fit_path(path, joints, form), None))
-        except (ValueError, OSError) as exc:
-            out.append((path, None, str(exc) or type(exc).__name__))
         except Exception as exc:  # a bug must not stop the batch either; say what it was
-            out.append((path, None, f"{path}: internal error {type(exc).__name__}: {exc}"))
+            if is_input_error(exc):
+                message = str(exc) or type(exc).__name__
+                if isinstance(exc, OSError) and not isinstance(exc, CaptureError):
+                    message = f"{exc.filename}: {exc.strerror or exc}"
+                out.append((path, None, Failure(path, message)))
+            else:
+                out.append((path, None, Failure(path, f"{path}: internal error {type(exc).__name__}: {exc}", True)))
     return out
 
 
@@ -250,7 +265,7 @@ def fit_many(
         progress = _is_tty(sys.stderr)
     bar = Progress(len(sessions), enabled=bool(progress))
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(sessions)))
-    done: dict[str, tuple[Any, str | None]] = {}
+    done: dict[str, tuple[Any, Failure | None]] = {}
     if n_workers == 1 or len(sessions) <= 1:
         before = limit_blas_threads(1)
         try:
@@ -269,7 +284,7 @@ def fit_many(
                 try:
                     items = future.result()
                 except Exception as exc:  # a worker died (out of memory, killed): those sessions fail
-                    items = [(p, None, f"{p}: worker process failed: {type(exc).__name__}: {exc}")
+                    items = [(p, None, Failure(p, f"{p}: worker process failed: {type(exc).__name__}: {exc}", True))
                              for p in futures[future]]
                 for path, value, error in items:
                     done[path] = (value, error)
@@ -279,5 +294,5 @@ def fit_many(
         if error is None:
             result.sessions.append(value)
         else:
-            result.failures.append(Failure(path, error))
+            result.failures.append(error)
     return result

@@ -32,6 +32,8 @@ from typing import Literal
 
 import numpy as np
 
+from elltio.fitting.errors import InputError
+
 Form = Literal["intended", "paper"]
 RAMP_A = 0.02  # the paper's offset ramp constant (1/s^2)
 RAMP_B = 2.0  # the paper's amplitude ramp constant (1/s^3)
@@ -82,7 +84,7 @@ def _offset_const(B: float, Ci: float, form: Form) -> float:
         return Ci
     if form == "paper":
         return (B - Ci) * Ci
-    raise ValueError(f"form: expected 'intended' or 'paper', got {form!r}")
+    raise InputError(f"form: expected 'intended' or 'paper', got {form!r}")
 
 
 def model_time(t: np.ndarray, t_shift: float) -> np.ndarray:
@@ -182,7 +184,7 @@ def smooth_saturation(
     s, ds/dq, d2s/dq2
     """
     if width <= 0:
-        raise ValueError(f"width: expected a positive number of radians, got {width!r}")
+        raise InputError(f"width: expected a positive number of radians, got {width!r}")
     q = np.asarray(q, dtype=float)
     s = q.copy()
     d1 = np.ones_like(q)

@@ -10,16 +10,14 @@ import typer
 
 from elltio.export.errors import SafetyError
 from elltio.pipeline.cliutil import handle_errors
-from elltio.pipeline.errors import EXIT_CHECK_FAILED
+from elltio.pipeline.errors import CheckFailed
 
 
-def _report_failure(exc: SafetyError) -> typer.Exit:
+def _refusal(exc: SafetyError) -> CheckFailed:
+    """The gate's refusal as a failed check (exit status 1), each failed check on its line."""
     report = getattr(exc, "report", None)
     lines = report.failures if report is not None else [str(exc)]
-    typer.echo("elltio: export refused by the safety gate, nothing written:", err=True)
-    for line in lines:
-        typer.echo(f"  - {line}", err=True)
-    return typer.Exit(EXIT_CHECK_FAILED)
+    return CheckFailed("export refused by the safety gate, nothing written:" + "".join(f"\n  - {x}" for x in lines))
 
 
 def register(app: typer.Typer) -> None:
@@ -51,7 +49,7 @@ def register(app: typer.Typer) -> None:
                 session=session, config_file=config, params_file=params,
             )
         except SafetyError as exc:
-            raise _report_failure(exc) from None
+            raise _refusal(exc) from None
         doc = result.document
         summary = {
             "out": str(result.out_dir),

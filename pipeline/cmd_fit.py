@@ -12,7 +12,7 @@ import typer
 
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
 from elltio.pipeline.cliutil import handle_errors, json_safe
-from elltio.pipeline.errors import EXIT_BAD_INPUT, PipelineError
+from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, PipelineError
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
 
@@ -26,7 +26,8 @@ HELP = (
     "Exit status: 0 all fitted; 2 bad input or usage. With one session, bad input gets one "
     "line naming the file, the column and what was expected, and nothing is written. In a "
     "batch the good sessions are fitted and written, the failed ones are listed on stderr "
-    "(and under \"failures\" with --json), and the exit status is 2."
+    "(and under \"failures\" with --json), and the exit status is 2 (70 when a failure is a bug, "
+    "not bad input)."
 )
 
 
@@ -134,7 +135,10 @@ def run_fit(
 
     result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
-        raise PipelineError(result.failures[0].error)  # one bad input: one clear line, nothing written
+        failure = result.failures[0]
+        if failure.internal:  # a bug met while fitting: exit 70 with the one "this is a bug" line
+            raise RuntimeError(failure.error)
+        raise PipelineError(failure.error)  # one bad input: one clear line, nothing written
     if result.sessions and out is not None:
         write_output(out, result)
     typer.echo(result_json(result) if as_json else table(result), nl=not as_json)
@@ -160,5 +164,7 @@ def register(app: typer.Typer) -> None:
         workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes (default: CPU count)."),
     ) -> None:
         result = run_fit(paths, as_json=as_json, out=out, joints=joints, form=form, workers=workers)
+        if any(f.internal for f in result.failures):
+            raise typer.Exit(EXIT_INTERNAL)
         if result.failures:
             raise typer.Exit(EXIT_BAD_INPUT)

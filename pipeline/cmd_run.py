@@ -15,7 +15,7 @@ from typing import Any, Optional
 import typer
 
 from elltio.pipeline.cliutil import fail, handle_errors, is_terminal
-from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED
+from elltio.pipeline.errors import EXIT_BAD_INPUT, CheckFailed
 
 CONFIG_HELP = "Clinic configuration (TOML, sections brace, exoskeleton, limits, controller, verification)."
 
@@ -99,7 +99,9 @@ def demo(
     typer.echo(f"wall time {result.wall_s:.1f} s (capture {result.capture_s:.1f} s)")
     typer.echo(f"report: {result.report}")
     if not result.passed:
-        raise typer.Exit(EXIT_CHECK_FAILED)
+        failed = sum(not s.passed for s in result.sessions)
+        raise CheckFailed(f"{failed} of {len(result.sessions)} session(s) failed the safety gate or the verification; "
+                          f"see {result.report}")
 
 
 @handle_errors
@@ -132,7 +134,7 @@ def run(
     _say_session(res)
     typer.echo(f"report: {res.report}")
     if not res.passed:
-        raise typer.Exit(EXIT_CHECK_FAILED)
+        raise CheckFailed(f"the safety gate or the verification failed; see {res.report}")
 
 
 @handle_errors
@@ -158,7 +160,8 @@ def batch(
     typer.echo(f"table: {result.table}")
     typer.echo(f"summary: {result.summary}")
     if not result.ok:
-        raise typer.Exit(EXIT_CHECK_FAILED)
+        raise CheckFailed(f"{len(result.failed_checks)} session(s) failed verification, {len(result.failures)} "
+                          f"not processed; see {result.summary}")
 
 
 @handle_errors

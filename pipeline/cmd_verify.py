@@ -10,7 +10,7 @@ import typer
 
 from elltio.capture.config import load_config
 from elltio.pipeline.cliutil import handle_errors, json_safe
-from elltio.pipeline.errors import PipelineError
+from elltio.pipeline.errors import CheckFailed, PipelineError
 
 HELP = (
     "Simulate the paper's adaptive PD controller on the 2-DOF knee/ankle model tracking a "
@@ -105,4 +105,4 @@ def register(app: typer.Typer) -> None:
         else:
             _print_table(result)
         if not result.passed:
-            raise typer.Exit(1)
+            raise CheckFailed("verification failed: " + "; ".join(str(r) for r in result.reasons))

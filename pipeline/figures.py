@@ -4,76 +4,37 @@ Every function takes plain data (a :class:`elltio.capture.session.Recording`, th
 stage's JSON for one session, the verification's named signals) and returns a
 :class:`matplotlib.figure.Figure`, or ``None`` when the data it needs is absent.
 Angles are drawn in degrees and labelled so; the data stay in radians inside.
-:func:`png_bytes` renders a figure to PNG.
+The closed loop's figures (the paper's Figures 8 and 9, the estimates) are drawn once, by
+:mod:`elltio.export.control.figures`, and re-exported here with its drawing helpers
+(:func:`png_bytes` renders a figure to PNG).
 """
 
 from __future__ import annotations
 
-import io
 import math
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from elltio.capture.session import Recording
+from elltio.export.control.figures import (  # noqa: F401  (re-exported for the report)
+    JOINT_LABEL,
+    error_figure,
+    estimates_figure,
+    line,
+    new_figure,
+    png_bytes,
+    stacked,
+    thin,
+    tracking_figure,
+)
 from elltio.fitting.model import TrajectoryParams, clipped
 
 JOINT_ORDER = ("knee", "ankle", "hip")
-JOINT_LABEL = {"knee": "knee q1", "ankle": "ankle q2", "hip": "hip"}
 RECORDED = dict(color="tab:blue", linestyle="--", linewidth=0.8)
 FITTED = dict(color="tab:red", linewidth=1.2)
-
-
-#: Most points a line is drawn with (a figure is about 800 pixels wide).
-MAX_POINTS = 4000
-
-
-def thin(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
-    """At most about ``n`` points of a long series for drawing, keeping each bin's min and
-    max (the envelope stays where it is: noise, peaks and spikes remain visible; NaN gaps stay)."""
-    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
-    if t.size <= n:
-        return t, y
-    bins = max(1, n // 2)
-    size = int(math.ceil(t.size / bins))
-    padded = np.pad(y, (0, bins * size - t.size), constant_values=np.nan).reshape(bins, size)
-    nan = np.isnan(padded)
-    lo = np.argmin(np.where(nan, np.inf, padded), axis=1)
-    hi = np.argmax(np.where(nan, -np.inf, padded), axis=1)
-    base = np.arange(bins) * size
-    idx = np.unique(np.concatenate([base + lo, base + hi]))
-    idx = idx[idx < t.size]
-    return t[idx], y[idx]
-
-
-def _line(ax: Any, t: Any, y: Any, *args: Any, **kwargs: Any) -> None:
-    ax.plot(*thin(t, y), *args, **kwargs)
-
-
-def png_bytes(fig: Figure, dpi: int = 90) -> bytes:
-    """Render a figure to PNG bytes."""
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    return buf.getvalue()
-
-
-def new_figure(width: float, height: float, *, wspace: float = 0.3, bottom_in: float = 0.5) -> Figure:
-    """A figure with fixed margins (cheaper to draw than a layout engine), in inches."""
-    fig = Figure(figsize=(width, height))
-    fig.subplots_adjust(left=0.8 / width, right=1 - 0.25 / width, top=1 - 0.45 / height,
-                        bottom=bottom_in / height, hspace=0.45, wspace=wspace)
-    return fig
-
-
-def _figure(rows: int, title: str, height: float = 2.4) -> tuple[Figure, list[Any]]:
-    fig = new_figure(9.0, 0.6 + height * rows)
-    axes = [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
-    fig.suptitle(title)
-    return fig, axes
 
 
 def moving_joints(fit: Mapping[str, Any]) -> list[str]:
@@ -108,10 +69,10 @@ def demonstration_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | Non
     joints = [j for j in moving_joints(fit) if j in rec.angles]
     if not joints:
         return None
-    fig, axes = _figure(len(joints), "Demonstration (recorded) and fitted trajectory")
+    fig, axes = stacked(len(joints), "Demonstration (recorded) and fitted trajectory")
     for ax, joint in zip(axes, joints):
-        _line(ax, rec.t, np.degrees(rec.angles[joint]), label="recorded", **RECORDED)
-        _line(ax, rec.t, np.degrees(fitted_curve(rec, fit, joint)), label="fitted (paper's model)", **FITTED)
+        line(ax, rec.t, np.degrees(rec.angles[joint]), label="recorded", **RECORDED)
+        line(ax, rec.t, np.degrees(fitted_curve(rec, fit, joint)), label="fitted (paper's model)", **FITTED)
         ax.set_ylabel(f"{JOINT_LABEL[joint]} (deg)")
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time (s)")
@@ -123,11 +84,11 @@ def residuals_figure(rec: Recording, fit: Mapping[str, Any]) -> Figure | None:
     joints = [j for j in moving_joints(fit) if j in rec.angles]
     if not joints:
         return None
-    fig, axes = _figure(len(joints), "Residuals of the paper's model", height=2.0)
+    fig, axes = stacked(len(joints), "Residuals of the paper's model", height=2.0)
     for ax, joint in zip(axes, joints):
         res = np.degrees(rec.angles[joint] - fitted_curve(rec, fit, joint))
         rms = float(np.sqrt(np.nanmean(res**2)))
-        _line(ax, rec.t, res, color="tab:gray", linewidth=0.6)
+        line(ax, rec.t, res, color="tab:gray", linewidth=0.6)
         ax.axhline(0.0, color="black", linewidth=0.5)
         ax.set_ylabel(f"{JOINT_LABEL[joint]} residual (deg)")
         ax.set_title(f"RMS {rms:.2f} deg", fontsize=9, loc="right")
@@ -225,7 +186,7 @@ def gap_times(meta: Mapping[str, Any]) -> list[float]:
 
 def link_figure(rec: Recording) -> Figure:
     """Link quality: samples received per second and the spacing of samples, gaps marked."""
-    fig, (ax1, ax2) = _figure(2, "Link: sample rate and spacing (gaps in red)", height=2.0)
+    fig, (ax1, ax2) = stacked(2, "Link: sample rate and spacing (gaps in red)", height=2.0)
     t = rec.t
     edges = np.arange(math.floor(t[0]), math.ceil(t[-1]) + 1.0)
     if edges.size >= 2:
@@ -234,7 +195,7 @@ def link_figure(rec: Recording) -> Figure:
     ax1.set_ylabel("samples per second")
     ax1.set_ylim(bottom=0)
     dt_ms = np.round(np.diff(t) * 1e3, 2)
-    _line(ax2, t[1:], dt_ms, color="tab:blue", linewidth=0.6)
+    line(ax2, t[1:], dt_ms, color="tab:blue", linewidth=0.6)
     ax2.set_ylim(0, max(2.0 * float(np.median(dt_ms)), float(dt_ms.max()) * 1.1))
     ax2.set_ylabel("sample spacing (ms)")
     ax2.set_xlabel("time (s)")
@@ -252,101 +213,13 @@ def routine_figure(routine: Mapping[str, Mapping[str, np.ndarray]],
         return None
     title = ("Routine REFUSED by the safety gate (not exported), and the limits" if refused
              else "Exported routine (as the firmware evaluates it) and the limits it was checked against")
-    fig, axes = _figure(len(joints), title)
+    fig, axes = stacked(len(joints), title)
     for ax, joint in zip(axes, joints):
-        _line(ax, routine[joint]["t"], np.degrees(routine[joint]["q"]), color="tab:red", linewidth=1.0)
+        line(ax, routine[joint]["t"], np.degrees(routine[joint]["q"]), color="tab:red", linewidth=1.0)
         lim = limits.get(joint)
         if lim is not None:
             for value in lim:
                 ax.axhline(math.degrees(value), color="black", linestyle=":", linewidth=0.9)
         ax.set_ylabel(f"{JOINT_LABEL[joint]} q_d (deg)")
-    axes[-1].set_xlabel("time (s)")
-    return fig
-
-
-def joint_series(signals: Mapping[str, Any], key: str, index: int, joint: str) -> np.ndarray | None:
-    """One joint's column of a verification signal: arrays (n, 2), (2, n) or per-joint dicts."""
-    value = signals.get(key)
-    if value is None:
-        return None
-    if isinstance(value, Mapping):
-        return None if joint not in value else np.asarray(value[joint], dtype=float)
-    arr = np.asarray(value, dtype=float)
-    n = len(np.asarray(signals["t"]))
-    if arr.ndim == 1:
-        return arr if index == 0 else None
-    if arr.shape[0] == n:
-        return arr[:, index]
-    return arr[index]
-
-
-def _signal_joints(signals: Mapping[str, Any], joints: Sequence[str]) -> list[tuple[int, str]]:
-    return [(i, j) for i, j in enumerate(joints) if joint_series(signals, "q", i, j) is not None]
-
-
-def tracking_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "ankle")) -> Figure | None:
-    """The paper's Figure 8: the routine (dotted) and the simulated joint (full line)."""
-    if not signals or "t" not in signals:
-        return None
-    t = np.asarray(signals["t"], dtype=float)
-    pairs = _signal_joints(signals, joints)
-    fig, axes = _figure(len(pairs), "Closed-loop tracking (simulated exoskeleton)")
-    for ax, (i, joint) in zip(axes, pairs):
-        _line(ax, t, np.degrees(joint_series(signals, "q_d", i, joint)), color="tab:blue", linestyle=":", label="q_d routine")
-        _line(ax, t, np.degrees(joint_series(signals, "q", i, joint)), color="tab:red", linewidth=0.9, label="q simulated")
-        ax.set_ylabel(f"{JOINT_LABEL[joint]} (deg)")
-        ax.legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("time (s)")
-    return fig
-
-
-def error_figure(signals: Mapping[str, Any], joints: Sequence[str] = ("knee", "ankle"),
-                 rms_deg: Mapping[str, float] | None = None) -> Figure | None:
-    """The paper's Figure 9: the tracking error q_d - q and its running RMS, per joint
-    (``rms_deg``: the verification's RMS after the adaptation transient, in the titles)."""
-    if not signals or "t" not in signals:
-        return None
-    t = np.asarray(signals["t"], dtype=float)
-    pairs = _signal_joints(signals, joints)
-    fig, axes = _figure(len(pairs), "Tracking error and its RMS", height=2.0)
-    for ax, (i, joint) in zip(axes, pairs):
-        err = joint_series(signals, "error", i, joint)
-        if err is None:
-            err = joint_series(signals, "q_d", i, joint) - joint_series(signals, "q", i, joint)
-        err_deg = np.degrees(err)
-        running = np.sqrt(np.cumsum(err_deg**2) / np.arange(1, err_deg.size + 1))
-        _line(ax, t, err_deg, color="tab:gray", linewidth=0.6, label="error")
-        _line(ax, t, running, color="tab:red", linewidth=1.0, label="RMS so far")
-        ax.set_ylabel(f"{joint} error (deg)")
-        ax.legend(loc="upper right", fontsize=8)
-        if rms_deg and isinstance(rms_deg.get(joint), (int, float)):
-            ax.set_title(f"RMS after the transient {rms_deg[joint]:.4f} deg", fontsize=9, loc="right")
-    axes[-1].set_xlabel("time (s)")
-    return fig
-
-
-def estimates_figure(signals: Mapping[str, Any]) -> Figure | None:
-    """The identifiable parameter estimates and the Lyapunov function V over time."""
-    if not signals or "theta_hat" not in signals or "t" not in signals:
-        return None
-    t = np.asarray(signals["t"], dtype=float)
-    theta = np.asarray(signals["theta_hat"], dtype=float)
-    if theta.ndim == 2 and theta.shape[0] != t.size:
-        theta = theta.T
-    has_v = "V" in signals and signals["V"] is not None
-    fig, axes = _figure(2 if has_v else 1, "Parameter estimates and Lyapunov function", height=2.2)
-    theta = theta.reshape(t.size, -1)
-    true = np.asarray(signals.get("theta_true_base", []), dtype=float).ravel()
-    relative = true.size == theta.shape[1] and np.all(np.abs(true) > 0)
-    names = list(signals.get("theta_names") or [f"theta_hat[{k}]" for k in range(theta.shape[1])])
-    for k, column in enumerate(theta.T):
-        _line(axes[0], t, column / true[k] if relative else column, linewidth=0.9, label=f"estimate of {names[k]}")
-    axes[0].legend(fontsize=7, loc="upper right")
-    if relative:
-        axes[0].axhline(1.0, color="black", linewidth=0.5, linestyle=":")
-    axes[0].set_ylabel("estimate / true value" if relative else "theta_hat (SI)")
-    if has_v:
-        _line(axes[1], t, np.asarray(signals["V"], dtype=float), color="tab:green")
-        axes[1].set_ylabel("Lyapunov V (J)")
     axes[-1].set_xlabel("time (s)")
     return fig

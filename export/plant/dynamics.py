@@ -49,6 +49,8 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from elltio.export.errors import InputError
+
 GRAVITY = 9.81
 
 
@@ -83,11 +85,11 @@ class LegParameters:
         for name in ("m1", "m2", "l1", "g"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"LegParameters.{name}: expected a positive number, got {value!r}")
+                raise InputError(f"LegParameters.{name}: expected a positive number, got {value!r}")
         for name in ("lc1", "lc2", "I1", "I2"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"LegParameters.{name}: expected a number >= 0, got {value!r}")
+                raise InputError(f"LegParameters.{name}: expected a number >= 0, got {value!r}")
 
     def as_array(self) -> np.ndarray:
         """``[m1, m2, l1, lc1, lc2, I1, I2, g]`` (the layout the numba kernel uses)."""

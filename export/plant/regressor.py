@@ -39,6 +39,7 @@ from typing import Literal
 
 import numpy as np
 
+from elltio.export.errors import InputError
 from elltio.export.plant.dynamics import LegParameters
 
 Kind = Literal["base", "paper"]
@@ -54,9 +55,9 @@ KIND_CODE = {"base": 0, "paper": 1}
 
 
 def check_kind(kind: str) -> int:
-    """Numeric code of a parameterisation name (raises ``ValueError`` on an unknown one)."""
+    """Numeric code of a parameterisation name (raises :class:`~elltio.export.errors.InputError` on an unknown one)."""
     if kind not in KIND_CODE:
-        raise ValueError(f"regressor kind: expected one of {sorted(KIND_CODE)}, got {kind!r}")
+        raise InputError(f"regressor kind: expected one of {sorted(KIND_CODE)}, got {kind!r}")
     return KIND_CODE[kind]
 
 
