@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, Optional
 import typer
 
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
-from elltio.pipeline.cliutil import handle_errors, json_safe
+from elltio.pipeline.cliutil import STATE, fail, handle_errors, json_safe
 from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, PipelineError
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
@@ -131,13 +131,15 @@ def run_fit(
         raise PipelineError(f"--out {out}: expected a file ending in {', '.join(OUT_FORMATS)}, got {out.suffix or 'no extension'!r}")
     if workers is not None and workers < 1:
         raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
-    from elltio.fitting.batch import fit_many
+    from elltio.fitting.batch import fit_many, fit_path
 
     result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
         failure = result.failures[0]
         if failure.internal:  # a bug met while fitting: exit 70 with the one "this is a bug" line
-            raise RuntimeError(failure.error)
+            if STATE["debug"]:
+                fit_path(failure.source, names, form)  # again, in this process: the traceback  # type: ignore[arg-type]
+            raise fail(f"{failure.error}; this is a bug, rerun with --debug for the traceback", EXIT_INTERNAL)
         raise PipelineError(failure.error)  # one bad input: one clear line, nothing written
     if result.sessions and out is not None:
         write_output(out, result)
