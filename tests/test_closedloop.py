@@ -54,15 +54,15 @@ def test_exercise2_regression(exercise2):
     _, (q, qd, qdd) = exercise2
     res = simulate_batch(q, qd, qdd, [Plant.constant(LEG, TAU)], GAINS, THETA0, limits=LIMITS, skip_s=20.0)
     st = res.stats[0]
-    rms = np.degrees(np.sqrt(st[K.ST_SSE:K.ST_SSE + 2] / st[K.ST_NAFTER]))
+    rms = np.degrees(np.sqrt(st["sse"] / st["n_after"]))
     assert rms == pytest.approx([4.05e-4, 3.30e-4], rel=0.05)
     assert np.all(rms < 0.002)  # the prototype's figure
-    mx = np.degrees(st[K.ST_MAXERR:K.ST_MAXERR + 2])
+    mx = np.degrees(st["max_err"])
     assert mx == pytest.approx([0.128, 0.102], rel=0.05)
-    assert st[K.ST_FINITE] == 1.0 and st[K.ST_NSAT] == 0
+    assert st["finite"] and np.all(st["n_sat"] == 0)
     # last sample where a base estimate is off by more than 5 %: the knee's gravity
     # combination settles in about 6 s, the foot's m2 lc2 in about 67 s (measured)
-    last_off = res.seg_stats[0, 0, K.SG_THETA_LAST_OFF:]
+    last_off = res.seg_stats[0, 0]["theta_last_off"]
     assert last_off[3] < 10_000 and last_off[2] < 80_000
 
 
@@ -78,8 +78,8 @@ def test_exercise2_with_the_papers_seven_parameters(exercise2):
     res = simulate_batch(q, qd, qdd, [Plant.constant(LEG, TAU)], gains, theta0, limits=LIMITS,
                          skip_s=20.0, log_every=1000)
     st = res.stats[0]
-    rms = np.degrees(np.sqrt(st[K.ST_SSE:K.ST_SSE + 2] / st[K.ST_NAFTER]))
-    assert st[K.ST_FINITE] == 1.0 and np.all(rms < 0.01)
+    rms = np.degrees(np.sqrt(st["sse"] / st["n_after"]))
+    assert st["finite"] and np.all(rms < 0.01)
     l1 = LEG.l1
     null = np.array([[0, 0, 0, 1, 0, -1, 0], [0, 0, 0, 0, 1, 0, -1], [1, -l1, 0, -l1**2, 0, 0, 0]], float)
     drift = (res.logs["theta_hat"][0] - theta0) / gains.gamma @ null.T
@@ -109,8 +109,8 @@ def test_sampled_data_lyapunov_increases_are_tiny(exercise2):
     _, (q, qd, qdd) = exercise2
     res = simulate_batch(q, qd, qdd, [Plant.constant(LEG, TAU)], GAINS, THETA0, limits=LIMITS)
     st = res.stats[0]
-    assert st[K.ST_V_WORST_INC] < 1e-7 * st[K.ST_V0]
-    assert st[K.ST_VEND] < 0.01 * st[K.ST_V0]
+    assert st["v_worst_inc"] < 1e-7 * st["v0"]
+    assert st["v_end"] < 0.01 * st["v0"]
 
 
 def test_mass_change_reconverges(exercise2):
@@ -120,12 +120,12 @@ def test_mass_change_reconverges(exercise2):
     tol = math.radians(0.01)
     res = simulate_batch(q, qd, qdd, plants, GAINS, THETA0, limits=LIMITS, tol_err=tol, log_every=10)
     for s in range(2):
-        last = res.seg_stats[s, 1, K.SG_LAST_EXCEED]
+        last = res.seg_stats[s, 1]["last_exceed"]
         assert 30_000 <= last < 33_000  # the change disturbs, then the error returns within 0.01 deg in < 3 s
         err = np.abs(res.logs["error"][s])
         assert np.max(err[3300:]) < tol  # and stays there to the end
         # the gravity combination re-converges to its new value
-        assert res.seg_stats[s, 1, K.SG_THETA_LAST_OFF + 3] < 45_000
+        assert res.seg_stats[s, 1]["theta_last_off"][3] < 45_000
     assert res.thetas_true[0, 1, 3] > res.thetas_true[0, 0, 3]
 
 
@@ -134,6 +134,40 @@ def test_torque_saturation_is_applied():
     q, qd, qdd = reference(t)
     res = simulate_batch(q, qd, qdd, [Plant.constant(LEG, (3.0, 0.2))], GAINS, THETA0, limits=LIMITS, log_every=1)
     st = res.stats[0]
-    assert st[K.ST_NSAT] > 0 and st[K.ST_PEAK_TAU] <= 3.0 + 1e-12
-    assert st[K.ST_PEAK_TAU_RAW] > 3.0
+    assert st["n_sat"][0] > 0 and st["peak_tau"][0] <= 3.0 + 1e-12
+    assert st["peak_tau_raw"][0] > 3.0
     assert np.max(np.abs(res.logs["tau"][0][:, 1])) <= 0.2 + 1e-12
+
+
+def _bench_module():
+    """benchmarks/bench_closedloop.py: its plain-Python float loop is the kernel's reference."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_closedloop.py"
+    spec = importlib.util.spec_from_file_location("bench_closedloop", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("tau_max", [None, (3.0, 0.2)], ids=["free", "saturated"])
+def test_the_kernel_follows_the_plain_python_loop_to_1e12(tau_max, monkeypatch):
+    """The split kernel (control law, RK4 step, statistics) against the same loop in Python
+    floats: the trajectory, and the statistics recomputed from it, agree to ~1e-12."""
+    bench = _bench_module()
+    n = 3000
+    ref = bench.reference(n)
+    limits = torque_limits(LEG) if tau_max is None else tau_max
+    monkeypatch.setattr(bench, "torque_limits", lambda _leg: limits)
+    q_py = bench.python_run(ref, GAINS, LEG, THETA0, n)
+    res = simulate_batch(*ref, [Plant.constant(LEG, limits)], GAINS, THETA0, limits=bench.LIMITS, skip_s=1.0,
+                         log_every=1)
+    assert np.max(np.abs(res.logs["q"][0] - q_py)) < 1e-12
+    st = res.stats[0]
+    err = ref[0] - q_py
+    assert np.allclose(st["max_err"], np.max(np.abs(err), axis=0), rtol=0, atol=1e-12)
+    assert np.allclose(st["sse"], np.sum(err[1000:] ** 2, axis=0), rtol=1e-9, atol=0)
+    assert st["n_after"] == n - 1000 and st["finite"]
+    assert (np.any(st["n_sat"] > 0)) == (tau_max is not None)
+    assert np.all(np.abs(res.logs["tau"][0]) <= np.asarray(limits) + 1e-12)

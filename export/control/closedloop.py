@@ -110,7 +110,12 @@ class Plant:
 
 @dataclass
 class BatchResult:
-    """Outputs of :func:`simulate_batch` (arrays indexed by simulation first)."""
+    """Outputs of :func:`simulate_batch` (arrays indexed by simulation first).
+
+    ``stats`` (S,) records of :data:`elltio.export.control.tally.STATS_DTYPE` and
+    ``seg_stats`` (S, K) of :data:`~elltio.export.control.tally.SEG_STATS_DTYPE`,
+    read by name: ``stats[s]["sse"][joint]``, ``seg_stats[s, i]["max_err"]``.
+    """
 
     dt: float
     n: int
@@ -120,9 +125,6 @@ class BatchResult:
     t_log: np.ndarray
     logs: dict[str, np.ndarray] = field(default_factory=dict)
     thetas_true: np.ndarray | None = None
-
-    def column(self, index: int) -> np.ndarray:
-        return self.stats[:, index]
 
 
 def _pack_plants(plants: Sequence[Plant], kind: str, dt: float, n: int):
@@ -199,17 +201,18 @@ def simulate_batch(
         "theta_hat": np.zeros((S, nlog, P)),
         "V": np.zeros((S, nlog)),
     }
-    stats = np.zeros((S, K.N_STATS))
-    seg_stats = np.zeros((S, nseg, K.N_SEG_STATS))
+    stats = np.zeros(S, dtype=K.STATS_DTYPE)
+    seg_stats = np.zeros((S, nseg), dtype=K.SEG_STATS_DTYPE)
     kernel = K.run_batch if S > 1 else K.run_serial
+    f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
     kernel(
-        np.ascontiguousarray(q_d, dtype=float), np.ascontiguousarray(qd_d, dtype=float),
-        np.ascontiguousarray(qdd_d, dtype=float), dt, int(gains.substeps), check_kind(gains.kind),
-        np.ascontiguousarray(gains.Kp, dtype=float), np.ascontiguousarray(gains.Kv, dtype=float),
-        np.ascontiguousarray(gains.Lam), np.ascontiguousarray(gains.gamma, dtype=float),
-        rows, switches, thetas, theta0s, tau, x0s, np.ascontiguousarray(limits, dtype=float),
-        float(limit_tol), int(round(skip_s / dt)), float(tol_err), float(tol_theta), int(log_every),
-        stats, seg_stats, logs["q"], logs["error"], logs["tau"], logs["theta_hat"], logs["V"],
+        K.Reference(f64(q_d), f64(qd_d), f64(qdd_d)),
+        K.Law(dt, int(gains.substeps), check_kind(gains.kind), f64(gains.Kp), f64(gains.Kv), f64(gains.Lam),
+              f64(gains.gamma)),
+        K.Checks(f64(limits), float(limit_tol), int(round(skip_s / dt)), float(tol_err), float(tol_theta)),
+        K.Patient(rows, switches, thetas, theta0s, tau, x0s),
+        K.Logs(int(log_every), logs["q"], logs["error"], logs["tau"], logs["theta_hat"], logs["V"]),
+        stats, seg_stats,
     )
     t_log = np.arange(nlog) * dt * log_every if log_every > 0 else np.zeros(0)
     return BatchResult(dt, n, stats, seg_stats, switches, t_log, logs, thetas)

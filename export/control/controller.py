@@ -19,7 +19,11 @@ of ``Mdot - 2C`` and ``Lam^T Kv = Kp^T = Kp`` (Kp symmetric),
 :func:`run_batch` is the sampled-data loop: the controller runs once per control
 period ``dt`` (zero-order hold, torque clipped to the actuator limits, theta_hat
 updated by explicit Euler, as a microcontroller does) and the plant is integrated
-between samples by classical RK4 (``nsub`` steps per period). :func:`elltio.export.control.continuous.run_continuous`
+between samples by classical RK4 (``nsub`` steps per period). Each sample is three
+inlined parts with named fields: the control law (:func:`control_law`, :func:`adapt`),
+the plant's RK4 step (:func:`elltio.export.control.rk4.rk4_step`) and the statistics
+(:func:`elltio.export.control.tally.tally_sample`, records of
+:data:`~elltio.export.control.tally.STATS_DTYPE`). :func:`elltio.export.control.continuous.run_continuous`
 integrates the ideal continuous-time closed loop: the setting in which the
 Lyapunov property holds exactly.
 
@@ -30,105 +34,50 @@ Regressor kinds: 0 = base (4 parameters), 1 = the paper's seven (corrected).
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit, prange
 
-#: LLVM fast-math flags: contraction, reciprocals, reassociation, no signed zeros.
-#: Not "nnan"/"ninf": the kernel checks that the state stays finite.
-FASTMATH = {"contract", "arcp", "reassoc", "nsz"}
-#: The sample-to-sample sin/cos updates are re-synchronised with libm this often
-#: (the rounding drift of 64 updates stays near 1e-14).
-RESYNC = 64
+from elltio.export.control.rk4 import (  # noqa: F401  (plant_accel, RESYNC: the kernel's public names)
+    FASTMATH,
+    RESYNC,
+    State,
+    _accel_trig,
+    _coeffs,
+    is_finite,
+    plant_accel,
+    rk4_step,
+    trig_follow,
+    trig_start,
+)
+from elltio.export.control.tally import (  # noqa: F401  (the records' layouts, read by name)
+    SEG_STATS_DTYPE,
+    STATS_DTYPE,
+    Checks,
+    parameters_sample,
+    segment_sample,
+    segments_start,
+    tally_accel,
+    tally_sample,
+    tally_start,
+    tally_write,
+)
 
-# Columns of the per-simulation statistics row (``stats[s, :]``).
-ST_SSE = 0  # 2 columns: sum of squared errors after the transient (rad^2)
-ST_NAFTER = 2  # samples after the transient
-ST_MAXERR = 3  # 2: max |e| over the whole run (rad)
-ST_MAXERR_AFTER = 5  # 2: max |e| after the transient (rad)
-ST_PEAK_TAU = 7  # 2: peak |tau| commanded after clipping (N m)
-ST_PEAK_TAU_RAW = 9  # 2: peak |tau| the controller asked for (N m)
-ST_NSAT = 11  # 2: samples at the torque limit
-ST_NVIOL = 13  # 2: samples more than limit_tol outside the comfort range
-ST_MAXVIOL = 15  # 2: largest excursion outside the comfort range (rad, 0 if none)
-ST_PEAK_QD = 17  # 2: peak |qd| of the simulated joint (rad/s)
-ST_PEAK_QDD = 19  # 2: peak |qdd| of the simulated joint (rad/s^2)
-ST_V_WORST_INC = 21  # largest one-sample increase of V (J), switch samples excluded
-ST_V_NINC = 22  # number of samples where V increased
-ST_V0 = 23
-ST_VEND = 24
-ST_V_MAX = 25
-ST_FINITE = 26  # 1.0 when the state stayed finite
-N_STATS = 27
-# Columns of the per-segment statistics (``seg_stats[s, i, :]``); segment i starts at switch i.
-SG_LAST_EXCEED = 0  # last sample index where max |e| > tol_err (-1 if never)
-SG_MAXERR = 1  # max |e| over both joints within the segment (rad)
-SG_THETA_LAST_OFF = 2  # 4: last sample index (checked every 8) where a base parameter is off by > tol_theta
-N_SEG_STATS = 6
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _coeffs(pp):
-    m1, m2, l1, lc1, lc2, i1, i2, g = pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7]
-    c = i2 + m2 * lc2 * lc2
-    a = i1 + m1 * lc1 * lc1 + m2 * l1 * l1 + c
-    b = m2 * l1 * lc2
-    return a, b, c, (m1 * lc1 + m2 * l1) * g, m2 * lc2 * g
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _accel_trig(s1, c1, s2, c2, w1, w2, t1, t2, a, b, c, gk1, gk2):
-    """``M^-1 (tau - C qd - g)`` from sin/cos of q1, q2 (C12 = -h (qd1 + qd2), see dynamics)."""
-    s12 = s1 * c2 + c1 * s2
-    m11 = a + 2.0 * b * c2
-    m12 = c + b * c2
-    h = b * s2
-    r1 = t1 + h * (2.0 * w1 * w2 + w2 * w2) - gk1 * s1 - gk2 * s12
-    r2 = t2 - h * w1 * w1 - gk2 * s12
-    idet = 1.0 / (m11 * c - m12 * m12)
-    return (c * r1 - m12 * r2) * idet, (m11 * r2 - m12 * r1) * idet
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _accel(q1, q2, w1, w2, t1, t2, a, b, c, gk1, gk2):
-    return _accel_trig(
-        math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), w1, w2, t1, t2, a, b, c, gk1, gk2
-    )
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _shift(x, s, c, d):
-    """sin and cos of ``x + d`` from ``s = sin x, c = cos x``.
-
-    Within an RK4 step the angle moves by ``|d|`` of about 1e-3 rad: the Taylor
-    series sin d = d - d^3/6 + d^5/120 and cos d = 1 - d^2/2 + d^4/24 - d^6/720 are
-    then exact to rounding (the first dropped terms, d^7/5040 and d^8/40320, are
-    below 2e-16 relative for ``|d| <= 0.01``); larger moves call libm.
-    """
-    if abs(d) > 0.01:
-        return math.sin(x + d), math.cos(x + d)
-    d2 = d * d
-    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)))
-    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)))
-    return s * cd + c * sd, c * cd - s * sd
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _trig_update(nupd, q1, q2, qa1, qa2, sn1, cs1, sn2, cs2):
-    """sin/cos of the joint angles after a move from ``qa``: shifted, or from libm every RESYNC updates."""
-    if nupd % RESYNC == 0:
-        return math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
-    sn1, cs1 = _shift(qa1, sn1, cs1, q1 - qa1)
-    sn2, cs2 = _shift(qa2, sn2, cs2, q2 - qa2)
-    return sn1, cs1, sn2, cs2
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def plant_accel(q, qd, tau, pp):
-    """Forward dynamics of one state (for tests against :mod:`elltio.export.plant.dynamics`)."""
-    a, b, c, gk1, gk2 = _coeffs(pp)
-    a1, a2 = _accel(q[0], q[1], qd[0], qd[1], tau[0], tau[1], a, b, c, gk1, gk2)
-    return np.array([a1, a2])
+#: The reference at the control rate: angles, velocities, accelerations, each (N, 2).
+Reference = namedtuple("Reference", ["q", "qd", "qdd"])
+#: The controller: control period (s), RK4 steps per period, regressor kind (0 base,
+#: 1 paper), gains Kp, Kv, Lam = Kv^-1 Kp (2, 2) and the adaptation gains (P,).
+Law = namedtuple("Law", ["dt", "nsub", "kind", "Kp", "Kv", "Lam", "gamma"])
+#: One simulated patient: parameter rows (K, 8) active from sample ``switch`` (K,), their
+#: true parameters (K, P), the controller's initial estimate (P,), torque limits (2,) and
+#: the initial state (q1, q2, qd1, qd2). For a batch the same fields, stacked.
+Patient = namedtuple("Patient", ["plant", "switch", "theta_true", "theta0", "tau_max", "x0"])
+#: Signals logged every ``every`` samples (0: none): q, e, tau (n, 2), theta_hat (n, P), V (n,).
+Logs = namedtuple("Logs", ["every", "q", "e", "tau", "th", "V"])
+#: The controller's output at one sample: tracking errors, the sliding variable
+#: ``s = ed + Lam e`` and the torque asked for (before clipping).
+Command = namedtuple("Command", ["e1", "e2", "s1", "s2", "t1", "t2"])
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -193,218 +142,139 @@ def _lyapunov(e1, e2, s1, s2, c2, a, b, c, Kp, th, th_true, ginv):
     return V
 
 
+@njit(inline="always", fastmath=FASTMATH)
+def control_law(ref, k, x, tr, law, th, Y, l1, g):
+    """Eqs. (17)-(18) at sample ``k``: the command, with the regressor written into ``Y``."""
+    Lam, Kp, Kv = law.Lam, law.Kp, law.Kv
+    e1 = ref.q[k, 0] - x.q1
+    e2 = ref.q[k, 1] - x.q2
+    ed1 = ref.qd[k, 0] - x.w1
+    ed2 = ref.qd[k, 1] - x.w2
+    v1 = ref.qd[k, 0] + Lam[0, 0] * e1 + Lam[0, 1] * e2
+    v2 = ref.qd[k, 1] + Lam[1, 0] * e1 + Lam[1, 1] * e2
+    u1 = ref.qdd[k, 0] + Lam[0, 0] * ed1 + Lam[0, 1] * ed2
+    u2 = ref.qdd[k, 1] + Lam[1, 0] * ed1 + Lam[1, 1] * ed2
+    s1 = ed1 + Lam[0, 0] * e1 + Lam[0, 1] * e2
+    s2 = ed2 + Lam[1, 0] * e1 + Lam[1, 1] * e2
+    _fill_regressor(Y, law.kind, tr.s1, tr.s2, tr.c2, tr.s1 * tr.c2 + tr.c1 * tr.s2, x.w1, x.w2, u1, u2, v1, v2, l1, g)
+    t1 = Kp[0, 0] * e1 + Kp[0, 1] * e2 + Kv[0, 0] * ed1 + Kv[0, 1] * ed2
+    t2 = Kp[1, 0] * e1 + Kp[1, 1] * e2 + Kv[1, 0] * ed1 + Kv[1, 1] * ed2
+    for i in range(th.shape[0]):
+        t1 += Y[0, i] * th[i]
+        t2 += Y[1, i] * th[i]
+    return Command(e1, e2, s1, s2, t1, t2)
+
+
+@njit(inline="always", fastmath=FASTMATH)
+def adapt(th, Y, cmd, law):
+    """The adaptation law (22), ``theta_hat += dt Gamma Y^T s``, explicit Euler at the control rate."""
+    for i in range(th.shape[0]):
+        th[i] += law.dt * law.gamma[i] * (Y[0, i] * cmd.s1 + Y[1, i] * cmd.s2)
+
+
+@njit(inline="always", fastmath=FASTMATH)
+def saturate(t, limit):
+    """The torque clipped to ``[-limit, limit]``, and whether it was."""
+    if t > limit or t < -limit:
+        return min(max(t, -limit), limit), True
+    return t, False
+
+
+@njit(inline="always", fastmath=FASTMATH)
+def _log(logs, k, x, cmd, t1, t2, th, V):
+    r = k // logs.every
+    logs.q[r, 0], logs.q[r, 1] = x.q1, x.q2
+    logs.e[r, 0], logs.e[r, 1] = cmd.e1, cmd.e2
+    logs.tau[r, 0], logs.tau[r, 1] = t1, t2
+    for i in range(th.shape[0]):
+        logs.th[r, i] = th[i]
+    logs.V[r] = V
+
+
 @njit(cache=True, fastmath=FASTMATH)
-def _simulate_one(
-    qdes, qdes_d, qdes_dd, dt, nsub, kind, Kp, Kv, Lam, gamma, plant, switch, theta_true,
-    theta0, tau_max, x0, limits, limit_tol, skip, tol_err, tol_theta, log_every,
-    stats, seg_stats, log_q, log_e, log_tau, log_th, log_V,
-):
-    n = qdes.shape[0]
-    P = theta0.shape[0]
-    nseg = switch.shape[0]
-    Y = np.zeros((2, P))
-    th = theta0.copy()
-    ginv = 1.0 / gamma
-    base = np.zeros(4)
-    base_true = np.zeros(4)
-    q1, q2, w1, w2 = x0[0], x0[1], x0[2], x0[3]
+def _simulate_one(ref, law, checks, pat, logs, stats, seg_stats):
+    """One sampled-data run: per sample the control law, the statistics, the RK4 step(s)."""
+    n, nseg = ref.q.shape[0], pat.switch.shape[0]
+    Y = np.zeros((2, pat.theta0.shape[0]))
+    th = pat.theta0.copy()
+    ginv = 1.0 / law.gamma
+    base, base_true = np.zeros(4), np.zeros(4)
     seg = 0
-    a, b, c, gk1, gk2 = _coeffs(plant[0])
-    l1, g = plant[0, 2], plant[0, 7]
-    _base_of(theta_true[0], kind, l1, base_true)
-    for i in range(nseg):
-        seg_stats[i, SG_LAST_EXCEED] = -1.0
-        seg_stats[i, SG_MAXERR] = 0.0
-        for j in range(4):
-            seg_stats[i, SG_THETA_LAST_OFF + j] = -1.0
-    h = dt / nsub
-    V_prev = 0.0
+    co = _coeffs(pat.plant[0])
+    l1, g = pat.plant[0, 2], pat.plant[0, 7]
+    _base_of(pat.theta_true[0], law.kind, l1, base_true)
+    segments_start(seg_stats)
+    h = law.dt / law.nsub
+    x = State(pat.x0[0], pat.x0[1], pat.x0[2], pat.x0[3])
+    tr = trig_start(x)  # sin/cos of the angles, shifted from sample to sample (see rk4._shift)
+    ta = tally_start()
+    segmax = 0.0
     finite = True
-    # sin/cos of the current angles: exact (libm) every RESYNC updates, otherwise
-    # shifted from the previous values by the angle increment (see _shift).
-    sn1, cs1, sn2, cs2 = math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
-    qa1, qa2 = q1, q2
-    nupd = 0
-    v0 = vmax = vworst = vninc = 0.0
-    mx1 = mx2 = mxa1 = mxa2 = sse1 = sse2 = nafter = segmax = 0.0
-    ptr1 = ptr2 = pt1 = pt2 = pqd1 = pqd2 = pqdd1 = pqdd2 = 0.0
     for k in range(n):
-        switched = False
-        if seg + 1 < nseg and k >= switch[seg + 1]:
-            seg_stats[seg, SG_MAXERR] = segmax
+        switched = seg + 1 < nseg and k >= pat.switch[seg + 1]
+        if switched:  # the patient changes (a mass change): new plant, new true parameters
+            seg_stats[seg].max_err = segmax
             segmax = 0.0
             seg += 1
-            a, b, c, gk1, gk2 = _coeffs(plant[seg])
-            _base_of(theta_true[seg], kind, l1, base_true)
-            switched = True
-        e1 = qdes[k, 0] - q1
-        e2 = qdes[k, 1] - q2
-        ed1 = qdes_d[k, 0] - w1
-        ed2 = qdes_d[k, 1] - w2
-        v1 = qdes_d[k, 0] + Lam[0, 0] * e1 + Lam[0, 1] * e2
-        v2 = qdes_d[k, 1] + Lam[1, 0] * e1 + Lam[1, 1] * e2
-        u1 = qdes_dd[k, 0] + Lam[0, 0] * ed1 + Lam[0, 1] * ed2
-        u2 = qdes_dd[k, 1] + Lam[1, 0] * ed1 + Lam[1, 1] * ed2
-        sv1 = ed1 + Lam[0, 0] * e1 + Lam[0, 1] * e2
-        sv2 = ed2 + Lam[1, 0] * e1 + Lam[1, 1] * e2
+            co = _coeffs(pat.plant[seg])
+            _base_of(pat.theta_true[seg], law.kind, l1, base_true)
         if k > 0:
-            nupd += 1
-            sn1, cs1, sn2, cs2 = _trig_update(nupd, q1, q2, qa1, qa2, sn1, cs1, sn2, cs2)
-            qa1, qa2 = q1, q2
-        V = _lyapunov(e1, e2, sv1, sv2, cs2, a, b, c, Kp, th, theta_true[seg], ginv)
-        _fill_regressor(Y, kind, sn1, sn2, cs2, sn1 * cs2 + cs1 * sn2, w1, w2, u1, u2, v1, v2, l1, g)
-        t1 = Kp[0, 0] * e1 + Kp[0, 1] * e2 + Kv[0, 0] * ed1 + Kv[0, 1] * ed2
-        t2 = Kp[1, 0] * e1 + Kp[1, 1] * e2 + Kv[1, 0] * ed1 + Kv[1, 1] * ed2
-        for i in range(P):
-            t1 += Y[0, i] * th[i]
-            t2 += Y[1, i] * th[i]
-        # statistics of this sample (hot ones in locals, flushed after the loop)
-        if k == 0:
-            v0 = V
-            vmax = V
-        else:
-            dV = V - V_prev
-            if dV > 0.0 and not switched:
-                vninc += 1.0
-                if dV > vworst:
-                    vworst = dV
-            if V > vmax:
-                vmax = V
-        V_prev = V
-        ae1, ae2 = abs(e1), abs(e2)
-        mx1 = max(mx1, ae1)
-        mx2 = max(mx2, ae2)
-        if k >= skip:
-            sse1 += e1 * e1
-            sse2 += e2 * e2
-            nafter += 1.0
-            mxa1 = max(mxa1, ae1)
-            mxa2 = max(mxa2, ae2)
-        aemax = max(ae1, ae2)
+            tr = trig_follow(tr, x)
+        cmd = control_law(ref, k, x, tr, law, th, Y, l1, g)
+        V = _lyapunov(cmd.e1, cmd.e2, cmd.s1, cmd.s2, tr.c2, co.a, co.b, co.c, law.Kp, th, pat.theta_true[seg], ginv)
+        t1, sat1 = saturate(cmd.t1, pat.tau_max[0])
+        t2, sat2 = saturate(cmd.t2, pat.tau_max[1])
+        ta = tally_sample(ta, k, x, cmd, t1, t2, sat1, sat2, V, switched, checks)
+        aemax = max(abs(cmd.e1), abs(cmd.e2))
         segmax = max(segmax, aemax)
-        if aemax > tol_err:
-            seg_stats[seg, SG_LAST_EXCEED] = k
+        segment_sample(seg_stats[seg], k, aemax, checks.tol_err)
         if (k & 7) == 0:  # parameter convergence, checked every 8 samples
-            _base_of(th, kind, l1, base)
-            for j in range(4):
-                if abs(base[j] - base_true[j]) > tol_theta * abs(base_true[j]):
-                    seg_stats[seg, SG_THETA_LAST_OFF + j] = k
-        ptr1 = max(ptr1, abs(t1))
-        ptr2 = max(ptr2, abs(t2))
-        if t1 > tau_max[0] or t1 < -tau_max[0]:
-            t1 = min(max(t1, -tau_max[0]), tau_max[0])
-            stats[ST_NSAT] += 1.0
-        if t2 > tau_max[1] or t2 < -tau_max[1]:
-            t2 = min(max(t2, -tau_max[1]), tau_max[1])
-            stats[ST_NSAT + 1] += 1.0
-        pt1 = max(pt1, abs(t1))
-        pt2 = max(pt2, abs(t2))
-        x1 = max(limits[0, 0] - q1, q1 - limits[0, 1])
-        if x1 > 0.0:
-            stats[ST_MAXVIOL] = max(stats[ST_MAXVIOL], x1)
-            if x1 > limit_tol:
-                stats[ST_NVIOL] += 1.0
-        x2 = max(limits[1, 0] - q2, q2 - limits[1, 1])
-        if x2 > 0.0:
-            stats[ST_MAXVIOL + 1] = max(stats[ST_MAXVIOL + 1], x2)
-            if x2 > limit_tol:
-                stats[ST_NVIOL + 1] += 1.0
-        pqd1 = max(pqd1, abs(w1))
-        pqd2 = max(pqd2, abs(w2))
-        if log_every > 0 and k % log_every == 0:
-            r = k // log_every
-            log_q[r, 0] = q1
-            log_q[r, 1] = q2
-            log_e[r, 0] = e1
-            log_e[r, 1] = e2
-            log_tau[r, 0] = t1
-            log_tau[r, 1] = t2
-            for i in range(P):
-                log_th[r, i] = th[i]
-            log_V[r] = V
-        # adaptation law (22), explicit Euler at the control rate
-        for i in range(P):
-            th[i] += dt * gamma[i] * (Y[0, i] * sv1 + Y[1, i] * sv2)
-        # plant, RK4 with the torque held (zero-order hold)
-        for sub in range(nsub):
+            _base_of(th, law.kind, l1, base)
+            parameters_sample(seg_stats[seg], k, base, base_true, checks.tol_theta)
+        if logs.every > 0 and k % logs.every == 0:
+            _log(logs, k, x, cmd, t1, t2, th, V)
+        adapt(th, Y, cmd, law)
+        for sub in range(law.nsub):  # the plant, RK4 with the torque held (zero-order hold)
             if sub > 0:
-                nupd += 1
-                sn1, cs1, sn2, cs2 = _trig_update(nupd, q1, q2, qa1, qa2, sn1, cs1, sn2, cs2)
-                qa1, qa2 = q1, q2
-            k1a, k1b = _accel_trig(sn1, cs1, sn2, cs2, w1, w2, t1, t2, a, b, c, gk1, gk2)
+                tr = trig_follow(tr, x)
+            x, a1, a2 = rk4_step(x, tr, t1, t2, co, h)
             if sub == 0:
-                pqdd1 = max(pqdd1, abs(k1a))
-                pqdd2 = max(pqdd2, abs(k1b))
-            hh = 0.5 * h
-            # stage angles q + d: sin/cos by the addition formula (see _shift)
-            d1, d2 = hh * w1, hh * w2
-            x1, y1 = _shift(q1, sn1, cs1, d1)
-            x2, y2 = _shift(q2, sn2, cs2, d2)
-            k2a, k2b = _accel_trig(x1, y1, x2, y2, w1 + hh * k1a, w2 + hh * k1b, t1, t2, a, b, c, gk1, gk2)
-            d1, d2 = hh * (w1 + hh * k1a), hh * (w2 + hh * k1b)
-            x1, y1 = _shift(q1, sn1, cs1, d1)
-            x2, y2 = _shift(q2, sn2, cs2, d2)
-            k3a, k3b = _accel_trig(x1, y1, x2, y2, w1 + hh * k2a, w2 + hh * k2b, t1, t2, a, b, c, gk1, gk2)
-            d1, d2 = h * (w1 + hh * k2a), h * (w2 + hh * k2b)
-            x1, y1 = _shift(q1, sn1, cs1, d1)
-            x2, y2 = _shift(q2, sn2, cs2, d2)
-            k4a, k4b = _accel_trig(x1, y1, x2, y2, w1 + h * k3a, w2 + h * k3b, t1, t2, a, b, c, gk1, gk2)
-            # q increments: h (w + h/6 (k1 + k2 + k3)), the velocity stages being w + c_i h k_i
-            q1 += h * (w1 + h / 6.0 * (k1a + k2a + k3a))
-            q2 += h * (w2 + h / 6.0 * (k1b + k2b + k3b))
-            w1 += h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
-            w2 += h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
-        if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(w1) and math.isfinite(w2)):
+                ta = tally_accel(ta, a1, a2)
+        if not is_finite(x):
             finite = False
             break
-    seg_stats[seg, SG_MAXERR] = segmax
-    stats[ST_SSE], stats[ST_SSE + 1], stats[ST_NAFTER] = sse1, sse2, nafter
-    stats[ST_MAXERR], stats[ST_MAXERR + 1] = mx1, mx2
-    stats[ST_MAXERR_AFTER], stats[ST_MAXERR_AFTER + 1] = mxa1, mxa2
-    stats[ST_PEAK_TAU], stats[ST_PEAK_TAU + 1] = pt1, pt2
-    stats[ST_PEAK_TAU_RAW], stats[ST_PEAK_TAU_RAW + 1] = ptr1, ptr2
-    stats[ST_PEAK_QD], stats[ST_PEAK_QD + 1] = pqd1, pqd2
-    stats[ST_PEAK_QDD], stats[ST_PEAK_QDD + 1] = pqdd1, pqdd2
-    stats[ST_V0], stats[ST_V_MAX], stats[ST_V_WORST_INC], stats[ST_V_NINC] = v0, vmax, vworst, vninc
-    stats[ST_VEND] = V_prev
-    stats[ST_FINITE] = 1.0 if finite else 0.0
+    seg_stats[seg].max_err = segmax
+    tally_write(stats, ta, finite)
+
+
+@njit(inline="always")
+def _patient(batch, s):
+    return Patient(batch.plant[s], batch.switch[s], batch.theta_true[s], batch.theta0[s], batch.tau_max[s],
+                   batch.x0[s])
+
+
+@njit(inline="always")
+def _logs(batch, s):
+    return Logs(batch.every, batch.q[s], batch.e[s], batch.tau[s], batch.th[s], batch.V[s])
 
 
 @njit(cache=True, fastmath=FASTMATH, parallel=True)
-def run_batch(
-    qdes, qdes_d, qdes_dd, dt, nsub, kind, Kp, Kv, Lam, gamma, plants, switches, thetas_true,
-    theta0s, tau_maxs, x0s, limits, limit_tol, skip, tol_err, tol_theta, log_every,
-    stats, seg_stats, log_q, log_e, log_tau, log_th, log_V,
-):
+def run_batch(ref, law, checks, patients, logs, stats, seg_stats):
     """Run ``S`` sampled-data simulations on one reference, in parallel over simulations.
 
-    Per simulation ``s``: ``plants[s]`` (K, 8) parameter rows active from sample
-    ``switches[s]`` (K,) on (``switches[s, 0] == 0``), ``thetas_true[s]`` (K, P),
-    ``theta0s[s]`` (P,), ``tau_maxs[s]`` (2,), ``x0s[s]`` = (q1, q2, qd1, qd2).
-    Outputs are written into ``stats`` (S, N_STATS), ``seg_stats`` (S, K, N_SEG_STATS)
-    and, when ``log_every > 0``, the logs (S, ceil(n / log_every), ...).
+    ``patients`` is a :class:`Patient` of stacked arrays: ``plant`` (S, K, 8) parameter
+    rows active from sample ``switch`` (S, K) on (``switch[s, 0] == 0``), ``theta_true``
+    (S, K, P), ``theta0`` (S, P), ``tau_max`` (S, 2), ``x0`` (S, 4) = (q1, q2, qd1, qd2).
+    Outputs go to ``stats`` (S,) of :data:`STATS_DTYPE`, ``seg_stats`` (S, K) of
+    :data:`SEG_STATS_DTYPE` and, when ``logs.every > 0``, the logs (S, ceil(n / every), ...).
     """
-    S = plants.shape[0]
-    for s in prange(S):
-        _simulate_one(
-            qdes, qdes_d, qdes_dd, dt, nsub, kind, Kp, Kv, Lam, gamma, plants[s], switches[s],
-            thetas_true[s], theta0s[s], tau_maxs[s], x0s[s], limits, limit_tol, skip, tol_err, tol_theta,
-            log_every, stats[s], seg_stats[s], log_q[s], log_e[s], log_tau[s], log_th[s], log_V[s],
-        )
+    for s in prange(patients.plant.shape[0]):
+        _simulate_one(ref, law, checks, _patient(patients, s), _logs(logs, s), stats[s], seg_stats[s])
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def run_serial(
-    qdes, qdes_d, qdes_dd, dt, nsub, kind, Kp, Kv, Lam, gamma, plants, switches, thetas_true,
-    theta0s, tau_maxs, x0s, limits, limit_tol, skip, tol_err, tol_theta, log_every,
-    stats, seg_stats, log_q, log_e, log_tau, log_th, log_V,
-):
+def run_serial(ref, law, checks, patients, logs, stats, seg_stats):
     """Same as :func:`run_batch`, one simulation after the other (no thread pool: quicker
     to load from the cache and to start for a single simulation)."""
-    S = plants.shape[0]
-    for s in range(S):
-        _simulate_one(
-            qdes, qdes_d, qdes_dd, dt, nsub, kind, Kp, Kv, Lam, gamma, plants[s], switches[s],
-            thetas_true[s], theta0s[s], tau_maxs[s], x0s[s], limits, limit_tol, skip, tol_err, tol_theta,
-            log_every, stats[s], seg_stats[s], log_q[s], log_e[s], log_tau[s], log_th[s], log_V[s],
-        )
+    for s in range(patients.plant.shape[0]):
+        _simulate_one(ref, law, checks, _patient(patients, s), _logs(logs, s), stats[s], seg_stats[s])

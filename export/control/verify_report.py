@@ -7,7 +7,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from elltio.export.control import controller as K
 from elltio.export.control.closedloop import BatchResult, Gains, Plant
 from elltio.export.control.refcheck import JOINT_NAMES
 from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
@@ -22,7 +21,7 @@ def joint_summary(
 ) -> tuple[dict[str, dict[str, Any]], list[str]]:
     """Per-joint figures of simulation ``s`` and the reasons it fails the thresholds."""
     st = res.stats[s]
-    nafter = max(st[K.ST_NAFTER], 1.0)
+    nafter = max(float(st["n_after"]), 1.0)
     rms_max = float(vcfg.get("rms_max_deg", 1.0))
     max_err = float(vcfg.get("max_error_deg", 3.0))
     margin_min = float(vcfg.get("torque_margin_min_nm", 0.0))
@@ -30,24 +29,24 @@ def joint_summary(
     tol = float(vcfg.get("limit_tolerance_deg", 0.5))
     joints: dict[str, dict[str, Any]] = {}
     reasons: list[str] = []
-    if st[K.ST_FINITE] != 1.0:
+    if not st["finite"]:
         reasons.append("the simulated state became non-finite (the loop diverged)")
     for j, name in enumerate(JOINT_NAMES):
-        peak_raw = float(st[K.ST_PEAK_TAU_RAW + j])
+        peak_raw = float(st["peak_tau_raw"][j])
         d = {
-            "rms_deg": _deg(math.sqrt(st[K.ST_SSE + j] / nafter)),
-            "max_deg": _deg(st[K.ST_MAXERR + j]),
-            "max_after_transient_deg": _deg(st[K.ST_MAXERR_AFTER + j]),
+            "rms_deg": _deg(math.sqrt(st["sse"][j] / nafter)),
+            "max_deg": _deg(st["max_err"][j]),
+            "max_after_transient_deg": _deg(st["max_err_after"][j]),
             "peak_torque_nm": peak_raw,
-            "peak_applied_torque_nm": float(st[K.ST_PEAK_TAU + j]),
+            "peak_applied_torque_nm": float(st["peak_tau"][j]),
             "torque_limit_nm": float(tau_max[j]),
             "torque_margin_nm": float(tau_max[j]) - peak_raw,
-            "saturated_samples": int(st[K.ST_NSAT + j]),
-            "limit_violations": int(st[K.ST_NVIOL + j]),
-            "max_limit_excursion_deg": _deg(st[K.ST_MAXVIOL + j]),
+            "saturated_samples": int(st["n_sat"][j]),
+            "limit_violations": int(st["n_viol"][j]),
+            "max_limit_excursion_deg": _deg(st["max_viol"][j]),
             "reference_limit_violations": int(ref_viol[j]),
-            "peak_velocity_deg_s": _deg(st[K.ST_PEAK_QD + j]),
-            "peak_acceleration_deg_s2": _deg(st[K.ST_PEAK_QDD + j]),
+            "peak_velocity_deg_s": _deg(st["peak_qd"][j]),
+            "peak_acceleration_deg_s2": _deg(st["peak_qdd"][j]),
         }
         joints[name] = d
         if d["rms_deg"] > rms_max:
@@ -77,8 +76,9 @@ def _segment_bounds(res: BatchResult, s: int, seg: int) -> tuple[int, int]:
     return start, min(end, res.n)
 
 
-def _converged(last: float, start: int, end: int, settle: int, dt: float) -> tuple[bool, float | None]:
+def _converged(last: int, start: int, end: int, settle: int, dt: float) -> tuple[bool, float | None]:
     """Converged when within tolerance over the last ``settle`` samples; time from the start."""
+    last = int(last)
     if last < 0:
         return True, 0.0
     if last >= end - settle:
@@ -96,7 +96,7 @@ def parameter_summary(
     start, end = _segment_bounds(res, s, 0)
     est = {}
     for j, name in enumerate(PARAMETER_NAMES["base"]):
-        ok, when = _converged(res.seg_stats[s, 0, K.SG_THETA_LAST_OFF + j], start, end, settle, res.dt)
+        ok, when = _converged(res.seg_stats[s, 0]["theta_last_off"][j], start, end, settle, res.dt)
         est[name] = {
             "true": float(base_true[j]),
             "initial": float(to_base(theta0)[j]),
@@ -113,14 +113,14 @@ def parameter_summary(
 def lyapunov_summary(res: BatchResult, s: int) -> dict[str, Any]:
     """V of eq. (25): start, end, maximum and its worst one-sample increase."""
     st = res.stats[s]
-    v0 = float(st[K.ST_V0])
+    v0 = float(st["v0"])
     return {
         "V0": v0,
-        "V_end": float(st[K.ST_VEND]),
-        "V_max": float(st[K.ST_V_MAX]),
-        "worst_increase": float(st[K.ST_V_WORST_INC]),
-        "worst_increase_relative": float(st[K.ST_V_WORST_INC]) / v0 if v0 > 0 else 0.0,
-        "increasing_samples": int(st[K.ST_V_NINC]),
+        "V_end": float(st["v_end"]),
+        "V_max": float(st["v_max"]),
+        "worst_increase": float(st["v_worst_inc"]),
+        "worst_increase_relative": float(st["v_worst_inc"]) / v0 if v0 > 0 else 0.0,
+        "increasing_samples": int(st["v_n_inc"]),
         "note": "sampled data (zero-order hold, Euler adaptation, torque clipping): small increases "
         "are possible; the ideal continuous-time loop has dV/dt <= 0 (tests/test_closedloop.py)",
     }
@@ -155,13 +155,13 @@ def segment_summary(
     settle = max(1, int(round(settle_s / res.dt)))
     params = {}
     for j, name in enumerate(PARAMETER_NAMES["base"]):
-        p_ok, p_when = _converged(res.seg_stats[s, 1, K.SG_THETA_LAST_OFF + j], start, end, settle, res.dt)
+        p_ok, p_when = _converged(res.seg_stats[s, 1]["theta_last_off"][j], start, end, settle, res.dt)
         params[name] = {"converged": p_ok, "convergence_time_s": p_when}
     summary = {
         "at_s": start * res.dt,
         "m1_kg": [plant.segments[0][1].m1, plant.segments[1][1].m1],
-        "max_error_before_deg": _deg(res.seg_stats[s, 0, K.SG_MAXERR]),
-        "max_error_after_deg": _deg(res.seg_stats[s, 1, K.SG_MAXERR]),
+        "max_error_before_deg": _deg(res.seg_stats[s, 0]["max_err"]),
+        "max_error_after_deg": _deg(res.seg_stats[s, 1]["max_err"]),
         "max_deviation_from_nominal_deg": _deg(float(np.max(dev[after]))) if np.any(after) else 0.0,
         "reconverged": ok,
         "reconverge_s": when,
