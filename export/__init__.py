@@ -27,6 +27,7 @@ _PUBLIC = {
     "check_envelope": "elltio.export.envelope",
     "ExportResult": "elltio.export.exporter",
     "check_table_dir": "elltio.export.exporter",
+    "export_fit": "elltio.export.exporter",
     "export_routine": "elltio.export.exporter",
 }
 __all__ = sorted(_PUBLIC)

@@ -21,7 +21,7 @@ import uuid
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from elltio.export.firmware.binfmt import tables_to_json, to_bytes
 from elltio.export.firmware.cgen import header_text, source_text
 from elltio.export.envelope import check_envelope
 from elltio.export.errors import InputError, SafetyError
-from elltio.export.routine.fitinput import load_fit, load_params, read_json
+from elltio.export.routine.fitinput import fit_from_session, load_fit, load_params, read_json
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
 from elltio.export.routine.build import Routine, build_routine
@@ -264,7 +264,9 @@ def export_routine(
     config_file: str | Path | None = None,
     params_file: str | Path | None = None,
 ) -> ExportResult:
-    """Export a fit (or typed parameters) as firmware tables, if and only if the gate passes.
+    """Export a fit file (or typed parameters) as firmware tables, if and only if the gate passes.
+
+    The command line's edge: reads the files, then :func:`export_fit`'s work.
 
     Parameters
     ----------
@@ -292,10 +294,57 @@ def export_routine(
         check_out_dir(out_dir)
     config = load_config(config_file)
     check_envelope(config)
-    limits = motion_limits(config)
     if (fit_json is None) == (params_file is None):
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
+    return _export(fit, provenance, out_dir, config, (repetitions, sets, rest_s))
+
+
+def export_fit(
+    session_fit: Mapping[str, Any],
+    out_dir: str | Path | None,
+    *,
+    config: Mapping[str, Any],
+    repetitions: int = 10,
+    sets: int = 1,
+    rest_s: float = 30.0,
+    fit_file: str | Path | None = None,
+) -> ExportResult:
+    """Export one session's fit, handed over as the fitting stage made it, if the gate passes.
+
+    Parameters
+    ----------
+    session_fit
+        One session of a fit document (``SessionFit.to_dict()``: ``joints``, ``session_id``...).
+    out_dir
+        Directory to write (None: check only, write nothing).
+    config
+        The configuration in force (:func:`elltio.capture.config.load_config`).
+    repetitions, sets, rest_s
+        Repetitions per set, sets, rest between sets (s).
+    fit_file
+        Where the fit is also saved for the user, recorded in the provenance (never read).
+
+    Raises
+    ------
+    GateFailure
+        When any check fails (nothing is written).
+    InputError
+        For an unusable fit or configuration.
+    """
+    if out_dir is not None:
+        check_out_dir(out_dir)
+    check_envelope(config)  # type: ignore[arg-type]
+    fit, provenance = fit_from_session(session_fit)
+    provenance["fit_file"] = None if fit_file is None else str(fit_file)
+    return _export(fit, provenance, out_dir, dict(config), (repetitions, sets, rest_s))
+
+
+def _export(fit: dict, provenance: dict[str, Any], out_dir: str | Path | None, config: dict[str, Any],
+            prescription: tuple[int, int, float]) -> ExportResult:
+    """Plan, gate, build and (when ``out_dir``) write: the export's one flow."""
+    limits = motion_limits(config)
+    repetitions, sets, rest_s = prescription
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
                                    config=config, body=provenance.get("body"))
     if not report.passed or tables is None or routine is None:

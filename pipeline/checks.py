@@ -6,14 +6,11 @@ Used by :mod:`elltio.pipeline.run`; the stages are imported inside the functions
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
-
-from elltio.capture.config import load_config
 
 
 #: The paper's prescriptions (repetitions per set, sets, rest between sets in s). Exercise 1:
@@ -33,13 +30,30 @@ def prescription_for(exercise: str | None, given: tuple[int, int, float] | None 
 
 @dataclass
 class Checked:
-    """Outcome of :func:`export_and_verify`."""
+    """Outcome of :func:`export_and_verify`.
+
+    Attributes
+    ----------
+    export_dir
+        The written table directory (``None`` when the gate refused).
+    gate
+        The gate's report as JSON (``None`` when it could not run).
+    verification
+        The closed-loop verification (:class:`elltio.export.control.verify.VerificationResult`).
+    reasons
+        Why it failed (empty when it passed).
+    verified_on
+        What the verification simulated: the exported table or the fitted reference.
+    exported
+        The export's result (routine, tables, document) when written, else ``None``.
+    """
 
     export_dir: Path | None
     gate: dict[str, Any] | None
-    verification: Any  # elltio.export.control.verify.VerificationResult, or None
+    verification: Any
     reasons: list[str]
     verified_on: str
+    exported: Any = None  # elltio.export.exporter.ExportResult
 
     @property
     def passed(self) -> bool:
@@ -47,25 +61,29 @@ class Checked:
         return self.export_dir is not None and not self.reasons
 
 
-def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
-                      config_file: str | Path | None,
-                      prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION) -> Checked:
-    """Export the fit through the safety gate, keeping the gate's closed-loop verification.
+def export_and_verify(fit: Mapping[str, Any], export_dir: Path, config: Mapping[str, Any],
+                      prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION,
+                      fit_file: Path | None = None) -> Checked:
+    """Export a session's fit through the safety gate, keeping the gate's closed-loop verification.
 
+    ``fit`` is the fitting stage's result for the session (``SessionFit.to_dict()``) and
+    ``config`` the configuration in force: both are handed over as objects (``fit_file``,
+    where the pipeline saved the fit for the user, is only recorded in the provenance).
     The gate verifies the table itself, evaluated as the firmware will; that result
     (with its signals, for the paper's Figures 8 and 9) is the session's verification.
     When an earlier check of the gate fails, the verification is not reached there, so
     the fit's smooth reference is verified instead (:func:`elltio.export.control.verify.verify_fit`),
     for the report. ``prescription`` is (repetitions per set, sets, rest between sets in s).
     """
-    from elltio.export.errors import SafetyError
-    from elltio.export.exporter import export_routine
     from elltio.export.control.verify import verify_fit
+    from elltio.export.errors import SafetyError
+    from elltio.export.exporter import export_fit
 
+    result = None
     try:
         reps, sets, rest = prescription
-        result = export_routine(fit_file, export_dir, repetitions=reps, sets=sets, rest_s=rest,
-                                config_file=config_file)
+        result = export_fit(fit, export_dir, config=config, repetitions=reps, sets=sets, rest_s=rest,
+                            fit_file=fit_file)
         report, reasons, exported = result.report, [], Path(result.out_dir)
     except SafetyError as exc:
         report = getattr(exc, "report", None)
@@ -74,48 +92,48 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
         exported = None
     gate = report.to_json() if report is not None else None
     if report is not None and report.verification_result is not None:
-        return Checked(exported, gate, report.verification_result, reasons, "the exported table")
-    fit_json = json.loads(Path(fit_file).read_text(encoding="utf-8"))
-    res = verify_fit(fit_json, session_index=0, config=config)
+        return Checked(exported, gate, report.verification_result, reasons, "the exported table", result)
+    res = verify_fit({"sessions": [dict(fit)]}, session_index=0, config=config)
     reasons += [f"closed-loop verification (fitted reference): {r}" for r in res.reasons]
-    return Checked(exported, gate, res, reasons, "the fitted reference (the gate stopped before it)")
+    return Checked(exported, gate, res, reasons, "the fitted reference (the gate stopped before it)", result)
 
 
-def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
-               every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
+def routine_of(tables: Any, every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
     """The exported routine per joint (``{"knee": {"t", "q"}}``), as the firmware evaluates it.
 
-    Read back from ``trajectory.bin`` (:func:`elltio.export.firmware.binfmt.load_table_reference`) and
-    thinned to one point every ``every_s`` seconds for plotting.
+    ``tables`` are the export's :class:`elltio.export.firmware.tables.Tables` (they carry
+    their control rate); evaluated with the firmware's integer arithmetic
+    (:func:`elltio.export.firmware.tables.reference`) and thinned to one point every
+    ``every_s`` seconds for plotting.
     """
-    if export_dir is None:
+    if tables is None:
         return {}
-    from elltio.export.firmware.binfmt import load_table_reference
+    from elltio.export.firmware.tables import reference
 
-    t, q_d, _qd, _qdd = load_table_reference(export_dir, control_rate_hz)
-    step = max(1, int(round(every_s * control_rate_hz)))
+    t, q_d, _qd, _qdd = reference(tables)
+    step = max(1, int(round(every_s * tables.control_rate_hz)))
     q_d = np.asarray(q_d, dtype=float)
     return {joint: {"t": np.asarray(t)[::step], "q": q_d[::step, i]} for i, joint in enumerate(("knee", "ankle"))}
 
 
-def refused_routine(fit_file: Path, config_file: str | Path | None,
+def refused_routine(fit: Mapping[str, Any], config: Mapping[str, Any],
                     prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION,
                     every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
     """The routine the safety gate refused, evaluated continuously, for the report's figure.
 
-    Nothing was written, so there is no table to read back: the routine is rebuilt as the
-    exporter builds it (same prescription) and drawn where it leaves the limits.
-    Empty when it cannot even be built.
+    Nothing was written, so there is no table: the routine is rebuilt from the session's
+    fit as the exporter builds it (same prescription, same configuration) and drawn where
+    it leaves the limits. Empty when it cannot even be built.
     """
     from elltio.export.errors import ExportError
-    from elltio.export.routine.fitinput import load_fit
-    from elltio.export.routine.motion import motion_limits
     from elltio.export.routine.build import build_routine
+    from elltio.export.routine.fitinput import fit_from_session
+    from elltio.export.routine.motion import motion_limits
 
     try:
-        fit, _provenance = load_fit(fit_file)
+        params, _provenance = fit_from_session(fit)
         reps, sets, rest = prescription
-        routine = build_routine(fit, motion_limits(load_config(config_file)), repetitions=reps, sets=sets, rest_s=rest)
+        routine = build_routine(params, motion_limits(dict(config)), repetitions=reps, sets=sets, rest_s=rest)
     except ExportError:
         return {}
     t = np.arange(0.0, routine.duration_s, every_s)
@@ -128,14 +146,3 @@ def verify_session(fit_json: dict[str, Any], config: dict[str, Any]) -> tuple[di
 
     res = verify_fit(fit_json, session_index=0, config=config)
     return res.to_json(), dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
-
-
-def control_rate(export_dir: Path | None) -> float:
-    if export_dir is None:
-        return 1000.0
-    doc = json.loads((export_dir / "trajectory.json").read_text(encoding="utf-8"))
-    for key in ("control_rate_hz",):
-        for table in (doc, doc.get("header", {}), doc.get("tables", {}), doc.get("rates", {})):
-            if isinstance(table, dict) and isinstance(table.get(key), (int, float)):
-                return float(table[key])
-    return 1000.0

@@ -26,7 +26,7 @@ import numpy as np
 from elltio.capture.config import comfort_limits, load_config
 from elltio.capture.session import Recording, atomic_write_text, read_recording
 from elltio.pipeline.batch import run_batch  # noqa: F401  (re-exported: the batch flow lives in elltio.pipeline.batch)
-from elltio.pipeline.checks import control_rate, export_and_verify, prescription_for, refused_routine, routine_of
+from elltio.pipeline.checks import Checked, export_and_verify, prescription_for, refused_routine, routine_of
 from elltio.pipeline.errors import PipelineError
 from elltio.pipeline.report import SessionReport, write_index, write_session_report
 
@@ -166,14 +166,15 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     timings["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     plan = prescription_for(fit.get("exercise"), prescription)
-    checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan)
+    # the fit and the configuration go on as objects; fit.json is for the user, not the hand-off
+    checked = export_and_verify(fit, out / "export", cfg, plan, fit_file=out / "fit.json")
     verification = checked.verification.to_json()
     verification["verified_on"] = checked.verified_on
     verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
     write_json(out / "verification.json", verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    export_info = _export_info(checked, cfg, out / "fit.json", config_file, plan)
+    export_info = _export_info(checked, cfg, fit, plan)
     report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
                                                      export_info, checked.passed, checked.reasons))
     timings["report"] = time.perf_counter() - t0
@@ -181,19 +182,19 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
                          checked.export_dir, timings, _link_summary(rec))
 
 
-def _export_info(checked: Any, cfg: dict[str, Any], fit_file: Path, config_file: str | Path | None,
+def _export_info(checked: Checked, cfg: dict[str, Any], fit: dict[str, Any],
                  plan: tuple[int, int, float]) -> dict[str, Any]:
     """What the report shows of the export: files, routine, and every limit it was checked against."""
     export_dir = checked.export_dir
-    doc = json.loads((export_dir / "trajectory.json").read_text(encoding="utf-8")) if export_dir else {}
+    exported = checked.exported if export_dir is not None else None
+    doc = exported.document if exported is not None else {}
     return {
         "prescription": {"repetitions_per_set": plan[0], "sets": plan[1], "rest_s": plan[2]},
         "routine_summary": {k: doc.get(k) for k in ("routine", "memory_bytes", "quantisation_bound") if k in doc},
         "dir": export_dir, "error": "; ".join(checked.reasons) if export_dir is None else None,
         "limits": comfort_limits(cfg["limits"]),
         "files": sorted(str(p) for p in export_dir.iterdir()) if export_dir else [],
-        "routine": (routine_of(export_dir, control_rate(export_dir)) if export_dir
-                    else refused_routine(fit_file, config_file, plan)),
+        "routine": routine_of(exported.tables) if exported is not None else refused_routine(fit, cfg, plan),
         "motion_limits": {k: v for k, v in cfg["limits"].items() if k != "comfort"},
         "summary": (checked.gate or {}).get("checks"),
         "thresholds": {k: v for k, v in cfg["verification"].items() if not isinstance(v, dict)},

@@ -126,7 +126,22 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
     if not isinstance(sessions, list):
         raise InputError(f"{path}: expected a JSON object with a 'sessions' list (elltio fit --json)")
     index, chosen = _select(sessions, session, path)
-    where = f"{path}: sessions[{index}]"
+    fit, provenance = fit_from_session(chosen, f"{path}: sessions[{index}]", path.parent)
+    provenance.update({"fit_file": str(path), "fit_sha256": sha256_file(path), "session_index": index})
+    return fit, provenance
+
+
+def fit_from_session(chosen: Any, where: str = "fit", base: Path | None = None,
+                     ) -> tuple[dict[str, TrajectoryParams], dict[str, Any]]:
+    """One session of a fit document (``SessionFit.to_dict()``, as the fitting stage hands it
+    over): ``(params per joint, provenance)``; ``where`` prefixes the error messages and
+    ``base`` is where a relative ``source`` is also looked for (besides the working folder).
+
+    Raises
+    ------
+    InputError
+        When a joint or field is missing or malformed (the message names ``where`` and the field).
+    """
     joints = chosen.get("joints") if isinstance(chosen, dict) else None
     if not isinstance(joints, dict):
         raise InputError(f"{where}.joints: missing (expected knee and ankle parameters)")
@@ -136,13 +151,12 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
             raise InputError(f"{where}.joints.{joint}: missing (the exoskeleton drives {list(EXPORT_JOINTS)})")
         fit[joint] = params_from_entry(joints[joint], f"{where}.joints.{joint}")
     provenance = {
-        "kind": "fit",
-        "fit_file": str(path), "fit_sha256": sha256_file(path),
-        "session_index": index, "session_id": chosen.get("session_id"), "source": chosen.get("source"),
+        "kind": "fit", "fit_file": None,
+        "session_index": 0, "session_id": chosen.get("session_id"), "source": chosen.get("source"),
         "fit_parameters": {j: joints[j] for j in joints},
         "body": chosen.get("body") if isinstance(chosen.get("body"), dict) else None,
     }
-    provenance.update(_samples_hash(chosen.get("source"), path.parent))
+    provenance.update(_samples_hash(chosen.get("source"), base or Path.cwd()))
     return fit, provenance
 
 
