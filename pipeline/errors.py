@@ -14,4 +14,9 @@ class PipelineError(ValueError):
 
 
 class CheckFailed(PipelineError):
-    """A verification or safety check failed: exit status 1."""
+    """A verification or safety check failed: exit status 1.
+
+    Raised by the commands (``verify``, ``export``, ``run``, ``demo``, ``batch``) once the
+    result is printed, with one line saying what failed; the stages themselves return a
+    failed check as a result. Sorted out before the rest of the PipelineError family (2).
+    """
