@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, TextIO
 
-from elltio.capture.errors import CaptureError, LinkError
+from elltio.capture.errors import CaptureError
 from elltio.capture.session import read_recording
 from elltio.fitting.errors import FittingError
 from elltio.fitting.model import Form
@@ -112,7 +112,7 @@ def fit_path(path: str, joints: list[str] | None = None, form: Form = "intended"
 def is_input_error(exc: BaseException) -> bool:
     """Bad input, not a bug: the stages' own errors, or the file system refusing a path."""
     if isinstance(exc, (CaptureError, FittingError)):
-        return not isinstance(exc, LinkError)
+        return True
     return isinstance(exc, OSError) and exc.filename is not None
 
 
