@@ -96,6 +96,8 @@ def generate(
     if exercise not in EXERCISES:
         raise ConfigError(f"exercise: expected one of {sorted(EXERCISES)}, got {exercise!r}")
     duration = DURATION_S[exercise] if duration_s is None else float(duration_s)
+    if not duration > 0:
+        raise ConfigError(f"duration: expected a positive number of seconds, got {duration_s!r}")
     rng = np.random.default_rng(seed)
     n = int(round((preroll_s + duration) * rate_hz))
     t = np.arange(n) / rate_hz
