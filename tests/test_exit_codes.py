@@ -33,6 +33,13 @@ def session(tmp_path_factory):
                          {"session_id": "S-exit", "patient_id": "P-007", "exercise": "exercise2", "synthetic": True})
 
 
+@pytest.fixture(scope="module")
+def fit_file(session, tmp_path_factory):
+    path = tmp_path_factory.mktemp("fit") / "fit.json"
+    assert runner.invoke(app, ["fit", str(session), "--out", str(path)]).exit_code == 0
+    return path
+
+
 def _one_line_bug(result, text="internal error (ValueError: operands could not be broadcast"):
     assert result.exit_code == 70, result.output
     assert text in result.output and result.output.count("\n") == 1
@@ -48,15 +55,12 @@ def test_an_internal_value_error_while_fitting_is_exit_70_not_bad_input(session,
                   f"{session}: internal error ValueError: operands could not be broadcast")
 
 
-def test_an_internal_value_error_while_exporting_is_exit_70(session, tmp_path, monkeypatch):
-    fit = tmp_path / "fit.json"
-    assert runner.invoke(app, ["fit", str(session), "--out", str(fit)]).exit_code == 0
-
+def test_an_internal_value_error_while_exporting_is_exit_70(fit_file, tmp_path, monkeypatch):
     def broken(*_args, **_kwargs):
         raise ValueError("operands could not be broadcast together")
 
     monkeypatch.setattr(exporter, "quantisation_bound", broken)
-    result = runner.invoke(app, ["export", str(fit), "--out", str(tmp_path / "t"), "--repetitions", "1"])
+    result = runner.invoke(app, ["export", str(fit_file), "--out", str(tmp_path / "t"), "--repetitions", "1"])
     _one_line_bug(result)
     assert not (tmp_path / "t").exists()
 
@@ -104,16 +108,13 @@ def test_a_full_disk_is_exit_2_naming_the_users_file_and_leaves_nothing(session,
     assert list(tmp_path.iterdir()) == []
 
 
-def test_permission_denied_on_the_export_folder_is_exit_2(session, tmp_path, monkeypatch):
-    fit = tmp_path / "fit.json"
-    assert runner.invoke(app, ["fit", str(session), "--out", str(fit)]).exit_code == 0
-
+def test_permission_denied_on_the_export_folder_is_exit_2(fit_file, tmp_path, monkeypatch):
     def denied(prefix, suffix, dir):
         raise PermissionError(errno.EACCES, "Permission denied", os.path.join(dir, prefix + "q" + suffix))
 
     monkeypatch.setattr(exporter.tempfile, "mkdtemp", denied)
     out = tmp_path / "tables"
-    result = runner.invoke(app, ["export", str(fit), "--out", str(out), "--repetitions", "1"])
+    result = runner.invoke(app, ["export", str(fit_file), "--out", str(out), "--repetitions", "1"])
     assert result.exit_code == 2, result.output
     assert f"{out}: --out cannot be written (Permission denied)" in result.output and ".tmp" not in result.output
 
@@ -158,13 +159,11 @@ def test_a_closed_stdout_ends_run_quietly_with_its_exit_status(session, tmp_path
     assert (tmp_path / "o" / "report.html").exists()
 
 
-def test_a_configuration_value_of_the_wrong_type_is_bad_input_not_a_bug(session, tmp_path):
-    fit = tmp_path / "fit.json"
-    assert runner.invoke(app, ["fit", str(session), "--out", str(fit)]).exit_code == 0
+def test_a_configuration_value_of_the_wrong_type_is_bad_input_not_a_bug(fit_file, tmp_path):
     for table, text in (("[controller]\nrate_hz = \"fast\"\n", "controller: rate_hz must be a number, got 'fast'"),
                         ("[verification]\ntransient_s = \"long\"\n", "verification: transient_s must be a number")):
         clinic = tmp_path / "clinic.toml"
         clinic.write_text(table)
-        result = runner.invoke(app, ["verify", str(fit), "--config", str(clinic)])
+        result = runner.invoke(app, ["verify", str(fit_file), "--config", str(clinic)])
         assert result.exit_code == 2, result.output
         assert text in result.output
