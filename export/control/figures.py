@@ -28,7 +28,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from elltio.capture.session import atomic_write_bytes
-from elltio.export.plant.regressor import paper_to_base
+from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 
 JOINTS = ("knee", "ankle")
 JOINT_LABEL = {"knee": "knee q1", "ankle": "ankle q2", "hip": "hip"}
@@ -164,7 +164,7 @@ def estimates_figure(signals: Mapping[str, Any], *, l1: float | None = None,
     names = list(signals.get("theta_names") or [f"theta_hat[{k}]" for k in range(theta.shape[1])])
     if theta.shape[1] == 7 and l1 is not None:
         theta = np.array([paper_to_base(row, l1) for row in theta]).reshape(t.size, 4)
-        names = [f"base combination {k + 1}" for k in range(4)]
+        names = list(PARAMETER_NAMES["base"])
     has_v = with_lyapunov and signals.get("V") is not None
     fig, axes = stacked(2 if has_v else 1, "Parameter estimates" + (" and Lyapunov function" if has_v else ""),
                         height=2.2)
