@@ -26,13 +26,12 @@ def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
     from elltio.export.control.verify import verify_fit, verify_reference
 
     if path.is_dir():
-        from elltio.export.control.closedloop import setting
         from elltio.export.exporter import check_table_dir
         from elltio.export.firmware.binfmt import load_table_reference
 
         doc = check_table_dir(path)
         body = (doc.get("provenance") or {}).get("body")
-        rate = setting(config["controller"], "rate_hz", 1000.0, "controller")
+        rate = float(config["controller"].get("rate_hz", 1000.0))
         t, q_d, qd_d, qdd_d = load_table_reference(path, rate)
         extra = {"body": body} if isinstance(body, dict) and body else {}
         return verify_reference(t, q_d, qd_d, qdd_d, config=config, **extra)

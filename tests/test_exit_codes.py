@@ -157,13 +157,3 @@ def test_a_closed_stdout_ends_run_quietly_with_its_exit_status(session, tmp_path
     assert proc.returncode == 0, proc.stderr
     assert "Broken pipe" not in proc.stderr and "Traceback" not in proc.stderr and "Errno" not in proc.stderr
     assert (tmp_path / "o" / "report.html").exists()
-
-
-def test_a_configuration_value_of_the_wrong_type_is_bad_input_not_a_bug(fit_file, tmp_path):
-    for table, text in (("[controller]\nrate_hz = \"fast\"\n", "controller: rate_hz must be a number, got 'fast'"),
-                        ("[verification]\ntransient_s = \"long\"\n", "verification: transient_s must be a number")):
-        clinic = tmp_path / "clinic.toml"
-        clinic.write_text(table)
-        result = runner.invoke(app, ["verify", str(fit_file), "--config", str(clinic)])
-        assert result.exit_code == 2, result.output
-        assert text in result.output

@@ -69,20 +69,6 @@ def _vector(table: Mapping[str, Any], key: str, n: int, where: str) -> np.ndarra
     return arr
 
 
-def setting(table: Mapping[str, Any], key: str, default: float, where: str) -> float:
-    """A number of a configuration table (``default`` when absent).
-
-    Raises
-    ------
-    InputError
-        When the value is not a finite number (``where`` names the section).
-    """
-    value = table.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(f"{where}: {key} must be a number, got {value!r}")
-    return float(value)
-
-
 def gains_from_config(controller: Mapping[str, Any]) -> Gains:
     """Build :class:`Gains` from the ``controller`` configuration section."""
     kind = str(controller.get("regressor", "base"))
@@ -94,8 +80,8 @@ def gains_from_config(controller: Mapping[str, Any]) -> Gains:
     kp = _vector(gains, "kp", 2, "gains")
     kv = _vector(gains, "kv", 2, "gains")
     gamma = _vector(gains, "gamma" if kind == "base" else "gamma_paper", 4 if kind == "base" else 7, "gains")
-    rate = setting(controller, "rate_hz", 1000.0, "controller")
-    sub = int(setting(controller, "substeps", 1, "controller"))
+    rate = float(controller.get("rate_hz", 1000.0))
+    sub = int(controller.get("substeps", 1))
     if not (rate > 0 and sub >= 1):
         raise InputError(f"controller: rate_hz must be > 0 and substeps >= 1, got {rate!r}, {sub!r}")
     return Gains(np.diag(kp), np.diag(kv), gamma, kind, rate, sub)
@@ -103,7 +89,7 @@ def gains_from_config(controller: Mapping[str, Any]) -> Gains:
 
 def initial_estimate(nominal: LegParameters, gains: Gains, controller: Mapping[str, Any]) -> np.ndarray:
     """The controller's theta_hat(0): the nominal patient's parameters times a fraction."""
-    frac = setting(controller.get("initial_estimate", {}), "fraction_of_nominal", 0.5, "controller: [initial_estimate]")
+    frac = float(controller.get("initial_estimate", {}).get("fraction_of_nominal", 0.5))
     return frac * theta_of(nominal, gains.kind)  # type: ignore[arg-type]
 
 

@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from elltio.export.control.closedloop import Plant, setting
+from elltio.export.control.closedloop import Plant
 from elltio.export.plant.dynamics import LegParameters
 from elltio.export.errors import InputError
 from elltio.export.plant.params import body_parameters, leg_parameters, torque_limits
@@ -33,7 +33,7 @@ def mass_change_plants(
 ) -> dict[str, Plant]:
     """One plant per mass change, keyed like ``"+1kg"``; the change happens at ``at_fraction``."""
     deltas = [float(d) for d in cfg.get("delta_kg", [1.0, -1.0])]
-    at = setting(cfg, "at_fraction", 0.5, "verification: [scenarios.mass_change]") * duration_s
+    at = float(cfg.get("at_fraction", 0.5)) * duration_s
     tau = torque_limits(leg, exoskeleton)
     out: dict[str, Plant] = {}
     for d in deltas:
@@ -57,10 +57,10 @@ def monte_carlo_patients(
     body: Mapping[str, Any] | None, exoskeleton: Mapping[str, Any], cfg: Mapping[str, Any]
 ) -> tuple[list[Plant], list[dict[str, float]]]:
     """Seeded random patients: their plants and what was drawn for each."""
-    n = int(setting(cfg, "patients", 20, "verification: [scenarios.monte_carlo]"))
+    n = int(cfg.get("patients", 20))
     if n < 0:
         raise InputError(f"verification: [scenarios.monte_carlo] patients must be >= 0, got {n}")
-    rng = np.random.default_rng(int(setting(cfg, "seed", 2017, "verification: [scenarios.monte_carlo]")))
+    rng = np.random.default_rng(int(cfg.get("seed", 2017)))
     base = body_parameters(body)
     plants: list[Plant] = []
     drawn: list[dict[str, float]] = []

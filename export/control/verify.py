@@ -20,7 +20,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from elltio.capture.config import comfort_limits, load_config
-from elltio.export.control.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, setting, simulate_batch
+from elltio.export.control.closedloop import BatchResult, Gains, gains_from_config, initial_estimate, simulate_batch
 from elltio.export.plant.dynamics import LegParameters
 from elltio.export.envelope import check_envelope
 from elltio.export.errors import InputError
@@ -148,22 +148,21 @@ def verify_reference(
     limits = _limits_array(cfg["limits"])
     n = t.size
     duration = n * float(dt)
-    skip_s = min(setting(vcfg, "transient_s", 20.0, "verification"),
-                 setting(vcfg, "max_transient_fraction", 0.5, "verification") * duration)
+    skip_s = min(float(vcfg.get("transient_s", 20.0)), float(vcfg.get("max_transient_fraction", 0.5)) * duration)
     common = dict(
         limits=limits,
-        limit_tol=math.radians(setting(vcfg, "limit_tolerance_deg", 0.5, "verification")),
+        limit_tol=math.radians(float(vcfg.get("limit_tolerance_deg", 0.5))),
         skip_s=skip_s,
-        tol_err=math.radians(setting(vcfg, "reconverge_tol_deg", 0.01, "verification")),
-        tol_theta=setting(vcfg, "theta_tol_rel", 0.05, "verification"),
+        tol_err=math.radians(float(vcfg.get("reconverge_tol_deg", 0.01))),
+        tol_theta=float(vcfg.get("theta_tol_rel", 0.05)),
     )
     plants = {"nominal": nominal_plant(patient, exo)}
     if "mass_change" in scenarios:
         mc_cfg = vcfg.get("scenarios", {}).get("mass_change", {})
         plants.update(mass_change_plants(patient, exo, duration, mc_cfg))
-    log_every = max(1, int(round(setting(vcfg, "log_interval_s", 0.01, "verification") / float(dt))))
+    log_every = max(1, int(round(float(vcfg.get("log_interval_s", 0.01)) / float(dt))))
     res = simulate_batch(q_d, qd_d, qdd_d, list(plants.values()), gains, theta0, log_every=log_every, **common)
-    settle = max(1, int(round(setting(vcfg, "settle_fraction", 0.1, "verification") * n)))
+    settle = max(1, int(round(float(vcfg.get("settle_fraction", 0.1)) * n)))
     joints, reasons = joint_summary(res, 0, vcfg, plants["nominal"].tau_max, _reference_violations(q_d, limits, common["limit_tol"]))
     base_true = _theta_true_base(res, 0, 0, gains, patient.l1)
     params = parameter_summary(res, 0, gains, theta0, base_true, patient.l1, settle)

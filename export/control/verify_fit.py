@@ -25,7 +25,6 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from elltio.export.control.closedloop import setting
 from elltio.export.errors import InputError
 from elltio.export.routine.fitinput import params_from_entry
 from elltio.export.routine.motion import motion_limits
@@ -65,7 +64,7 @@ def reference_from_fit(
     joints = session.get("joints")
     if not isinstance(joints, Mapping) or not any(j in joints for j in JOINT_NAMES):
         raise InputError(f"{src}: no 'knee' or 'ankle' in 'joints'; nothing to verify")
-    rate = setting(config["controller"], "rate_hz", 1000.0, "controller")
+    rate = float(config["controller"].get("rate_hz", 1000.0))
     duration = _duration(session, config["verification"])
     body = session.get("body") if isinstance(session.get("body"), Mapping) else None
     held: dict[str, float] = {}

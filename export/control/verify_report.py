@@ -7,7 +7,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from elltio.export.control.closedloop import BatchResult, Gains, Plant, setting
+from elltio.export.control.closedloop import BatchResult, Gains, Plant
 from elltio.export.control.refcheck import JOINT_NAMES
 from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 
@@ -22,11 +22,11 @@ def joint_summary(
     """Per-joint figures of simulation ``s`` and the reasons it fails the thresholds."""
     st = res.stats[s]
     nafter = max(float(st["n_after"]), 1.0)
-    rms_max = setting(vcfg, "rms_max_deg", 1.0, "verification")
-    max_err = setting(vcfg, "max_error_deg", 3.0, "verification")
-    margin_min = setting(vcfg, "torque_margin_min_nm", 0.0, "verification")
+    rms_max = float(vcfg.get("rms_max_deg", 1.0))
+    max_err = float(vcfg.get("max_error_deg", 3.0))
+    margin_min = float(vcfg.get("torque_margin_min_nm", 0.0))
     allow_sat = bool(vcfg.get("allow_saturation", False))
-    tol = setting(vcfg, "limit_tolerance_deg", 0.5, "verification")
+    tol = float(vcfg.get("limit_tolerance_deg", 0.5))
     joints: dict[str, dict[str, Any]] = {}
     reasons: list[str] = []
     if not st["finite"]:
@@ -138,12 +138,12 @@ def segment_summary(
     the tolerance) thus do not count against it.
     """
     start, end = _segment_bounds(res, s, 1)
-    tol = math.radians(setting(vcfg, "reconverge_tol_deg", 0.01, "verification"))
+    tol = math.radians(float(vcfg.get("reconverge_tol_deg", 0.01)))
     t_log = res.t_log
     dev = np.max(np.abs(res.logs["error"][s] - res.logs["error"][0]), axis=1) if t_log.size else np.zeros(0)
     after = t_log >= start * res.dt
     over = np.nonzero(after & (dev > tol))[0]
-    settle_s = setting(vcfg, "settle_fraction", 0.1, "verification") * (end - start) * res.dt
+    settle_s = float(vcfg.get("settle_fraction", 0.1)) * (end - start) * res.dt
     log_dt = float(t_log[1] - t_log[0]) if t_log.size > 1 else res.dt
     if over.size == 0:
         ok, when = True, 0.0
