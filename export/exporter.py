@@ -21,16 +21,17 @@ import uuid
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from elltio.capture.errors import WriteError
 from elltio.export.firmware.binfmt import tables_to_json, to_bytes
 from elltio.export.firmware.cgen import header_text, source_text
-from elltio.export.envelope import load_checked_config
+from elltio.export.envelope import check_envelope, load_checked_config
 from elltio.export.errors import InputError, ModelMismatch, SafetyError
 from elltio.export.routine.exercise import Demonstration
-from elltio.export.routine.fitinput import body_for, load_fit, load_params, read_json
+from elltio.export.routine.fitinput import body_for, fit_from_session, load_fit, load_params, read_json
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
 from elltio.export.routine.build import Routine, build_routine, check_prescription, routine_joints
@@ -247,8 +248,11 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
+        raise WriteError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
+    except OSError as exc:
+        raise WriteError(f"{out_dir}: --out cannot be written ({exc.strerror or exc})") from exc
     try:
         for name in FILES:
             _write_file(tmp / name, files[name])
@@ -264,8 +268,10 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
         else:
             os.rename(tmp, out_dir)
         _fsync_dir(parent)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(exc, OSError):  # read-only, full disk...: name the user's folder, not the temporary one
+            raise WriteError(f"{out_dir}: --out cannot be written ({exc.strerror or exc})") from exc
         raise
     return out_dir
 
@@ -283,7 +289,9 @@ def export_routine(
     body: dict[str, Any] | None = None,
     say: Callable[[str], None] | None = None,
 ) -> ExportResult:
-    """Export a fit (or typed parameters) as firmware tables, if and only if the gate passes.
+    """Export a fit file (or typed parameters) as firmware tables, if and only if the gate passes.
+
+    The command line's edge: reads the files, then :func:`export_fit`'s work.
 
     Parameters
     ----------
@@ -315,11 +323,65 @@ def export_routine(
     if out_dir is not None:
         check_out_dir(out_dir)
     config = load_checked_config(config_file)
-    limits = motion_limits(config)
     if (fit_json is None) == (params_file is None):
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     check_prescription(repetitions, sets, rest_s)
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
+    return _export(fit, provenance, out_dir, config, (repetitions, sets, rest_s), body, say)
+
+
+def export_fit(
+    session_fit: Mapping[str, Any],
+    out_dir: str | Path | None,
+    *,
+    config: Mapping[str, Any],
+    repetitions: int = 10,
+    sets: int = 1,
+    rest_s: float = 30.0,
+    fit_file: str | Path | None = None,
+    body: dict[str, Any] | None = None,
+    say: Callable[[str], None] | None = None,
+) -> ExportResult:
+    """Export one session's fit, handed over as the fitting stage made it, if the gate passes.
+
+    Parameters
+    ----------
+    session_fit
+        One session of a fit document (``SessionFit.to_dict()``: ``joints``, ``session_id``,
+        ``body``...).
+    out_dir
+        Directory to write (None: check only, write nothing).
+    config
+        The configuration in force (:func:`elltio.export.envelope.load_checked_config`).
+    repetitions, sets, rest_s
+        Repetitions per set, sets, rest between sets (s).
+    fit_file
+        Where the fit is also saved for the user, recorded in the provenance (never read).
+    body, say
+        As for :func:`export_routine`.
+
+    Raises
+    ------
+    GateFailure
+        When any check fails (nothing is written).
+    InputError
+        For an unusable fit or configuration.
+    """
+    if out_dir is not None:
+        check_out_dir(out_dir)
+    check_envelope(config)
+    check_prescription(repetitions, sets, rest_s)
+    fit, provenance = fit_from_session(session_fit)
+    provenance["fit_file"] = None if fit_file is None else str(fit_file)
+    return _export(fit, provenance, out_dir, dict(config), (repetitions, sets, rest_s), body, say)
+
+
+def _export(fit: Demonstration, provenance: dict[str, Any], out_dir: str | Path | None, config: dict[str, Any],
+            prescription: tuple[int, int, float], body: dict[str, Any] | None,
+            say: Callable[[str], None] | None) -> ExportResult:
+    """Choose the body, plan, gate, build and (when ``out_dir``) write: the export's one flow."""
+    limits = motion_limits(config)
+    repetitions, sets, rest_s = prescription
     chosen = body_for(provenance, body)
     provenance.update(chosen.fields())
     if say is not None:

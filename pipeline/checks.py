@@ -6,14 +6,11 @@ Used by :mod:`elltio.pipeline.run`; the stages are imported inside the functions
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-
-from elltio.capture.config import load_config
 
 
 #: The paper's prescriptions (repetitions per set, sets, rest between sets in s). Exercise 1:
@@ -38,7 +35,8 @@ class Checked:
     ``reasons`` are the verdict's lines (at most four: each limit broken, with the joint, the
     amount, where in the demonstration and what would pass), ``headline`` the verdict in one
     sentence and ``details`` every failed check; ``described`` is False when the paper's model
-    does not describe the demonstration.
+    does not describe the demonstration; ``exported`` is the export's result (routine, tables,
+    document) when written, else ``None``.
     """
 
     export_dir: Path | None
@@ -49,6 +47,7 @@ class Checked:
     headline: str = ""
     details: list[str] = field(default_factory=list)
     described: bool = True
+    exported: Any = None  # elltio.export.exporter.ExportResult
 
     @property
     def passed(self) -> bool:
@@ -60,15 +59,14 @@ class Checked:
 LEAD_LINES = 4
 
 
-def _fitted_verification(fit_file: Path, config: dict[str, Any]) -> tuple[Any, list[str]]:
+def _fitted_verification(fit: Mapping[str, Any], config: Mapping[str, Any]) -> tuple[Any, list[str]]:
     """The closed loop on the routine built from the fit (when the gate stopped before it): result, lines."""
     from elltio.export.control.verify import verify_fit
     from elltio.export.errors import CheckFailure, RoughReference
     from elltio.export.gate import closed_loop_lines, untrackable
 
-    fit_json = json.loads(Path(fit_file).read_text(encoding="utf-8"))
     try:
-        res = verify_fit(fit_json, session_index=0, config=config)
+        res = verify_fit({"sessions": [dict(fit)]}, session_index=0, config=config)
     except RoughReference as exc:
         return None, [untrackable(exc)]
     except CheckFailure as exc:
@@ -76,11 +74,14 @@ def _fitted_verification(fit_file: Path, config: dict[str, Any]) -> tuple[Any, l
     return res, closed_loop_lines(res)
 
 
-def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
-                      config_file: str | Path | None,
-                      prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION) -> Checked:
-    """Export the fit through the safety gate, keeping the gate's closed-loop verification.
+def export_and_verify(fit: Mapping[str, Any], export_dir: Path, config: Mapping[str, Any],
+                      prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION,
+                      fit_file: Path | None = None) -> Checked:
+    """Export a session's fit through the safety gate, keeping the gate's closed-loop verification.
 
+    ``fit`` is the fitting stage's result for the session (``SessionFit.to_dict()``) and
+    ``config`` the configuration in force: both are handed over as objects (``fit_file``,
+    where the pipeline saved the fit for the user, is only recorded in the provenance).
     The gate verifies the table itself, evaluated as the firmware will; that result
     (with its signals, for the paper's Figures 8 and 9) is the session's verification.
     When an earlier check of the gate fails, the verification is not reached there, so
@@ -90,14 +91,15 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
     ``prescription`` is (repetitions per set, sets, rest between sets in s).
     """
     from elltio.export.errors import CheckFailure
-    from elltio.export.exporter import export_routine
+    from elltio.export.exporter import export_fit
 
     try:
         reps, sets, rest = prescription
-        result = export_routine(fit_file, export_dir, repetitions=reps, sets=sets, rest_s=rest,
-                                config_file=config_file)
+        result = export_fit(fit, export_dir, config=config, repetitions=reps, sets=sets, rest_s=rest,
+                            fit_file=fit_file)
         report, exported = result.report, Path(result.out_dir)
-        checked = Checked(exported, report.to_json(), None, [], "the exported table", report.headline)
+        checked = Checked(exported, report.to_json(), None, [], "the exported table", report.headline,
+                          exported=result)
     except CheckFailure as exc:
         report = getattr(exc, "report", None)
         lines = list(report.verdict) if report is not None else [str(exc)]
@@ -111,7 +113,7 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
     if not checked.described:
         checked.verified_on = "nothing: the paper's model does not describe this demonstration"
         return checked
-    checked.verification, lines = _fitted_verification(fit_file, config)
+    checked.verification, lines = _fitted_verification(fit, config)
     checked.verified_on = "the routine built from the fit (the gate stopped before it)"
     checked.details += [line for line in lines if line not in checked.details]
     for line in lines:
@@ -120,41 +122,42 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
     return checked
 
 
-def routine_of(export_dir: Path | None, control_rate_hz: float = 1000.0,
-               every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
+def routine_of(tables: Any, every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
     """The exported routine per joint (``{"knee": {"t", "q"}}``), as the firmware evaluates it.
 
-    Read back from ``trajectory.bin`` (:func:`elltio.export.firmware.binfmt.load_table_reference`) and
-    thinned to one point every ``every_s`` seconds for plotting.
+    ``tables`` are the export's :class:`elltio.export.firmware.tables.Tables` (they carry
+    their control rate); evaluated with the firmware's integer arithmetic
+    (:func:`elltio.export.firmware.tables.reference`) and thinned to one point every
+    ``every_s`` seconds for plotting.
     """
-    if export_dir is None:
+    if tables is None:
         return {}
-    from elltio.export.firmware.binfmt import load_table_reference
+    from elltio.export.firmware.tables import reference
 
-    t, q_d, _qd, _qdd = load_table_reference(export_dir, control_rate_hz)
-    step = max(1, int(round(every_s * control_rate_hz)))
+    t, q_d, _qd, _qdd = reference(tables)
+    step = max(1, int(round(every_s * tables.control_rate_hz)))
     q_d = np.asarray(q_d, dtype=float)
     return {joint: {"t": np.asarray(t)[::step], "q": q_d[::step, i]} for i, joint in enumerate(("knee", "ankle"))}
 
 
-def refused_routine(fit_file: Path, config_file: str | Path | None,
+def refused_routine(fit: Mapping[str, Any], config: Mapping[str, Any],
                     prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION,
                     every_s: float = 0.05) -> dict[str, dict[str, np.ndarray]]:
     """The routine the safety gate refused, evaluated continuously, for the report's figure.
 
-    Nothing was written, so there is no table to read back: the routine is rebuilt as the
-    exporter builds it (same prescription) and drawn where it leaves the limits.
-    Empty when it cannot even be built.
+    Nothing was written, so there is no table: the routine is rebuilt from the session's
+    fit as the exporter builds it (same prescription, same configuration) and drawn where
+    it leaves the limits. Empty when it cannot even be built.
     """
     from elltio.export.errors import ExportError
-    from elltio.export.routine.fitinput import load_fit
-    from elltio.export.routine.motion import motion_limits
     from elltio.export.routine.build import build_routine
+    from elltio.export.routine.fitinput import fit_from_session
+    from elltio.export.routine.motion import motion_limits
 
     try:
-        fit, _provenance = load_fit(fit_file)
+        params, _provenance = fit_from_session(fit)
         reps, sets, rest = prescription
-        routine = build_routine(fit, motion_limits(load_config(config_file)), repetitions=reps, sets=sets, rest_s=rest)
+        routine = build_routine(params, motion_limits(dict(config)), repetitions=reps, sets=sets, rest_s=rest)
     except ExportError:
         return {}
     t = np.arange(0.0, routine.duration_s, every_s)
@@ -178,14 +181,3 @@ def verify_session(fit_json: dict[str, Any], config: dict[str, Any],
         why = untrackable(exc) if isinstance(exc, RoughReference) else str(exc)
         return {"pass": False, "joints": {}, "scenarios": {}, "reasons": [why]}, {}, False, [why]
     return res.to_json(), dict(res.signals or {}), bool(res.passed), [str(r) for r in res.reasons]
-
-
-def control_rate(export_dir: Path | None) -> float:
-    if export_dir is None:
-        return 1000.0
-    doc = json.loads((export_dir / "trajectory.json").read_text(encoding="utf-8"))
-    for key in ("control_rate_hz",):
-        for table in (doc, doc.get("header", {}), doc.get("tables", {}), doc.get("rates", {})):
-            if isinstance(table, dict) and isinstance(table.get(key), (int, float)):
-                return float(table[key])
-    return 1000.0

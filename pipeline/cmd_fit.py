@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any, Optional
 import typer
 
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
-from elltio.pipeline.cliutil import handle_errors, json_safe
-from elltio.pipeline.errors import EXIT_BAD_INPUT, PipelineError
+from elltio.pipeline.cliutil import STATE, fail, handle_errors, json_safe
+from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_INTERNAL, PipelineError
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
 
@@ -26,7 +26,8 @@ HELP = (
     "Exit status: 0 all fitted; 2 bad input or usage. With one session, bad input gets one "
     "line naming the file, the column and what was expected, and nothing is written. In a "
     "batch the good sessions are fitted and written, the failed ones are listed on stderr "
-    "(and under \"failures\" with --json), and the exit status is 2."
+    "(and under \"failures\" with --json), and the exit status is 2 (70 when a failure is a bug, "
+    "not bad input)."
 )
 
 
@@ -133,11 +134,16 @@ def run_fit(
         raise PipelineError(f"--out {out}: expected a file ending in {', '.join(OUT_FORMATS)}, got {out.suffix or 'no extension'!r}")
     if workers is not None and workers < 1:
         raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
-    from elltio.fitting.batch import fit_many
+    from elltio.fitting.batch import fit_many, fit_path
 
     result = fit_many(paths, joints=names, form=form, workers=workers, side=side)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
-        raise PipelineError(result.failures[0].error)  # one bad input: one clear line, nothing written
+        failure = result.failures[0]
+        if failure.internal:  # a bug met while fitting: exit 70 with the one "this is a bug" line
+            if STATE["debug"]:
+                fit_path(failure.source, names, form)  # again, in this process: the traceback  # type: ignore[arg-type]
+            raise fail(f"{failure.error}; this is a bug, rerun with --debug for the traceback", EXIT_INTERNAL)
+        raise PipelineError(failure.error)  # one bad input: one clear line, nothing written
     if result.sessions and out is not None:
         write_output(out, result)
     for session in result.sessions:  # what was applied to an OpenSim file, on stderr (stdout stays JSON)
@@ -167,5 +173,7 @@ def register(app: typer.Typer) -> None:
         side: str = typer.Option("r", "--side", help="Leg of an OpenSim .mot/.sto to read: r or l."),
     ) -> None:
         result = run_fit(paths, as_json=as_json, out=out, joints=joints, form=form, workers=workers, side=side)
+        if any(f.internal for f in result.failures):
+            raise typer.Exit(EXIT_INTERNAL)
         if result.failures:
             raise typer.Exit(EXIT_BAD_INPUT)
