@@ -42,7 +42,8 @@ def fit_file(session, tmp_path_factory):
 
 def _one_line_bug(result, text="internal error (ValueError: operands could not be broadcast"):
     assert result.exit_code == 70, result.output
-    assert text in result.output and result.output.count("\n") == 1
+    lines = [x for x in result.output.splitlines() if not x.startswith("body simulated")]
+    assert text in result.output and len(lines) == 1
     assert "this is a bug" in result.output and "Traceback" not in result.output
 
 

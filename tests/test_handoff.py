@@ -41,7 +41,7 @@ def no_file_reads(monkeypatch):
 
     monkeypatch.setattr(fitinput, "read_json", refuse)
     monkeypatch.setattr(exporter, "load_fit", refuse)
-    monkeypatch.setattr(exporter, "load_config", refuse)
+    monkeypatch.setattr(exporter, "load_checked_config", refuse)
 
 
 def test_the_export_takes_the_fit_and_the_configuration_as_objects(tmp_path, config, no_file_reads):
@@ -63,7 +63,7 @@ def test_a_refused_routine_is_rebuilt_from_the_objects(tmp_path, config, no_file
     fit = _session_fit(knee=wide)
     checked = export_and_verify(fit, tmp_path / "export", config, (1, 1, 5.0))
     assert not checked.passed and checked.export_dir is None and checked.exported is None
-    assert any("range of motion" in r for r in checked.reasons)
+    assert any("range of motion" in d for d in checked.details)
     assert not (tmp_path / "export").exists()
     routine = refused_routine(fit, config, (1, 1, 5.0))
     assert np.degrees(np.max(routine["knee"]["q"])) > 80.0  # drawn where it leaves the 60 deg comfort range

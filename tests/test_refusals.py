@@ -75,7 +75,8 @@ def test_the_squats_closed_loop_is_a_verdict_not_a_torque_number(squat_fit, tmp_
     from elltio.capture.config import load_config
     from elltio.pipeline.checks import export_and_verify
 
-    checked = export_and_verify(squat_fit, tmp_path / "export", load_config(), None, (2, 1, 10.0))
+    fit = json.loads(Path(squat_fit).read_text())["sessions"][0]
+    checked = export_and_verify(fit, tmp_path / "export", load_config(), (2, 1, 10.0), fit_file=squat_fit)
     assert not checked.passed and len(checked.reasons) == 4 and checked.export_dir is None
     loop = [d for d in checked.details if d.startswith("closed loop")]
     assert loop and loop[0].startswith("closed loop: the controller cannot track this routine (")
@@ -218,7 +219,7 @@ def test_the_fits_verdict_leads_the_refusal_and_the_report_shows_recording_and_f
         fit["joints"][joint].update(verdict="does not describe", verdict_reason=(
             f"The paper's model does not describe this {joint}: two bumps per cycle"))
     fit_file = _write_fit(tmp_path / "fit.json", fit)
-    checked = export_and_verify(fit_file, tmp_path / "export", load_config(), None, (2, 1, 10.0))
+    checked = export_and_verify(fit, tmp_path / "export", load_config(), (2, 1, 10.0), fit_file=fit_file)
     assert not checked.passed and not checked.described and checked.verification is None
     assert checked.headline.endswith("the paper's model does not describe this demonstration")
     assert checked.reasons == ["knee: The paper's model does not describe this knee: two bumps per cycle",
