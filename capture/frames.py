@@ -14,9 +14,13 @@ before it:
   every raw ``0x7E`` starts a new frame. The stream is cut at each ``0x7E``
   and every piece is judged on its own; a frame interrupted by a ``0x7E`` is
   counted as truncated and decoding restarts at that ``0x7E``.
-- API mode 1 (unescaped): ``0x7E`` may occur inside a frame, so after a bad
-  frame the decoder rescans from the byte after the bad frame's ``0x7E``: a
-  good frame hidden inside the bad one's declared length is found.
+- API mode 1 (unescaped): ``0x7E`` may occur inside a frame (a checksum of
+  0x7E, a count byte), so a frame is judged by its length and checksum: one
+  that verifies is kept whatever follows it, unless a frame header inside it
+  starts a frame that verifies too (then it was a frame cut short whose
+  checksum passed by chance). A frame that does not verify is truncated when
+  a good frame starts inside it, else a bad checksum; decoding goes on at
+  that good frame, or after the bad one.
 """
 
 from __future__ import annotations
@@ -156,7 +160,11 @@ class FrameDecoder:
         return self._run(buf, final=False)
 
     def flush(self) -> list[RxFrame | OtherFrame | BadFrame]:
-        """End of stream: judge the held-back bytes now (an unfinished frame is truncated)."""
+        """End of stream: judge the held-back bytes now.
+
+        A frame still incomplete is reported as ``unfinished`` (cut by the end
+        of the stream: a stop, a pulled cable), never as damage.
+        """
         return self._run(self._buf, final=True)
 
     def _run(self, buf: bytes, final: bool) -> list[RxFrame | OtherFrame | BadFrame]:
@@ -192,6 +200,8 @@ class FrameDecoder:
                     st.truncated += 1
                 elif reason == "too_long":
                     st.too_long += 1
+                elif reason == "unfinished":
+                    st.unfinished += 1
                 else:
                     st.short += 1
         st.rx_frames += rx
@@ -249,15 +259,18 @@ class FrameDecoder:
             else:
                 out += self._judge2(seg, True)[0]
         last = pieces[-1]
-        events, state = self._judge2(last, final)
+        events, state = self._judge2(last, final, at_end=final)
         out += events
         if state == "wait":
             return len(buf) - len(last) - 1
         self._absorb = state == "absorb"
         return len(buf)
 
-    def _judge2(self, seg: bytes, closed: bool) -> tuple[list, str | None]:
+    def _judge2(self, seg: bytes, closed: bool, at_end: bool = False) -> tuple[list, str | None]:
         """Judge one piece (the bytes after a 0x7E) in full; ``closed``: nothing more will come.
+
+        ``at_end``: the piece ends the stream (:meth:`flush`), so an incomplete
+        frame was cut by the end of the stream (``unfinished``), not damaged.
 
         Returns the events and ``"wait"`` (incomplete: keep it), ``"absorb"``
         (a bad frame that goes on up to the next 0x7E) or ``None``.
@@ -281,11 +294,11 @@ class FrameDecoder:
         if status == 1:
             return [BadFrame("escape", raw)], "absorb"
         if closed:
-            return [BadFrame("truncated", raw)], None
+            return [BadFrame("unfinished" if at_end else "truncated", raw)], None
         return [], "wait"
 
     def _decode1(self, buf: bytes, out: list, final: bool) -> int:
-        """API mode 1: frames by length; rescan after a bad frame; return bytes consumed."""
+        """API mode 1: frames by length; return bytes consumed (see :meth:`_inner1`)."""
         append = out.append
         find = buf.find
         n = len(buf)
@@ -301,58 +314,80 @@ class FrameDecoder:
             if i < 0:
                 self._covered = self._base + max(covered, n)
                 return n
-            if n - i >= 3:
-                length = (buf[i + 1] << 8) | buf[i + 2]
-                if length > maxlen or length == 0:  # a zero-length frame spans 4 bytes
-                    append(BadFrame("too_long" if length else "short", 3 if length else 4))
-                    covered = max(covered, i + (3 if length else 4))
-                    pos = i + 1
+            if n - i < 3:
+                if not final:
+                    break
+                append(BadFrame("unfinished", n - i))
+                covered = pos = n
+                continue
+            length = (buf[i + 1] << 8) | buf[i + 2]
+            if length > maxlen or length == 0:  # a zero-length frame spans 4 bytes
+                inner = self._inner1(buf, i, i + 3, False, final)  # a lone start byte, then a frame?
+                if inner is not None and inner < 0:
+                    break
+                if inner is not None:
+                    append(BadFrame("truncated", inner - i))
+                    covered, pos = max(covered, inner), inner
                     continue
-                fe = i + 4 + length
-                if fe <= n:
-                    fd = buf[i + 3 : fe - 1]
-                    if (sum(fd) + buf[fe - 1]) & 0xFF == 0xFF:
-                        inner = None if fe < n and buf[fe] == 0x7E else self._overlap1(buf, i, fe, final)
-                        if inner is None:
-                            append(_frame_event(fd))
-                            pos = fe
-                        elif inner < 0:
-                            break  # wait for the bytes that decide
-                        else:
-                            append(BadFrame("truncated", inner - i))
-                            covered = max(covered, inner)
-                            pos = inner
-                    else:
-                        append(BadFrame("checksum", fe - i))
-                        covered = max(covered, fe)
-                        pos = i + 1
-                    continue
-            if not final:
-                break  # wait for more bytes
-            append(BadFrame("truncated", n - i))
-            covered = n
-            pos = i + 1
+                append(BadFrame("too_long" if length else "short", 3 if length else 4))
+                covered = max(covered, i + (3 if length else 4))
+                pos = i + 1
+                continue
+            fe = i + 4 + length
+            if fe > n and not final:
+                break  # wait for the rest of the frame
+            ok = fe <= n and (sum(buf[i + 3 : fe - 1]) + buf[fe - 1]) & 0xFF == 0xFF
+            if ok and fe < n and buf[fe] == 0x7E:
+                inner = None  # the next frame starts right after it: nothing to doubt
+            else:
+                inner = self._inner1(buf, i, min(fe, n), ok, final)
+            if inner is not None and inner < 0:
+                break  # wait for the bytes that decide
+            if inner is not None:  # a frame starts inside this one: this one was cut short
+                append(BadFrame("truncated", inner - i))
+                covered = max(covered, inner)
+                pos = inner
+            elif ok:
+                append(_frame_event(buf[i + 3 : fe - 1]))
+                pos = fe
+            elif fe > n:  # the stream ended inside the frame: cut by the end, not damaged
+                append(BadFrame("unfinished", n - i))
+                covered = pos = n
+            else:
+                append(BadFrame("checksum", fe - i))
+                covered = pos = max(covered, fe)
         self._covered = self._base + covered
         return i
 
-    def _overlap1(self, buf: bytes, i: int, fe: int, final: bool) -> int | None:
-        """Mode 1: is the valid frame ``buf[i:fe]``, not followed by a start byte, a false one?
+    def _inner1(self, buf: bytes, i: int, end: int, verified: bool, final: bool) -> int | None:
+        """Mode 1: does a good frame start inside the frame ``buf[i:end]``? Its start, None, or -1.
 
-        A frame cut short and followed by the next frame passes its checksum by
-        chance (1 in 256) with the next frame's bytes. Such a false frame holds
-        the next frame's header (0x7E, a plausible length running past its end,
-        a known frame type) and is not followed by a start byte: then resume at
-        that inner header. Returns its start, ``None`` to accept ``buf[i:fe]``,
-        or -1 when the byte after the frame is needed to decide.
+        Without escaping a 0x7E inside a frame proves nothing, so a frame is
+        judged by its length and checksum alone: a frame that verifies is kept,
+        whatever follows it (at once when a start byte follows it). Only one
+        case overrides that: a frame cut short and
+        followed by the next frame passes its checksum by chance (1 in 256) with
+        the next frame's bytes; then a frame header inside it (a known frame
+        type, a length running past its end) starts a frame that verifies too,
+        and that one is the real frame. For a frame that does not verify, any
+        good frame starting inside it shows it was cut short (truncated, not a
+        bad checksum). Returns -1 when bytes not yet received decide.
         """
         n = len(buf)
-        p = buf.find(b"\x7e", i + 1, fe)
+        maxlen = self.max_length
+        p = buf.find(b"\x7e", i + 1, end)
         while p >= 0:
-            length = (buf[p + 1] << 8) | buf[p + 2] if p + 3 <= fe else -1
-            type_ok = p + 3 >= fe or buf[p + 3] in _KNOWN_TYPES
-            if (length < 0 or 0 < length <= self.max_length) and p + 4 + length > fe and type_ok:
-                if fe == n:
-                    return None if final else -1
-                return p
-            p = buf.find(b"\x7e", p + 1, fe)
+            if p + 4 > n:
+                if not final:
+                    return -1
+                return None  # nothing after p can be complete
+            length = (buf[p + 1] << 8) | buf[p + 2]
+            g_end = p + 4 + length
+            if 0 < length <= maxlen and (g_end > end or not verified) and buf[p + 3] in _KNOWN_TYPES:
+                if g_end > n:
+                    if not final:
+                        return -1
+                elif (sum(buf[p + 3 : g_end - 1]) + buf[g_end - 1]) & 0xFF == 0xFF:
+                    return p
+            p = buf.find(b"\x7e", p + 1, end)
         return None

@@ -34,7 +34,8 @@ RX_TYPES = (0x90, 0x80, 0x81)
 #: Byte values sent escaped in API mode 2.
 ESCAPED_BYTES = frozenset((START, ESCAPE, XON, XOFF))
 _ESCAPED_SECOND = frozenset(b ^ 0x20 for b in ESCAPED_BYTES)
-BAD_REASONS = ("checksum", "escape", "truncated", "too_long", "junk", "short")
+#: Why the decoder dropped bytes; ``unfinished`` (a frame cut by the end of the stream) is no damage.
+BAD_REASONS = ("checksum", "escape", "truncated", "too_long", "junk", "short", "unfinished")
 
 _RX90 = struct.Struct(">QHB")
 _RX80 = struct.Struct(">QBB")
@@ -91,10 +92,11 @@ class DecoderStats:
     short: int = 0
     junk_bytes: int = 0
     bytes_in: int = 0
+    unfinished: int = 0
 
     @property
     def bad_frames(self) -> int:
-        """Frames dropped for any reason (junk bytes excluded)."""
+        """Frames dropped as damaged (junk bytes and a frame cut by the end of the stream excluded)."""
         return self.bad_checksum + self.bad_escape + self.truncated + self.too_long + self.short
 
     def as_dict(self) -> dict[str, object]:
@@ -110,6 +112,7 @@ class DecoderStats:
             "short": self.short,
             "junk_bytes": self.junk_bytes,
             "bytes_in": self.bytes_in,
+            "unfinished": self.unfinished,
         }
 
 

@@ -219,14 +219,14 @@ def test_each_damage_is_counted_and_the_next_good_frame_kept(kind, api_mode):
         "checksum": stats.bad_checksum, "escape": stats.bad_escape, "truncated": stats.truncated,
         "too_long": stats.too_long, "short": stats.short, "junk": stats.junk_bytes,
     }
-    if api_mode == 2 or kind in ("checksum", "too_long", "short", "junk"):
+    if api_mode == 2 or kind in ("checksum", "too_long", "short", "junk", "truncated"):
         assert counted[kind] == (4 if kind == "junk" else 1)
         reasons = [e.reason for e in events if isinstance(e, BadFrame)]
         if api_mode == 1 and kind == "too_long":  # no span is known: what follows is junk
             reasons = [r for r in reasons if r != "junk"]
         assert reasons == [kind]
-    else:  # mode 1 has no escapes: an extra or a missing byte shows as a bad checksum
-        assert stats.bad_checksum >= 1
+    else:  # mode 1 has no escapes: two extra bytes show as a bad checksum, then junk
+        assert stats.bad_checksum == 1 and stats.junk_bytes == 2
     assert stats.rx_frames == 1 and stats.bytes_in == len(_damaged(kind, api_mode) + good)
 
 
@@ -235,7 +235,7 @@ def test_mode1_finds_a_good_frame_inside_a_bad_frames_length():
     bad = b"\x7e\x00\x40" + b"\x90\x00"  # declares 64 bytes; the good frame starts 2 bytes later
     events, stats = _decode_all(bad + good + good, api_mode=1)
     assert [e.payload for e in _frames(events)] == [payload, payload]
-    assert stats.bad_checksum == 1
+    assert stats.truncated == 1 and stats.bad_checksum == 0  # cut short by the good frame
 
 
 def test_mode2_raw_start_byte_always_restarts():
@@ -385,3 +385,129 @@ def test_mode1_frame_holding_a_header_waits_for_the_next_byte():
     other = FrameDecoder(api_mode=1)
     other.feed(raw)
     assert other.flush() == [OtherFrame(0x10, fd[1:])]
+
+
+# ---------------------------------------------------------------- API mode 1: a verified frame is kept
+
+from digi_frames import samples_frame  # noqa: E402  (digi-xbee builds these frames, not our encoder)
+
+
+def _digi_with_checksum(value, api_mode=1, n=1, start=0):
+    """A digi-xbee samples frame whose last byte (the checksum in mode 1) is ``value``."""
+    for seq in range(start, start + 20000):
+        frame = samples_frame(seq, 1000 * seq, [(seq, -seq, 3)] * n, api_mode=api_mode)
+        if frame[-1] == value:
+            return frame, seq
+    raise AssertionError("no such frame")
+
+
+def _digi_with_7e_near_the_end(api_mode=1):
+    """digi-xbee frames with 0x7E as the checksum, the last count byte, the one before (mode 1)."""
+    frames = [_digi_with_checksum(0x7E)[0]]
+    for ankle in (0x7E << 24, 0x7E << 16):
+        frames.append(samples_frame(5, 0, [(0, 0, ankle)], api_mode=api_mode))
+    assert [f.rindex(0x7E) for f in frames] == [len(f) - k for f, k in zip(frames, (1, 2, 3))]
+    return frames
+
+
+@pytest.mark.parametrize("junk", [b"\x01", b"\x00\x25\x90", b"\x55" * 40, b"\x00\x00\x7d\x11"])
+def test_mode1_a_good_frame_with_checksum_7e_followed_by_junk_is_kept(junk):
+    frame, _ = _digi_with_checksum(0x7E)
+    nxt = samples_frame(1, 0, [(1, 2, 3)], api_mode=1)
+    stream = frame + junk + nxt
+    for chunks in (None, list(range(len(stream)))):
+        events, stats = _decode_all(stream, 1, chunks)
+        assert [e.payload for e in _frames(events)] == [frame[15:-1], nxt[15:-1]]
+        assert stats.junk_bytes == len(junk) and stats.bad_frames == 0  # junk, counted as junk
+
+
+def test_mode1_frames_with_a_start_byte_in_their_last_bytes_survive_junk_then_the_end():
+    for frame in _digi_with_7e_near_the_end():
+        for tail in (b"", b"\x33", b"\x33\x44\x55\x66"):
+            events, stats = _decode_all(frame + tail, 1)
+            assert [e.payload for e in _frames(events)] == [frame[15:-1]]
+            assert stats.junk_bytes == len(tail) and stats.bad_frames == 0 and stats.unfinished == 0
+
+
+def _xbee_verifies(raw):
+    """python-xbee's view: do these bytes start with a complete frame whose checksum verifies?"""
+    try:
+        return len(raw) >= 4 and len(_xbee_parse(raw, False)) > 0
+    except Exception:  # noqa: BLE001 - python-xbee raises on a bad checksum or short data
+        return False
+
+
+@FAST
+@given(st.binary(max_size=300), st.data())
+def test_mode1_a_verified_frame_is_kept_whatever_follows_it(tail, data):
+    """Kept unless a frame header inside it, running past its end, starts a frame that verifies
+    too (python-xbee is the judge): then it was a cut frame whose checksum passed by chance."""
+    frame, _ = _digi_with_checksum(data.draw(st.sampled_from([0x7E, 0x00, 0x13])))
+    stream = frame + tail
+    chunks = data.draw(st.lists(st.integers(0, len(stream)), max_size=8))
+    events, _ = _decode_all(stream, 1, chunks)
+    kept = [e for e in _frames(events) if isinstance(e, RxFrame) and e.payload == frame[15:-1]]
+    inner = [p for p in range(1, len(frame)) if stream[p] == 0x7E and _xbee_verifies(stream[p:])
+             and p + 4 + ((stream[p + 1] << 8) | stream[p + 2] if p + 2 < len(stream) else 0) > len(frame)]
+    assert kept or inner
+
+
+def _stream1(rng, count):
+    """Mode 1, digi-xbee frames, with every damage mode 1 can recover from exactly between them."""
+    out, payloads, want = bytearray(), [], {"truncated": 0, "bad_checksum": 0, "junk_bytes": 0}
+    cs7e, _ = _digi_with_checksum(0x7E)
+    for seq in range(count):
+        kind = rng.choice(["none", "checksum", "truncated", "junk", "cs7e_junk"])
+        good = samples_frame(seq, 50_000 * seq, [(seq, -seq, rng.randint(-9, 9))] * rng.randint(1, 5), api_mode=1)
+        junk = bytes(rng.choice([b for b in range(256) if b != 0x7E]) for _ in range(rng.randint(1, 9)))
+        if kind == "checksum":
+            out += good[:-1] + bytes(((good[-1] + 1) & 0xFF,))
+            want["bad_checksum"] += 1
+        elif kind == "truncated":
+            out += good[: rng.randint(1, len(good) - 1)]
+            want["truncated"] += 1
+        elif kind == "junk":
+            out += junk
+            want["junk_bytes"] += len(junk)
+        elif kind == "cs7e_junk":
+            out += cs7e + junk
+            payloads.append(cs7e[15:-1])
+            want["junk_bytes"] += len(junk)
+        out += good
+        payloads.append(good[15:-1])
+    return bytes(out), payloads, want
+
+
+@FAST
+@given(st.integers(0, 2**32), st.data())
+def test_mode1_any_chunking_same_events_every_good_frame_and_the_damage_as_it_was(seed, data):
+    stream, payloads, want = _stream1(random.Random(seed), 12)
+    whole, stats_whole = _decode_all(stream, 1)
+    chunks = data.draw(st.lists(st.integers(0, len(stream)), max_size=20))
+    parts, stats_parts = _decode_all(stream, 1, chunks)
+    assert [e.payload for e in _frames(whole)] == payloads
+    assert _frames(parts) == _frames(whole) and stats_parts == stats_whole
+    got = {"truncated": stats_whole.truncated, "bad_checksum": stats_whole.bad_checksum,
+           "junk_bytes": stats_whole.junk_bytes}
+    assert got == want
+
+
+@FAST
+@given(st.binary(max_size=500), st.sampled_from([1, 2]), st.data())
+def test_any_bytes_decode_the_same_in_any_chunking(data_bytes, api_mode, data):
+    frame = samples_frame(3, 0, [(1, 2, 3)], api_mode=api_mode)
+    cut = data.draw(st.integers(0, len(data_bytes)))
+    stream = data_bytes[:cut] + frame + data_bytes[cut:]
+    whole, stats_whole = _decode_all(stream, api_mode)
+    parts, stats_parts = _decode_all(stream, api_mode, data.draw(st.lists(st.integers(0, len(stream)), max_size=30)))
+    assert _frames(parts) == _frames(whole) and stats_parts == stats_whole  # junk may come in pieces
+    bad = [e for e in whole if isinstance(e, BadFrame) and e.reason != "junk"]
+    assert bad == [e for e in parts if isinstance(e, BadFrame) and e.reason != "junk"]
+
+
+def test_the_frame_cut_by_the_end_of_the_stream_is_unfinished_not_bad():
+    for api_mode in (1, 2):
+        good = samples_frame(1, 0, [(1, 2, 3)], api_mode=api_mode)
+        events, stats = _decode_all(good + good[:17], api_mode)
+        assert len(_frames(events)) == 1 and stats.unfinished == 1 and stats.bad_frames == 0
+        assert stats.as_dict()["unfinished"] == 1
