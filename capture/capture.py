@@ -11,75 +11,28 @@ refreshes ``session.json``. The samples depend on the bytes only, so
 from __future__ import annotations
 
 import dataclasses
+import math
+import signal
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from elltio.capture.calibration import Calibration, CalibrationSettings, load_calibration
 from elltio.capture.config import load_config
-from elltio.capture.errors import CalibrationError, LinkError
-from elltio.capture.link import PortReader, open_port
+from elltio.capture.errors import CalibrationError, ConfigError, LinkError
+from elltio.capture.link import PortReader, check_baud, open_port
 from elltio.capture.live import LiveView
+from elltio.capture.monitor import LinkMonitor
 from elltio.capture.recorder import SessionRecorder, check_body, prepare_session_dir
 from elltio.capture.receiver import joint_configs
 from elltio.capture.session import validate_patient_id
-from elltio.capture.stream import SampleStream
+from elltio.capture.sources import parse_address
+from elltio.capture.stream import SampleStream, stream_meta
+from elltio.capture.summary import CaptureSummary, build_summary
 
-REFRESH_S = 0.25
+REFRESH_S = 0.1
 META_EVERY_S = 0.5
-
-
-@dataclass
-class CaptureSummary:
-    """What a capture did: where it wrote, how much, what was lost, why it stopped."""
-
-    directory: Path
-    samples: int
-    brace_seconds: float
-    wall_seconds: float
-    frames_ok: int
-    bad_frames: int
-    junk_bytes: int
-    samples_lost: int
-    packets_lost: int
-    duplicates: int
-    late: int
-    gaps: list[dict[str, Any]]
-    outages: list[dict[str, Any]]
-    stopped: str
-    zero_count: dict[str, float] | None
-    drift_ppm: float | None
-    recovered: list[Path] = field(default_factory=list)
-    error: str | None = None
-    time_backwards: int = 0
-
-    def text(self) -> str:
-        """A few lines for a person."""
-        lines = [
-            f"session: {self.directory}",
-            f"  {self.samples} samples over {self.brace_seconds:.2f} s of brace time "
-            f"({self.wall_seconds:.1f} s wall), stopped: {self.stopped}",
-            f"  frames ok {self.frames_ok}, bad {self.bad_frames}, junk bytes {self.junk_bytes}, "
-            f"duplicates {self.duplicates}, late {self.late}",
-            f"  lost: {self.samples_lost} samples in {len(self.gaps)} gap(s) "
-            f"({self.packets_lost} packets); link outages: {len(self.outages)}",
-        ]
-        if self.zero_count:
-            lines.append("  zero counts: " + ", ".join(f"{j} {z:.2f}" for j, z in self.zero_count.items()))
-        if self.time_backwards:
-            lines.append(
-                f"  warning: {self.time_backwards} packet(s) refused because brace time went back "
-                "(was the brace reset? its zero counts are then lost: calibrate again)"
-            )
-        if self.drift_ppm is not None:
-            lines.append(f"  brace clock vs PC: {self.drift_ppm:+.0f} ppm")
-        for path in self.recovered:
-            lines.append(f"  recovered a partial session left by an earlier capture: {path}")
-        if self.error:
-            lines.append(f"  error: {self.error}")
-        return "\n".join(lines)
 
 
 def _brace_meta(brace: dict[str, Any], port: str, baud: int, api_mode: int) -> dict[str, Any]:
@@ -94,45 +47,69 @@ class _Capture:
         self.stream, self.recorder = stream, recorder
         self.lock = threading.Lock()
         self.t_start = time.monotonic()
+        self.monitor = LinkMonitor(self.t_start)
+
+    def start(self) -> None:
+        """The clock of the session starts now."""
+        self.t_start = self.monitor.t_start = time.monotonic()
 
     def on_data(self, data: bytes, now: float) -> None:
-        """Reader thread: bytes to disk queue, decoder, samples to disk queue."""
-        self.recorder.put_raw(data, now - self.t_start)
+        """Reader thread: bytes to disk queue, decoder, samples to disk queue.
+
+        The PC time is rounded to the microsecond as ``arrivals.csv`` keeps it,
+        so that a replay feeds the stream exactly the same times.
+        """
+        pc = round(now - self.t_start, 6)
+        self.recorder.put_raw(data, pc)
         with self.lock:
-            rows = self.stream.feed(data, now - self.t_start)
+            try:
+                rows = self.stream.feed(data, pc)
+            finally:
+                self.monitor.update(now, self.stream)
         self.recorder.put_rows(rows)
 
     def snapshot(self, reader: PortReader) -> dict[str, Any]:
+        """The live view's snapshot (see :mod:`elltio.capture.live`) and the session.json fields."""
+        now = time.monotonic()
         with self.lock:
             s = self.stream
-            stats, gaps = s.stats(), s.gaps()
+            stats = s.stats()
+            meta = stream_meta(s)
             last = s.last_row
-            drift = s.receiver.drift()
-            cal = s.calibration
+            link = self.monitor.snapshot(now, s)
+            meta["clock"] = s.receiver.drift()
         outages = [
             {"t_s": o["start_pc"] - self.t_start, "duration_s": o["duration_s"], "reason": o["reason"]}
             for o in reader.outages
         ]
+        meta["link_stats"]["port_bytes_read"] = reader.stats()["bytes_read"]
+        meta["link_outages"] = outages
         return {
-            "elapsed_s": time.monotonic() - self.t_start,
+            "elapsed_s": now - self.t_start,
             "samples": stats["samples_out"] + stats["samples_pending_calibration"],
             "frames": stats["decoder"]["frames_ok"],
-            "lost_samples": stats["receiver"]["samples_lost"],
             "bad_frames": _bad(stats),
             "angles_rad": None if last is None else last[1:],
-            "meta": {
-                "link_stats": {**stats, "port_bytes_read": reader.stats()["bytes_read"]},
-                "gaps": gaps,
-                "link_outages": outages,
-                "clock": drift,
-                "calibration": None if cal is None else cal.to_dict(),
-            },
+            **link,
+            "meta": meta,
         }
 
 
 def _bad(stats: dict[str, Any]) -> int:
     d = stats["decoder"]
     return d["bad_checksum"] + d["bad_escape"] + d["truncated"] + d["too_long"] + d.get("short", 0)
+
+
+def check_duration(duration_s: float | None) -> None:
+    """``--duration``: None (until stopped), or a finite number of seconds > 0.
+
+    Raises
+    ------
+    ConfigError
+        Zero, negative, NaN or infinite.
+    """
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError(f"--duration {duration_s!r}: expected a finite number of seconds > 0")
 
 
 def capture_session(
@@ -154,6 +131,7 @@ def capture_session(
     extra_meta: dict[str, Any] | None = None,
     write_delay_s: float = 0.0,
     on_started: Callable[[], None] | None = None,
+    brace: str | None = None,
 ) -> CaptureSummary:
     """Record a session from the brace on a serial port.
 
@@ -177,9 +155,10 @@ def capture_session(
     config
         A configuration (:func:`elltio.capture.config.load_config` output) or a clinic TOML file.
     live
-        A :class:`LiveView`, or True/False (default: a live view when stdout is a terminal).
+        A view (an object with ``update(snap)`` and ``close(summary)``, like
+        :class:`LiveView`), or True/False (default: a live view when stdout is a terminal).
     stop
-        Polled about 4 times a second; the capture ends cleanly when it returns True.
+        Polled about 10 times a second; the capture ends cleanly when it returns True.
     extra_meta
         More ``session.json`` fields (e.g. ``synthetic``).
     write_delay_s
@@ -187,6 +166,10 @@ def capture_session(
     on_started
         Called once the port is open and the reader runs (pyserial flushes the
         input when it opens a port: a simulator starts here).
+    brace
+        The brace's source address (``--brace``); default: the first valid samples packet's.
+
+    Ctrl-C, SIGTERM and SIGHUP (the terminal closed) end the capture cleanly.
 
     Raises
     ------
@@ -194,27 +177,36 @@ def capture_session(
         The port cannot be opened, or vanished (without ``reconnect``); in the
         latter case everything received is on disk and the message says where.
     CalibrationError
-        The leg moved during the still window (raw.bin is kept).
+        The leg moved during the still window, or the capture stopped inside it (raw.bin is kept).
+    BraceConflictError
+        Two braces during the calibration window and no ``brace`` (raw.bin is kept).
+    ConfigError
+        A baud rate the XBee cannot be set to, a duration that is not a finite number > 0.
     """
+    check_baud(baud)
+    check_duration(duration_s)
     cfg = config if isinstance(config, dict) else load_config(config)
-    brace = cfg["brace"]
-    joints = joint_configs(brace)
-    settings = CalibrationSettings.from_config(brace, still_s)
+    brace_cfg = cfg["brace"]
+    joints = joint_configs(brace_cfg)
+    settings = CalibrationSettings.from_config(brace_cfg, still_s)
     if isinstance(calibration, (str, Path)):
         calibration = load_calibration(calibration)
     if patient_id is not None:
         validate_patient_id(patient_id)
     body = check_body(body)
+    bound = None if brace is None else parse_address(brace)
     directory, recovered = prepare_session_dir(out_dir, patient_id, exercise)
     meta = {
         "patient_id": patient_id, "exercise": exercise, "body": body,
-        "brace": _brace_meta(brace, port, baud, api_mode),
+        "brace": _brace_meta(brace_cfg, port, baud, api_mode),
+        "brace_address": bound,
         "calibration_settings": dataclasses.asdict(settings),
         "calibration": None if calibration is None else calibration.to_dict(),
         **(extra_meta or {}),
     }
-    max_len = int(brace.get("link", {}).get("max_frame_length", 256))
-    stream = SampleStream(api_mode, joints, settings, calibration, max_len)
+    max_len = int(brace_cfg.get("link", {}).get("max_frame_length", 256))
+    scale = float((meta.get("simulator") or {}).get("speed", 1.0))  # brace s per PC s (replay reads it too)
+    stream = SampleStream(api_mode, joints, settings, calibration, max_len, bound, scale)
     recorder = SessionRecorder(directory, meta, write_delay_s=write_delay_s)
     state = _Capture(stream, recorder)
     reader = PortReader(port, state.on_data, baud=baud, reconnect=reconnect)
@@ -225,16 +217,48 @@ def capture_session(
     except BaseException:
         reader._close()
         raise
-    state.t_start = time.monotonic()
-    reader.start()
-    if on_started is not None:
-        on_started()
-    view = live if isinstance(live, LiveView) else LiveView(interactive=live)
-    stopped = _watch(state, reader, view, duration_s, stop)
-    return _finish(state, reader, view, stopped, recovered)
+    view = live if hasattr(live, "update") else LiveView(interactive=live)
+    previous = _signals(_raise_stop)
+    try:
+        state.start()
+        reader.start()
+        if on_started is not None:
+            on_started()
+        stopped = _watch(state, reader, view, duration_s, stop)
+        _signals(signal.SIG_IGN)  # the session closes in well under a second: let nothing cut it
+        return _finish(state, reader, view, stopped, recovered)
+    finally:
+        _signals(previous)
 
 
-def _watch(state: _Capture, reader: PortReader, view: LiveView, duration_s: float | None, stop: Callable[[], bool] | None) -> str:
+class _Stop(BaseException):
+    """SIGTERM or SIGHUP: close the session as Ctrl-C does."""
+
+
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _raise_stop(signum: int, _frame: Any) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise _Stop(signal.Signals(signum).name)
+
+
+def _signals(handler: Any) -> dict[int, Any] | None:
+    """Set one handler (or restore a dict of them) for Ctrl-C, SIGTERM, SIGHUP; return the previous ones.
+
+    Only the main thread may set signal handlers; elsewhere nothing changes.
+    """
+    if handler is None or threading.current_thread() is not threading.main_thread():
+        return None
+    previous = {}
+    for sig in _STOP_SIGNALS:
+        new = handler[sig] if isinstance(handler, dict) else handler
+        previous[sig] = signal.signal(sig, signal.SIG_DFL if new is None else new)
+    return previous
+
+
+def _watch(state: _Capture, reader: PortReader, view: Any, duration_s: float | None, stop: Callable[[], bool] | None) -> str:
     """Caller's thread: wait for the end, refresh the view and session.json."""
     last_meta = 0.0
     try:
@@ -251,16 +275,26 @@ def _watch(state: _Capture, reader: PortReader, view: LiveView, duration_s: floa
             if stop is not None and stop():
                 return "end of stream"
             snap = state.snapshot(reader)
-            view.update(snap, now)
+            _safe(view.update, snap)
             if now - last_meta >= META_EVERY_S:
                 state.recorder.update_meta(**snap["meta"])
                 last_meta = now
             reader.stopped.wait(REFRESH_S)
     except KeyboardInterrupt:
         return "interrupted (Ctrl-C)"
+    except _Stop as sig:
+        return f"{'terminal closed' if str(sig) == 'SIGHUP' else 'terminated'} ({sig})"
 
 
-def _finish(state: _Capture, reader: PortReader, view: LiveView, stopped: str, recovered: list[Path]) -> CaptureSummary:
+def _safe(call: Callable[..., Any], *args: Any) -> None:
+    """Draw the view; a terminal that went away (SIGHUP, a closed pipe) never stops the capture."""
+    try:
+        call(*args)
+    except OSError:
+        pass
+
+
+def _finish(state: _Capture, reader: PortReader, view: Any, stopped: str, recovered: list[Path]) -> CaptureSummary:
     reader.stop()
     error: BaseException | None = reader.error
     try:
@@ -275,8 +309,10 @@ def _finish(state: _Capture, reader: PortReader, view: LiveView, stopped: str, r
     if error is not None:
         meta["error"] = str(error)
     final = state.recorder.close(**meta)
-    summary = _summary(state, snap, final, stopped, recovered, error)
-    view.close(summary.text())
+    last = state.stream.last_row
+    summary = build_summary(state.recorder.directory, snap, final, stopped, recovered, error,
+                            None if last is None else last[0])
+    _safe(view.close, summary.text())
     if isinstance(error, LinkError):
         raise LinkError(
             f"{error}; capture stopped after {summary.wall_seconds:.1f} s. Everything received is on disk: "
@@ -285,34 +321,6 @@ def _finish(state: _Capture, reader: PortReader, view: LiveView, stopped: str, r
     if error is not None:
         raise error
     return summary
-
-
-def _summary(state: _Capture, snap: dict[str, Any], final: dict[str, Any], stopped: str, recovered: list[Path], error: BaseException | None) -> CaptureSummary:
-    stats = snap["meta"]["link_stats"]
-    rec, dec = stats["receiver"], stats["decoder"]
-    last = state.stream.last_row
-    cal = state.stream.calibration
-    return CaptureSummary(
-        directory=state.recorder.directory,
-        samples=int(final["samples_written"]),
-        brace_seconds=0.0 if last is None else last[0],
-        wall_seconds=snap["elapsed_s"],
-        frames_ok=dec["frames_ok"], bad_frames=_bad(stats), junk_bytes=dec["junk_bytes"],
-        samples_lost=rec["samples_lost"], packets_lost=rec["packets_lost"],
-        duplicates=rec["duplicates"], late=rec["late"],
-        gaps=snap["meta"]["gaps"], outages=snap["meta"]["link_outages"], stopped=stopped,
-        zero_count=None if cal is None else dict(cal.zero_count),
-        drift_ppm=_drift_ppm(final, snap["meta"]["clock"]), recovered=recovered,
-        error=None if error is None else str(error), time_backwards=rec["time_backwards"],
-    )
-
-
-def _drift_ppm(meta: dict[str, Any], clock: dict[str, Any]) -> float | None:
-    """The brace clock's drift, or None for a simulator faster than real time (nothing to read)."""
-    simulator = meta.get("simulator") or {}
-    if simulator.get("speed", 1.0) != 1.0:
-        return None
-    return clock.get("drift_ppm")
 
 
 def capture_simulated(
@@ -367,13 +375,14 @@ def capture_simulated(
     extra = {
         "synthetic": True,
         "simulator": {"exercise": exercise, "speed": sim.options.speed, "seed": sim.options.seed,
+                      "line_baud": sim.options.baud,
                       "faults": dataclasses.asdict(sim.options.faults)},
         **kwargs.pop("extra_meta", {}),
     }
     kwargs.setdefault("exercise", exercise)
     try:
         return capture_session(
-            sim.port, out_dir, baud=sim.options.baud or 115200, api_mode=api_mode,
+            sim.port, out_dir, baud=115200, api_mode=api_mode,  # a pty has no baud: the simulator paces
             stop=lambda: sim.done.is_set() and _pty_drained(sim), on_started=sim.start,
             extra_meta=extra, **kwargs,
         )

@@ -29,3 +29,7 @@ class ConfigError(CaptureError, ValueError):
 
 class LinkError(CaptureError, OSError):
     """The serial link failed: the port vanished, cannot be opened, or nothing answers."""
+
+
+class BraceConflictError(ConfigError):
+    """More than one brace sends samples and the session was not told which one to record."""

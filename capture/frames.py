@@ -16,11 +16,11 @@ before it:
   counted as truncated and decoding restarts at that ``0x7E``.
 - API mode 1 (unescaped): ``0x7E`` may occur inside a frame (a checksum of
   0x7E, a count byte), so a frame is judged by its length and checksum: one
-  that verifies is kept whatever follows it, unless a frame header inside it
-  starts a frame that verifies too (then it was a frame cut short whose
-  checksum passed by chance). A frame that does not verify is truncated when
-  a good frame starts inside it, else a bad checksum; decoding goes on at
-  that good frame, or after the bad one.
+  that verifies is kept whatever follows it, unless it holds the next frame's
+  header (then it was a frame cut short whose checksum passed by chance: see
+  :meth:`FrameDecoder._inner1`). A frame that does not verify is truncated
+  when a good frame starts inside it, else a bad checksum; decoding goes on
+  at that good frame, or after the bad one.
 """
 
 from __future__ import annotations
@@ -362,32 +362,41 @@ class FrameDecoder:
     def _inner1(self, buf: bytes, i: int, end: int, verified: bool, final: bool) -> int | None:
         """Mode 1: does a good frame start inside the frame ``buf[i:end]``? Its start, None, or -1.
 
-        Without escaping a 0x7E inside a frame proves nothing, so a frame is
-        judged by its length and checksum alone: a frame that verifies is kept,
-        whatever follows it (at once when a start byte follows it). Only one
-        case overrides that: a frame cut short and
-        followed by the next frame passes its checksum by chance (1 in 256) with
-        the next frame's bytes; then a frame header inside it (a known frame
-        type, a length running past its end) starts a frame that verifies too,
-        and that one is the real frame. For a frame that does not verify, any
-        good frame starting inside it shows it was cut short (truncated, not a
-        bad checksum). Returns -1 when bytes not yet received decide.
+        Without escaping, a 0x7E inside a frame proves nothing, so a frame is
+        judged by its length and checksum: one that verifies is kept whatever
+        follows it (at once when a start byte follows it), with one exception.
+        A frame cut short and followed by the next frame passes its checksum by
+        chance (1 in 256) with the next frame's bytes; it then holds the next
+        frame's header, running past its end. So a verified frame is refused
+        (truncated) when a whole header (0x7E, a length running past its end, a
+        known frame type) lies inside it, or when a header cut by its end (a
+        checksum of 0x7E, a 0x7E in its last bytes) starts a frame that verifies
+        too. A frame that does not verify is truncated when another frame starts
+        inside it (one that verifies, else the first whole header), else it is a
+        bad checksum. Returns the start of the inner frame, None, or -1 when
+        bytes not yet received decide.
         """
         n = len(buf)
         maxlen = self.max_length
+        header = None  # unverified frame: the first whole, plausible header inside it
         p = buf.find(b"\x7e", i + 1, end)
         while p >= 0:
             if p + 4 > n:
                 if not final:
                     return -1
-                return None  # nothing after p can be complete
+                break  # nothing from p on can be complete
             length = (buf[p + 1] << 8) | buf[p + 2]
             g_end = p + 4 + length
             if 0 < length <= maxlen and (g_end > end or not verified) and buf[p + 3] in _KNOWN_TYPES:
+                if verified and p + 4 <= end:  # a whole header inside it, running past its end
+                    if end == n:
+                        return None if final else -1  # what follows decides: a start byte, or not
+                    return p
+                header = p if header is None else header
                 if g_end > n:
                     if not final:
                         return -1
                 elif (sum(buf[p + 3 : g_end - 1]) + buf[g_end - 1]) & 0xFF == 0xFF:
                     return p
             p = buf.find(b"\x7e", p + 1, end)
-        return None
+        return None if verified else header

@@ -22,9 +22,24 @@ from typing import Any, Callable
 
 import serial
 
-from elltio.capture.errors import LinkError
+from elltio.capture.errors import ConfigError, LinkError
+from elltio.capture.radio import BAUD_CODES
 
 OnData = Callable[[bytes, float], None]
+
+
+def check_baud(baud: int) -> int:
+    """A baud rate the coordinator XBee can be set to (its BD register's list).
+
+    Raises
+    ------
+    ConfigError
+        Any other number.
+    """
+    if isinstance(baud, bool) or baud not in BAUD_CODES.values():
+        rates = ", ".join(str(b) for b in BAUD_CODES.values())
+        raise ConfigError(f"--baud {baud!r}: expected one of the XBee's rates (BD register): {rates}")
+    return int(baud)
 
 
 def open_port(port: str, baud: int = 115200, timeout: float = 0.1, **kwargs: Any) -> serial.Serial:

@@ -13,11 +13,16 @@ microseconds), with the damage counted:
   Both are dropped and counted.
 - The overflow flag (bit 7): the brace itself dropped samples; the time jump
   is recorded as a gap of kind ``"overflow"``.
-- A packet whose ``t0_us`` lies before the last sample kept is dropped and
-  counted (``time_backwards``): brace time never goes back in a session.
+- A brace restart (spec 1.1): ``seq`` back by 100 or more together with
+  ``t0_us`` going back (or restarting below one period) starts a new epoch
+  (:attr:`Receiver.epoch` + 1): the brace clock and the seq start again, and
+  the packet is kept. Times are unwrapped within an epoch.
+- Any other packet whose ``t0_us`` lies before the last sample kept is dropped
+  and counted (``time_backwards``): brace time never goes back in an epoch.
 
 The PC arrival time of each packet may be given beside it; the receiver keeps
-running sums to estimate the brace clock's drift against the PC clock.
+running sums to estimate the brace clock's drift against the PC clock, with
+its standard error (one line per epoch, one common slope).
 """
 
 from __future__ import annotations
@@ -134,6 +139,7 @@ class Gap:
     samples_missing: int
     packets_lost: int
     kind: str
+    epoch: int = 0
 
 
 @dataclass
@@ -149,6 +155,7 @@ class ReceiverStats:
     overflow_packets: int = 0
     rejected_payloads: dict[str, int] = field(default_factory=dict)
     time_backwards: int = 0
+    restarts: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready copy."""
@@ -156,11 +163,20 @@ class ReceiverStats:
 
 
 class Receiver:
-    """Turn samples packets into samples at unwrapped brace times (pure, see the module doc)."""
+    """Turn samples packets into samples at unwrapped brace times (pure, see the module doc).
+
+    Attributes
+    ----------
+    epoch : int
+        Brace epochs so far minus one (0 until the first restart).
+    first_t_us : int or None
+        Brace time of the first sample of the current epoch.
+    """
 
     def __init__(self) -> None:
         self.stats = ReceiverStats()
         self.gaps: list[Gap] = []
+        self.epoch = 0
         self._seq: int | None = None  # last accepted seq (wrapped)
         self._t0_raw: int | None = None  # last accepted t0_us (wrapped)
         self._t0: int = 0  # last accepted t0_us (unwrapped)
@@ -172,6 +188,13 @@ class Receiver:
     def reject(self, reason: str) -> None:
         """Count a payload that could not be decoded (``reason`` as the decoder names it)."""
         self.stats.rejected_payloads[reason] = self.stats.rejected_payloads.get(reason, 0) + 1
+
+    def is_restart(self, packet: Any) -> bool:
+        """Whether a packet starts a new brace epoch (spec 1.1, "Brace restart")."""
+        if self._seq is None or self._seq - packet.seq < LATE_WINDOW:
+            return False
+        back = (packet.t0_us - self._t0_raw) % T0_MOD >= T0_MOD // 2
+        return back or packet.t0_us < packet.period_us
 
     def push(self, packet: Any, pc_time: float | None = None) -> list[tuple[int, int, int, int]]:
         """Accept one packet; return its new samples as ``(t_us, hip, knee, ankle)`` rows.
@@ -185,6 +208,8 @@ class Receiver:
         """
         seq, t0_raw = packet.seq, packet.t0_us
         lost = 0
+        if self.is_restart(packet):
+            self._new_epoch()
         if self._seq is not None:
             dseq = (seq - self._seq) % SEQ_MOD
             if dseq == 0:
@@ -214,6 +239,13 @@ class Receiver:
             self._drift.add((t0 - self.first_t_us) * 1e-6, pc_time)
         return [(t0 + k * period, *row) for k, row in enumerate(packet.counts)]
 
+    def _new_epoch(self) -> None:
+        self.epoch += 1
+        self.stats.restarts += 1
+        self._seq = self._t0_raw = self._next_t = None
+        self._t0 = self._period = 0
+        self._drift.new_segment()
+
     def _account_gap(self, t0: int, lost: int, packet: Any) -> None:
         if packet.overflow:
             self.stats.overflow_packets += 1
@@ -225,15 +257,15 @@ class Receiver:
         missing = int(round(missing_us / period)) if period else 0
         if missing > 0 or lost > 0:
             kind = "lost" if lost > 0 else ("overflow" if packet.overflow else "time_jump")
-            self.gaps.append(Gap(self._next_t, missing_us, max(missing, 0), lost, kind))
+            self.gaps.append(Gap(self._next_t, missing_us, max(missing, 0), lost, kind, self.epoch))
             self.stats.samples_lost += max(missing, 0)
 
     def drift(self) -> dict[str, float | None]:
-        """Brace clock against PC clock: slope (PC s per brace s) and drift in ppm.
+        """Brace clock against PC clock: slope (PC s per brace s), drift in ppm and its standard error.
 
         A least-squares line through the earliest PC arrival of each brace
-        second (the lower envelope: arrival delays jitter upwards only);
-        ``None`` until two seconds are covered.
+        second (the lower envelope: arrival delays jitter upwards only), one
+        intercept per epoch; ``None`` until three seconds are covered.
         """
         return self._drift.result()
 
@@ -244,24 +276,41 @@ class _DriftFit:
     PC arrival times jitter by tens of milliseconds (the USB and the OS add
     delay, never remove it), so each ``window_s`` of brace time contributes
     only its earliest arrival (smallest delay), and a least-squares line goes
-    through those minima. Memory is O(1).
+    through those minima: one slope, one intercept per segment (brace epoch).
+    The standard error of the slope comes from the scatter of the minima
+    about the line. Memory is O(1).
     """
 
     def __init__(self, window_s: float = 1.0) -> None:
         self.window_s = window_s
+        self.packets = 0
+        self._done = [0, 0.0, 0.0, 0.0, 0.0]  # closed segments: n, Sxx, Sxy, Syy (centred), span
+        self._segments = 0
+        self._new_sums()
+
+    def _new_sums(self) -> None:
         self.n = 0
-        self.sx = self.sy = self.sxx = self.sxy = 0.0
+        self.sx = self.sy = self.sxx = self.sxy = self.syy = 0.0
         self.x0: float | None = None
         self.y0 = 0.0
-        self.packets = 0
         self._win: int | None = None
         self._best: tuple[float, float] | None = None  # (x, y) of the earliest arrival in the window
+        self._xmax = 0.0
+
+    def new_segment(self) -> None:
+        """The brace clock restarted: same slope, a new intercept."""
+        n, sxx, sxy, syy = self._centred(*self._sums())
+        self._done = [self._done[0] + n, self._done[1] + sxx, self._done[2] + sxy, self._done[3] + syy,
+                      self._done[4] + self._xmax]
+        self._segments += 1 if n else 0
+        self._new_sums()
 
     def add(self, x: float, y: float) -> None:
         self.packets += 1
         if self.x0 is None:
             self.x0, self.y0 = x, y
         x, y = x - self.x0, y - self.y0
+        self._xmax = max(self._xmax, x)
         win = int(x // self.window_s)
         if win != self._win:
             self._commit()
@@ -277,15 +326,35 @@ class _DriftFit:
             self.sy += y
             self.sxx += x * x
             self.sxy += x * y
+            self.syy += y * y
             self._best = None
 
-    def result(self) -> dict[str, float | None]:
-        n, sx, sy, sxx, sxy = self.n, self.sx, self.sy, self.sxx, self.sxy
+    def _sums(self) -> tuple[int, float, float, float, float, float]:
+        n, sx, sy, sxx, sxy, syy = self.n, self.sx, self.sy, self.sxx, self.sxy, self.syy
         if self._best is not None:  # the window in progress counts too
             x, y = self._best
-            n, sx, sy, sxx, sxy = n + 1, sx + x, sy + y, sxx + x * x, sxy + x * y
-        den = n * sxx - sx * sx
-        if n < 2 or den <= 0:
-            return {"pc_s_per_brace_s": None, "drift_ppm": None, "windows": n, "packets": self.packets}
-        slope = (n * sxy - sx * sy) / den
-        return {"pc_s_per_brace_s": slope, "drift_ppm": (slope - 1.0) * 1e6, "windows": n, "packets": self.packets}
+            n, sx, sy, sxx, sxy, syy = n + 1, sx + x, sy + y, sxx + x * x, sxy + x * y, syy + y * y
+        return n, sx, sy, sxx, sxy, syy
+
+    @staticmethod
+    def _centred(n: int, sx: float, sy: float, sxx: float, sxy: float, syy: float) -> tuple[int, float, float, float]:
+        if n == 0:
+            return 0, 0.0, 0.0, 0.0
+        return n, sxx - sx * sx / n, sxy - sx * sy / n, syy - sy * sy / n
+
+    def result(self) -> dict[str, float | None]:
+        n, sxx, sxy, syy = self._centred(*self._sums())
+        segments = self._segments + (1 if n else 0)
+        n, sxx, sxy, syy = n + self._done[0], sxx + self._done[1], sxy + self._done[2], syy + self._done[3]
+        out: dict[str, float | None] = {
+            "pc_s_per_brace_s": None, "drift_ppm": None, "drift_ppm_stderr": None,
+            "windows": n, "packets": self.packets, "brace_s": self._done[4] + self._xmax,
+        }
+        dof = n - segments - 1
+        if dof < 1 or sxx <= 0:
+            return out
+        slope = sxy / sxx
+        resid = max(syy - slope * sxy, 0.0)
+        out.update(pc_s_per_brace_s=slope, drift_ppm=(slope - 1.0) * 1e6,
+                   drift_ppm_stderr=math.sqrt(resid / dof / sxx) * 1e6)
+        return out

@@ -1,9 +1,12 @@
 """Decode a session's ``raw.bin`` again: bit for bit the same ``samples.csv`` as the live capture.
 
-The live capture and the replay share one pure function of the bytes,
-:class:`~elltio.capture.stream.SampleStream` (decoder, receiver, calibration) and one
-formatting, :func:`~elltio.capture.stream.format_rows`; only the port reading and
-the PC arrival times (drift estimate) are the live capture's own.
+The live capture and the replay share one pure function of the bytes and of
+the PC arrival time of each chunk, :class:`~elltio.capture.stream.SampleStream`
+(decoder, brace binding, receiver, calibration of each brace epoch), and one
+formatting, :func:`~elltio.capture.stream.format_rows`. The replay feeds
+``raw.bin`` in the chunks ``arrivals.csv`` recorded, with their PC times (they
+place a brace restart on the session clock); only the port reading is the
+live capture's own. ``brace`` selects another brace of the recording.
 """
 
 from __future__ import annotations
@@ -16,11 +19,52 @@ from elltio.capture.calibration import Calibration, CalibrationSettings, calibra
 from elltio.capture.config import load_config
 from elltio.capture.errors import SessionError
 from elltio.capture.receiver import JointConfig, joint_configs
-from elltio.capture.recorder import prepare_session_dir
+from elltio.capture.recorder import ARRIVALS_NAME, prepare_session_dir
 from elltio.capture.session import SCHEMA_VERSION, atomic_write_text
-from elltio.capture.stream import CSV_HEADER, SampleStream, format_rows
+from elltio.capture.sources import parse_address
+from elltio.capture.stream import CSV_HEADER, SampleStream, format_rows, stream_meta
 
 CHUNK = 4096
+Arrivals = list[tuple[int, float]]
+
+
+def read_arrivals(path: str | Path) -> Arrivals | None:
+    """``arrivals.csv`` as (offset in raw.bin, PC seconds) pairs; None when there is none.
+
+    Raises
+    ------
+    SessionError
+        A line that is not two numbers, or offsets that go back.
+    """
+    path = Path(path)
+    if not path.exists():
+        return None
+    out: Arrivals = []
+    for k, line in enumerate(path.read_text(encoding="utf-8").splitlines()[1:], start=2):
+        if not line.strip():
+            continue
+        try:
+            offset, pc = line.split(",")
+            out.append((int(offset), float(pc)))
+        except ValueError as exc:
+            raise SessionError(f"{path}: line {k}: expected raw_offset,pc_s numbers, got {line!r}") from exc
+        if len(out) > 1 and out[-1][0] < out[-2][0]:
+            raise SessionError(f"{path}: line {k}: raw_offset {out[-1][0]} goes back (after {out[-2][0]})")
+    return out
+
+
+def _chunks(data: bytes, arrivals: Arrivals | None):
+    """The chunks the live capture read (with their PC times), else fixed pieces without a time."""
+    if not arrivals:
+        for k in range(0, len(data), CHUNK):
+            yield data[k : k + CHUNK], None
+        return
+    if arrivals[0][0] > 0:
+        yield data[: arrivals[0][0]], None
+    ends = [o for o, _ in arrivals[1:]] + [len(data)]
+    for (start, pc), end in zip(arrivals, ends):
+        if start < len(data):
+            yield data[start : min(end, len(data))], pc
 
 
 def decode_raw(
@@ -31,12 +75,15 @@ def decode_raw(
     settings: CalibrationSettings | None = None,
     calibration: Calibration | None = None,
     max_length: int = 256,
+    arrivals: Arrivals | None = None,
+    brace: str | None = None,
+    pc_scale: float = 1.0,
 ) -> tuple[str, SampleStream]:
     """The samples CSV text (header included) of a byte stream, and the stream that decoded it."""
-    stream = SampleStream(api_mode, joints, settings, calibration, max_length)
+    stream = SampleStream(api_mode, joints, settings, calibration, max_length, brace, pc_scale)
     parts = [CSV_HEADER]
-    for k in range(0, len(data), CHUNK):
-        parts.append(format_rows(stream.feed(data[k : k + CHUNK])))
+    for chunk, pc in _chunks(data, arrivals):
+        parts.append(format_rows(stream.feed(chunk, pc)))
     parts.append(format_rows(stream.finish()))
     return "".join(parts), stream
 
@@ -60,11 +107,13 @@ def decode_session_raw(
     calibration: Calibration | str | Path | None = None,
     api_mode: int | None = None,
     config: dict[str, Any] | str | Path | None = None,
+    brace: str | None = None,
 ) -> tuple[str, SampleStream, dict[str, Any]]:
     """Decode a session's ``raw.bin`` with the settings its ``session.json`` recorded.
 
     Returns the samples CSV text, the stream that decoded it and the recorded metadata
-    (empty without a ``session.json``: the configuration's settings are used).
+    (empty without a ``session.json``: the configuration's settings are used). The
+    brace is the one the session recorded unless ``brace`` names another.
     """
     raw_bin = Path(raw_bin)
     try:
@@ -80,7 +129,10 @@ def decode_session_raw(
             raise SessionError(f"{meta_path}: not valid JSON ({exc})") from exc
         opts = _session_settings(meta, str(meta_path))
         recorded_cal = meta.get("calibration") or None
-        if calibration is None and recorded_cal and recorded_cal.get("source") != "capture":
+        recorded_brace = meta.get("brace_address")
+        same_brace = brace is None or recorded_brace is None or parse_address(brace) == recorded_brace
+        brace = brace if brace is not None else recorded_brace
+        if calibration is None and recorded_cal and recorded_cal.get("source") != "capture" and same_brace:
             # a calibration given to the capture is used again; one made from the
             # capture's own still window is made again, identically
             calibration = calibration_from_dict(recorded_cal, str(meta_path))
@@ -95,7 +147,9 @@ def decode_session_raw(
         calibration = load_calibration(calibration)
     if api_mode is not None:
         opts["api_mode"] = api_mode
-    csv, stream = decode_raw(data, calibration=calibration, **opts)
+    arrivals = read_arrivals(raw_bin.parent / ARRIVALS_NAME)
+    scale = float((meta.get("simulator") or {}).get("speed", 1.0))
+    csv, stream = decode_raw(data, calibration=calibration, arrivals=arrivals, brace=brace, pc_scale=scale, **opts)
     return csv, stream, meta
 
 
@@ -106,6 +160,7 @@ def replay(
     calibration: Calibration | str | Path | None = None,
     api_mode: int | None = None,
     config: dict[str, Any] | str | Path | None = None,
+    brace: str | None = None,
 ) -> Path:
     """Decode ``raw.bin`` again into a new session directory.
 
@@ -124,6 +179,8 @@ def replay(
         A calibration (or file) to use instead.
     api_mode
         Override the API mode.
+    brace
+        Record this brace (source address) instead of the one the capture bound.
 
     Returns
     -------
@@ -131,7 +188,8 @@ def replay(
         The directory written.
     """
     raw_bin = Path(raw_bin)
-    csv, stream, meta = decode_session_raw(raw_bin, calibration=calibration, api_mode=api_mode, config=config)
+    csv, stream, meta = decode_session_raw(raw_bin, calibration=calibration, api_mode=api_mode, config=config,
+                                           brace=brace)
     if stream.rows_out == 0:
         dec = stream.stats()["decoder"]
         raise SessionError(
@@ -146,9 +204,7 @@ def replay(
         "replayed_from": str(raw_bin),
         "partial": False,
         "samples_written": stream.rows_out,
-        "link_stats": stream.stats(),
-        "gaps": stream.gaps(),
-        "calibration": None if stream.calibration is None else stream.calibration.to_dict(),
+        **stream_meta(stream),
     }
     directory.mkdir(parents=True, exist_ok=True)
     atomic_write_text(directory / "samples.csv", csv)

@@ -246,11 +246,11 @@ def test_live_view_on_a_terminal_and_summary_only_otherwise(tmp_path):
     view = LiveView(term, interactive=True, interval_s=0.05)
     capture_simulated(tmp_path / "a", simulator=make_sim(duration=3.0, speed=10.0), live=view)
     text = term.getvalue()
-    assert "\r" in text and "deg" in text and "frames/s" in text and "lost 0" in text
-    assert "session:" in text
+    assert "RECORDING" in text and "deg" in text and "samples/s" in text and "lost 0 samples" in text
+    assert "brace 0013A20040A1B2C3" in text and "session:" in text
     plain = StringIO()
     capture_simulated(tmp_path / "b", simulator=make_sim(duration=3.0, speed=10.0), live=LiveView(plain))
-    assert "\r" not in plain.getvalue() and plain.getvalue().startswith("session:")
+    assert "\x1b" not in plain.getvalue() and plain.getvalue().startswith("session:")
 
 
 def test_cli_simulated_capture_with_duration(tmp_path):
@@ -277,11 +277,12 @@ def test_cli_bad_patient_id_exit_2(tmp_path):
 def test_ctrl_c_stops_cleanly_with_a_summary(tmp_path):
     out = StringIO()
     sim = make_sim(duration=60.0, speed=1.0, baud=115200)
-    timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer = threading.Timer(2.8, os.kill, (os.getpid(), signal.SIGINT))  # after the 2 s still window
     timer.start()
     summary = capture_simulated(tmp_path / "s", simulator=sim, live=LiveView(out))
     timer.join()
     assert summary.stopped == "interrupted (Ctrl-C)" and "stopped: interrupted" in out.getvalue()
+    assert "bad 0" in out.getvalue() and summary.bad_frames == 0  # the frame cut by the stop is no damage
     rec = read_recording(tmp_path / "s")
     assert rec.meta["partial"] is False and rec.t.size == summary.samples > 0
 

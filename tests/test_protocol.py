@@ -393,10 +393,11 @@ from digi_frames import samples_frame  # noqa: E402  (digi-xbee builds these fra
 
 
 def _digi_with_checksum(value, api_mode=1, n=1, start=0):
-    """A digi-xbee samples frame whose last byte (the checksum in mode 1) is ``value``."""
+    """A digi-xbee samples frame whose last byte (the checksum in mode 1) is ``value``
+    and with no other 0x7E (the issue's case: a start byte in a good frame's last bytes)."""
     for seq in range(start, start + 20000):
         frame = samples_frame(seq, 1000 * seq, [(seq, -seq, 3)] * n, api_mode=api_mode)
-        if frame[-1] == value:
+        if frame[-1] == value and 0x7E not in frame[1:-1]:
             return frame, seq
     raise AssertionError("no such frame")
 
@@ -452,13 +453,22 @@ def test_mode1_a_verified_frame_is_kept_whatever_follows_it(tail, data):
     assert kept or inner
 
 
+def _clean1(seq, counts):
+    """A mode-1 digi-xbee frame with no 0x7E inside it (but maybe as its checksum)."""
+    for j in range(1000):
+        frame = samples_frame(seq, 50_000 * seq + j, counts, api_mode=1)
+        if 0x7E not in frame[1:-1]:
+            return frame
+    raise AssertionError("no clean frame")
+
+
 def _stream1(rng, count):
     """Mode 1, digi-xbee frames, with every damage mode 1 can recover from exactly between them."""
     out, payloads, want = bytearray(), [], {"truncated": 0, "bad_checksum": 0, "junk_bytes": 0}
     cs7e, _ = _digi_with_checksum(0x7E)
     for seq in range(count):
         kind = rng.choice(["none", "checksum", "truncated", "junk", "cs7e_junk"])
-        good = samples_frame(seq, 50_000 * seq, [(seq, -seq, rng.randint(-9, 9))] * rng.randint(1, 5), api_mode=1)
+        good = _clean1(seq, [(seq, -seq, rng.randint(-9, 9))] * rng.randint(1, 5))
         junk = bytes(rng.choice([b for b in range(256) if b != 0x7E]) for _ in range(rng.randint(1, 9)))
         if kind == "checksum":
             out += good[:-1] + bytes(((good[-1] + 1) & 0xFF,))

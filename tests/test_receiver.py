@@ -119,7 +119,7 @@ def test_worked_example_through_the_stream():
     s = SampleStream(calibration=None)
     s.feed(WORKED_EXAMPLE)
     assert s.receiver.stats.packets_ok == 1
-    assert s._pending == [(1_000_000, 100, -512, 7)]
+    assert s.epoch.pending == [(1_000_000, 100, -512, 7)] and s.sources.bound == "0013A20040A1B2C3"
 
 
 def test_rejected_payloads_are_counted_never_samples():

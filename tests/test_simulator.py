@@ -108,11 +108,16 @@ def test_faults_in_api_mode_1_keep_every_good_frame():
     sim = BraceSimulator.from_exercise(
         "exercise2", 10.0, speed=400, baud=0, api_mode=1, faults=faults, seed=5, preroll_s=0.0
     )
-    packets, stats, _, _ = _read_all(sim)
+    packets, stats, raw, _ = _read_all(sim)
     inj = sim.injected
     assert {p.seq for p in packets} == set(range(sim.n_packets)) - set(inj["lost_seqs"])
     assert len(packets) == sim.n_packets - len(inj["lost_seqs"]) + inj["duplicates"]
-    assert stats.bad_frames >= inj["corrupted_frames"] + inj["truncated_frames"] > 0
+    dec = FrameDecoder(api_mode=1)  # the damage counted as what it was (a last frame cut: unfinished)
+    dec.feed(raw)
+    dec.flush()
+    assert dec.stats.bad_checksum == inj["corrupted_frames"] > 0
+    assert dec.stats.truncated + dec.stats.unfinished == inj["truncated_frames"] > 0
+    assert dec.stats.junk_bytes == inj["garbage_bytes"]
     for p in packets:
         assert np.array_equal(np.array(p.counts), _truth(sim, p.seq))
 
