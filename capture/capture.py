@@ -359,6 +359,7 @@ def capture_simulated(
     """
     from elltio.capture.simulator import BraceSimulator, Faults
 
+    check_duration(duration_s)
     if simulator is None:
         if isinstance(faults, dict):
             faults = Faults(**faults)

@@ -90,7 +90,7 @@ class SourceBook:
             heard = ", ".join(f"{a} ({e['packets']} packets)" for a, e in self.sources.items() if e["packets"])
             raise BraceConflictError(
                 f"two or more braces send samples (heard {heard}) during the calibration window; "
-                "name the patient's brace with --brace ADDR (nothing was recorded)"
+                "name the patient's brace with --brace ADDR (no sample was written; raw.bin keeps every byte)"
             )
         return False
 

@@ -62,13 +62,15 @@ def capture_cmd(
     fault: list[str] = typer.Option([], "--fault", help="Simulated radio fault KIND=P (with --simulate): "
                                     "drop, corrupt, truncate, garbage, dup or overflow, P a probability."),
     config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
+    brace: Optional[str] = typer.Option(None, "--brace", help="The brace's source address (16 hex digits, "
+                                        "or 4 for 0x81 frames); default: the first brace heard."),
 ) -> None:
     """Record a demonstration from the brace into a session directory."""
     from elltio.capture.capture import capture_session, capture_simulated
 
     common = dict(
         api_mode=api_mode, duration_s=duration, patient_id=patient, body=_body(body),
-        calibration=calibration, still_s=still, config=config,
+        calibration=calibration, still_s=still, config=config, brace=brace,
     )
     if simulate:
         capture_simulated(out, exercise=exercise or "exercise1", speed=speed, seed=seed,
@@ -85,11 +87,13 @@ def replay_cmd(
     out: Path = typer.Option(..., "--out", help="New session directory."),
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="Use this calibration file instead."),
     api_mode: Optional[int] = typer.Option(None, "--api-mode", help="Override the recorded API mode."),
+    brace: Optional[str] = typer.Option(None, "--brace", help="Decode this brace (source address) "
+                                        "instead of the one the capture recorded."),
 ) -> None:
     """Decode a session's raw.bin again (the same samples.csv, bit for bit)."""
     from elltio.capture.replay import replay
 
-    directory = replay(raw_bin, out, calibration=calibration, api_mode=api_mode)
+    directory = replay(raw_bin, out, calibration=calibration, api_mode=api_mode, brace=brace)
     typer.echo(f"replayed {raw_bin} into {directory}")
 
 
