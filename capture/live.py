@@ -44,6 +44,7 @@ a terminal nothing is drawn: only the summary is printed at the end.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from typing import Any, TextIO
@@ -62,6 +63,14 @@ def _is_tty(stream: Any) -> bool:
         return bool(stream.isatty())
     except (AttributeError, ValueError):
         return False
+
+
+def _columns(stream: Any) -> int:
+    """The terminal's width, at most :data:`WIDTH` (the view never wraps on an 80-column terminal)."""
+    try:
+        return max(40, min(WIDTH, os.get_terminal_size(stream.fileno()).columns))
+    except (AttributeError, ValueError, OSError):
+        return WIDTH
 
 
 def _clock(seconds: float) -> str:
@@ -144,8 +153,7 @@ class LiveView:
             return
         self._last_draw = now
         if self._live is None:
-            console = Console(file=self.out, force_terminal=True, highlight=False)
-            console.width = min(console.width, WIDTH)
+            console = Console(file=self.out, force_terminal=True, highlight=False, width=_columns(self.out))
             self._live = Live(console=console, auto_refresh=False, redirect_stdout=False, redirect_stderr=False)
             self._live.start()
         self._live.update(render(snap, self._live.console.width), refresh=True)

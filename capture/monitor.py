@@ -12,7 +12,8 @@ keys (see :mod:`elltio.capture.live` for the snapshot):
   it returns;
 - ``loss_pct_10s``, ``loss_pct_session``: lost over lost plus received;
 - ``samples_per_s``: samples received over the brace time they span, in the
-  last :data:`RATE_WINDOW_S` of PC time: steady at 100.0 for a steady 100 Hz.
+  last :data:`RATE_WINDOW_S` of PC time (since the link came back, after an
+  outage): steady at 100.0 for a steady 100 Hz, lower by the share lost.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ class LinkMonitor:
         # (pc monotonic, samples received, samples lost, session us of the last sample, epoch)
         self._hist: deque[tuple[float, int, int, int, int]] = deque()
         self._per_packet = 1
+        self._resumed = t_start
 
     def update(self, now: float, stream: Any) -> None:
         """After a chunk: note the bound brace's new packets (reader thread)."""
@@ -52,6 +54,8 @@ class LinkMonitor:
         if self._hist:
             self._per_packet = max(1, (rs.samples - self._hist[-1][1]) // (stream.packets - self._packets))
         self._packets = stream.packets
+        if self.last_packet_s is not None and now - self.last_packet_s > NO_DATA_S:
+            self._resumed = now  # after an outage: the rate is measured on the data since
         self.last_packet_s = now
         self._hist.append((now, rs.samples, rs.samples_lost, stream.last_t_us or 0, stream.epoch.index))
         keep = now - max(LOSS_WINDOW_S, RATE_WINDOW_S)
@@ -67,7 +71,8 @@ class LinkMonitor:
         return max(0, int((now - self.last_packet_s) * per_pc_s) - self._per_packet)
 
     def _rate(self, now: float) -> float | None:
-        recent = [h for h in self._hist if h[0] >= now - RATE_WINDOW_S and h[4] == self._hist[-1][4]]
+        since = max(now - RATE_WINDOW_S, self._resumed)
+        recent = [h for h in self._hist if h[0] >= since and h[4] == self._hist[-1][4]]
         if len(recent) < 2 or recent[-1][3] <= recent[0][3]:
             return None
         return (recent[-1][1] - recent[0][1]) / ((recent[-1][3] - recent[0][3]) / 1e6)

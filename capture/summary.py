@@ -43,8 +43,9 @@ class CaptureSummary:
         link_gaps = sum(1 for g in self.gaps if g["kind"] not in ("uncalibrated", "brace_restart"))
         lines = [
             f"session: {self.directory}",
-            f"  brace {self.brace_address or '(none heard)'}: {self.samples} samples over "
-            f"{self.brace_seconds:.2f} s ({self.wall_seconds:.1f} s wall), stopped: {self.stopped}",
+            f"  brace {self.brace_address or '(none heard)'}: {self.samples} samples, "
+            f"{self.brace_seconds:.2f} s ({self.wall_seconds:.1f} s wall)",
+            f"  stopped: {self.stopped}",
             f"  frames ok {self.frames_ok}, bad {self.bad_frames}, junk bytes {self.junk_bytes}, "
             f"duplicates {self.duplicates}, late {self.late}",
             f"  lost: {self.samples_lost} samples in {link_gaps} gap(s) ({self.packets_lost} packets); "
