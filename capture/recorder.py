@@ -103,37 +103,41 @@ def _truncate_torn_line(csv: Path) -> int:
     return len(data) - keep
 
 
-def _restore_from_raw(directory: Path) -> tuple[int, str | None]:
+def _restore_from_raw(directory: Path) -> tuple[int, str | None, Any]:
     """Append the samples that ``raw.bin`` holds beyond ``samples.csv`` (never rewrites a byte).
 
     The live capture and :mod:`elltio.capture.replay` share one pure decoding, so the
     CSV on disk is a prefix of ``raw.bin`` decoded again; only the missing end
-    is appended. Returns the rows appended and, when nothing could be, why.
+    is appended. Returns the rows appended, why nothing could be (or None), and
+    the stream that decoded ``raw.bin`` (None when it could not).
     """
     from elltio.capture.replay import decode_session_raw  # replay imports this module
 
     csv = directory / "samples.csv"
     if not (directory / "raw.bin").exists() or not csv.exists():
-        return 0, "raw.bin or samples.csv missing"
+        return 0, "raw.bin or samples.csv missing", None
     try:
-        text, _, _ = decode_session_raw(directory / "raw.bin")
+        text, stream, _ = decode_session_raw(directory / "raw.bin")
     except (ValueError, OSError) as exc:
-        return 0, str(exc)
+        return 0, str(exc), None
     on_disk = csv.read_bytes()
     full = text.encode()
     if not full.startswith(on_disk):
-        return 0, "samples.csv is not a prefix of raw.bin decoded again"
+        return 0, "samples.csv is not a prefix of raw.bin decoded again", None
     with open(csv, "ab") as fh:
         fh.write(full[len(on_disk):])
         os.fsync(fh.fileno())
-    return full.count(b"\n") - on_disk.count(b"\n"), None
+    return full.count(b"\n") - on_disk.count(b"\n"), None, stream
 
 
 def recover_session(directory: str | Path) -> dict[str, Any] | None:
-    """Mark a session left partial by a dead capture as recovered; never deletes data.
+    """Recover a session left partial by a dead capture: its files completed, ``session.json`` rewritten.
 
     A torn last CSV line is cut, then the samples ``raw.bin`` holds beyond
-    ``samples.csv`` are appended (decoded exactly as the live capture would have).
+    ``samples.csv`` are appended (decoded exactly as the live capture would
+    have), and ``session.json`` is rewritten from what is on disk: samples and
+    bytes written, calibration, brace, epochs, gaps, link statistics, clock.
+    Nothing is deleted; ``recovered`` says what was done, ``partial`` stays true.
 
     Returns the updated metadata, or None when there is nothing to recover
     (no session, a cleanly closed one, or one already recovered).
@@ -143,6 +147,8 @@ def recover_session(directory: str | Path) -> dict[str, Any] | None:
     SessionError
         When a live capture still holds the session.
     """
+    from elltio.capture.stream import stream_meta
+
     directory = Path(directory)
     meta_path = directory / "session.json"
     if not meta_path.exists():
@@ -157,17 +163,22 @@ def recover_session(directory: str | Path) -> dict[str, Any] | None:
         raise SessionError(f"{directory}: a capture is still writing this session")
     cut = _truncate_torn_line(directory / "samples.csv")
     csv = directory / "samples.csv"
-    restored, why = _restore_from_raw(directory)
+    restored, why, stream = _restore_from_raw(directory)
     rows = max(0, csv.read_bytes().count(b"\n") - 1) if csv.exists() else 0
     raw = directory / "raw.bin"
+    if stream is not None:
+        meta.update(stream_meta(stream), clock=stream.receiver.drift())
+    meta["samples_written"] = rows
+    meta["raw_bytes_written"] = raw.stat().st_size if raw.exists() else 0
     meta["recovered"] = {
         "at_utc": utc_now(),
         "samples_on_disk": rows,
         "samples_restored_from_raw": restored,
-        "raw_bytes_on_disk": raw.stat().st_size if raw.exists() else 0,
+        "raw_bytes_on_disk": meta["raw_bytes_written"],
         "torn_bytes_cut": cut,
-        "note": "the capture ended abnormally (killed or crashed); its last second may be missing"
-        + (f"; raw.bin not decoded again: {why}" if why else ""),
+        "note": "the capture ended abnormally (killed or crashed); its last second may be missing; "
+        + ("session.json rewritten from samples.csv and raw.bin as they are on disk" if stream is not None
+           else f"raw.bin not decoded again ({why}): only the sample and byte counts rewritten"),
     }
     meta["partial"] = True
     atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
@@ -186,6 +197,25 @@ def _fresh_name(base: Path) -> Path:
         candidate = base.parent / f"{base.name}-{stamp}-{k}"
         k += 1
     return candidate
+
+
+def check_writable(out: Path) -> None:
+    """Refuse an output place where a session cannot be written, before anything is created.
+
+    Raises
+    ------
+    SessionError
+        The nearest existing folder of ``out`` is not a folder, or cannot be written to
+        (read-only, another user's, a read-only file system).
+    """
+    here = Path(out).absolute()
+    while not here.exists():
+        here = here.parent
+    if not here.is_dir():
+        raise SessionError(f"--out {out}: {here} is not a directory")
+    if not os.access(here, os.W_OK | os.X_OK, effective_ids=os.access in os.supports_effective_ids):
+        raise SessionError(f"--out {out}: cannot write there ({here} is read-only for this user); "
+                           "choose another directory")
 
 
 def prepare_session_dir(
@@ -208,6 +238,7 @@ def prepare_session_dir(
     recovered: list[Path] = []
     if out.exists() and not out.is_dir():
         raise SessionError(f"--out {out}: exists and is not a directory")
+    check_writable(out)
     if not out.exists() or not any(out.iterdir()):
         return out, recovered
     if _holds_session(out):

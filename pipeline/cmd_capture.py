@@ -66,7 +66,11 @@ def capture_cmd(
                                         "or 4 for 0x81 frames); default: the first brace heard."),
 ) -> None:
     """Record a demonstration from the brace into a session directory."""
-    from elltio.capture.capture import capture_session, capture_simulated
+    from elltio.capture.capture import capture_session, capture_simulated, check_duration
+    from elltio.capture.link import check_baud
+
+    check_baud(baud)  # bad input is refused before anything starts, with --simulate too
+    check_duration(duration)
 
     common = dict(
         api_mode=api_mode, duration_s=duration, patient_id=patient, body=_body(body),

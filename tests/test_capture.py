@@ -217,7 +217,10 @@ def test_sigkill_mid_capture_then_recovery_never_overwrites(tmp_path):
     assert summary.recovered == [out] and summary.directory != out
     after = read_recording(out)
     rec_info = after.meta["recovered"]
-    assert rec_info["samples_on_disk"] == after.t.size
+    assert rec_info["samples_on_disk"] == after.t.size == after.meta["samples_written"]  # rewritten from disk
+    assert after.meta["calibration"]["zero_count"] and after.meta["brace_address"] == "0013A20040A1B2C3"
+    assert "rewritten" in rec_info["note"] and after.meta["raw_bytes_written"] == (out / "raw.bin").stat().st_size
+    assert f"recovered a partial session left by an earlier capture: {out}" in summary.text()
     assert after.t.size == rec.t.size + rec_info["samples_restored_from_raw"]
     kept = before[: before.rfind(b"\n") + 1]  # only a torn last line may go
     now = (out / "samples.csv").read_bytes()
@@ -300,3 +303,111 @@ def test_cli_simulated_capture_with_faults_and_a_bad_fault(tmp_path):
     assert rec.meta["link_stats"]["receiver"]["packets_lost"] > 0
     bad = CliRunner().invoke(app, ["capture", "--simulate", "--fault", "drop=2", "--out", str(tmp_path / "b")])
     assert bad.exit_code == 2 and "--fault 'drop=2'" in bad.output and not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_close_the_session_cleanly(tmp_path, sig):
+    out = tmp_path / "s"
+    master, slave = os.openpty()  # the terminal the capture runs in: SIGHUP is its window closing
+    proc = subprocess.Popen([sys.executable, "-m", "elltio", "capture", "--simulate", "--speed", "1",
+                             "--duration", "60", "--out", str(out)], cwd=ROOT, stdout=slave, stderr=slave)
+    os.close(slave)
+    screen = threading.Thread(target=_drain, args=(master,), daemon=True)  # a terminal shows what it gets
+    screen.start()
+
+    def calibrated():
+        meta = json.loads((out / "session.json").read_text()) if (out / "session.json").exists() else {}
+        return meta.get("calibration") is not None
+
+    try:
+        assert _wait(calibrated, 30.0)
+        time.sleep(0.5)
+        if sig == signal.SIGHUP:
+            os.close(master)  # the terminal is gone: drawing on it fails from now on
+        proc.send_signal(sig)
+        proc.wait(10)
+    finally:
+        proc.kill()
+        if sig != signal.SIGHUP:
+            os.close(master)
+    meta = json.loads((out / "session.json").read_text())
+    assert meta["partial"] is False and meta["stopped"].endswith(f"({signal.Signals(sig).name})")
+    assert read_recording(out).t.size == meta["samples_written"] > 100 and not (out / ".capture.lock").exists()
+
+
+def _drain(fd):
+    try:
+        while os.read(fd, 65536):
+            pass
+    except OSError:
+        pass
+
+
+def test_ctrl_c_during_the_calibration_window_refuses_to_calibrate(tmp_path):
+    from elltio.pipeline.cli import app
+
+    sim = make_sim(duration=60.0, speed=1.0, baud=115200)
+    sim.start_when_opened(30.0)
+    timer = threading.Timer(1.2, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        result = CliRunner().invoke(app, ["capture", "--port", sim.port, "--out", str(tmp_path / "s")])
+    finally:
+        timer.join()
+        sim.stop()
+    assert result.exit_code == 2
+    assert "stopped" in result.stderr and "still window" in result.stderr and "no angles were written" in result.stderr
+    meta = json.loads((tmp_path / "s" / "session.json").read_text())
+    assert meta["calibration"] is None and meta["samples_written"] == 0 and meta["partial"] is False
+    assert (tmp_path / "s" / "raw.bin").stat().st_size > 0
+
+
+@pytest.mark.parametrize("args,word", [
+    (["--baud", "999999999999"], "--baud"), (["--baud", "-1"], "--baud"), (["--baud", "0"], "--baud"),
+    (["--baud", "7"], "--baud"), (["--baud", "12345"], "--baud"), (["--duration", "0"], "--duration"),
+    (["--duration", "-5"], "--duration"), (["--duration", "nan"], "--duration"), (["--duration", "inf"], "--duration"),
+])
+def test_bad_input_exit_2_one_line_nothing_created(tmp_path, args, word):
+    from elltio.pipeline.cli import app
+
+    sim = make_sim(duration=2.0)
+    try:
+        result = CliRunner().invoke(app, ["capture", "--port", sim.port, *args, "--out", str(tmp_path / "s")])
+    finally:
+        sim.stop()
+    assert result.exit_code == 2, result.output
+    (line,) = result.stderr.strip().splitlines()
+    assert word in line and not (tmp_path / "s").exists()
+    simulated = CliRunner().invoke(app, ["capture", "--simulate", "--speed", "50", "--exercise", "exercise2",
+                                         *args, "--out", str(tmp_path / "t")])
+    assert simulated.exit_code == 2 and not (tmp_path / "t").exists()
+
+
+def test_a_read_only_output_directory_exit_2_one_line_nothing_created():
+    """As an unprivileged user (root writes anywhere): the tests running as root act as 'nobody'."""
+    import shutil
+    import tempfile
+
+    from elltio.pipeline.cli import app
+
+    base = Path(tempfile.mkdtemp(prefix="elltio-ro-"))
+    os.chmod(base, 0o755)
+    ro = base / "ro"
+    ro.mkdir()
+    os.chmod(ro, 0o555)
+    as_nobody = os.geteuid() == 0
+    (base / "file").write_text("")  # first as ourselves, up to the same check: every module is loaded
+    warm = CliRunner().invoke(app, ["capture", "--simulate", "--out", str(base / "file")])
+    assert warm.exit_code == 2 and "not a directory" in warm.output
+    try:
+        if as_nobody:
+            os.seteuid(65534)
+        result = CliRunner().invoke(app, ["capture", "--simulate", "--out", str(ro / "s")])
+    finally:
+        if as_nobody:
+            os.seteuid(0)
+        contents = list(ro.iterdir())
+        shutil.rmtree(base)
+    assert result.exit_code == 2, result.output
+    (line,) = result.stderr.strip().splitlines()
+    assert "--out" in line and "cannot write there" in line and contents == []

@@ -144,3 +144,30 @@ def test_all_receive_frame_types_give_samples(frame_type):
     rows = s.feed(data) + s.finish()
     assert len(rows) == 250 and rows[-1][0] == pytest.approx(2.49)
     assert all(r[1:] == (0.0, 0.0, 0.0) for r in rows)  # calibrated on the still counts
+
+
+@pytest.mark.parametrize("minutes", [0.15, 2.0])
+def test_drift_comes_with_its_standard_error_and_is_stated_only_when_it_means_something(minutes):
+    from elltio.capture.summary import _drift_lines
+
+    rng = np.random.default_rng(1)
+    r = Receiver()
+    for k in range(int(20 * 60 * minutes)):  # a brace without drift, PC delays of 1 to 100 ms
+        r.push(pkt(k, k * 50_000), pc_time=100.0 + k * 0.05 + 0.001 + min(rng.exponential(0.01), 0.1))
+    d = r.drift()
+    assert abs(d["drift_ppm"]) < 3 * d["drift_ppm_stderr"]  # the truth (0) within the uncertainty
+    (line,) = _drift_lines(d["drift_ppm"], d["drift_ppm_stderr"])
+    if minutes < 1:
+        assert d["drift_ppm_stderr"] > 25 and "not measurable" in line  # 9 s: noise, said so
+    else:
+        assert d["drift_ppm_stderr"] < 5 and "+-" in line and "ppm" in line
+
+
+def test_drift_across_a_brace_restart_keeps_one_slope():
+    r = Receiver()
+    for k in range(1200):
+        r.push(pkt(k + 200, 5_000_000 + k * 50_000), pc_time=10.0 + k * 0.05 * (1 + 40e-6))
+    for k in range(1200):  # restarted: seq and t0 from 0, 0.5 s later
+        r.push(pkt(k, k * 50_000), pc_time=70.5 + k * 0.05 * (1 + 40e-6))
+    d = r.drift()
+    assert r.epoch == 1 and d["drift_ppm"] == pytest.approx(40, abs=1) and d["windows"] >= 118
