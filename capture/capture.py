@@ -28,6 +28,7 @@ from elltio.capture.recorder import SessionRecorder, check_body, prepare_session
 from elltio.capture.receiver import joint_configs
 from elltio.capture.session import validate_patient_id
 from elltio.capture.sources import parse_address
+from elltio.capture.stopsignals import StopSignal, raise_stop, set_stop_signals
 from elltio.capture.stream import SampleStream, stream_meta
 from elltio.capture.summary import CaptureSummary, build_summary
 
@@ -218,44 +219,17 @@ def capture_session(
         reader._close()
         raise
     view = live if hasattr(live, "update") else LiveView(interactive=live)
-    previous = _signals(_raise_stop)
+    previous = set_stop_signals(raise_stop)
     try:
         state.start()
         reader.start()
         if on_started is not None:
             on_started()
         stopped = _watch(state, reader, view, duration_s, stop)
-        _signals(signal.SIG_IGN)  # the session closes in well under a second: let nothing cut it
+        set_stop_signals(signal.SIG_IGN)  # the session closes in well under a second: let nothing cut it
         return _finish(state, reader, view, stopped, recovered)
     finally:
-        _signals(previous)
-
-
-class _Stop(BaseException):
-    """SIGTERM or SIGHUP: close the session as Ctrl-C does."""
-
-
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-def _raise_stop(signum: int, _frame: Any) -> None:
-    if signum == signal.SIGINT:
-        raise KeyboardInterrupt
-    raise _Stop(signal.Signals(signum).name)
-
-
-def _signals(handler: Any) -> dict[int, Any] | None:
-    """Set one handler (or restore a dict of them) for Ctrl-C, SIGTERM, SIGHUP; return the previous ones.
-
-    Only the main thread may set signal handlers; elsewhere nothing changes.
-    """
-    if handler is None or threading.current_thread() is not threading.main_thread():
-        return None
-    previous = {}
-    for sig in _STOP_SIGNALS:
-        new = handler[sig] if isinstance(handler, dict) else handler
-        previous[sig] = signal.signal(sig, signal.SIG_DFL if new is None else new)
-    return previous
+        set_stop_signals(previous)
 
 
 def _watch(state: _Capture, reader: PortReader, view: Any, duration_s: float | None, stop: Callable[[], bool] | None) -> str:
@@ -282,7 +256,7 @@ def _watch(state: _Capture, reader: PortReader, view: Any, duration_s: float | N
             reader.stopped.wait(REFRESH_S)
     except KeyboardInterrupt:
         return "interrupted (Ctrl-C)"
-    except _Stop as sig:
+    except StopSignal as sig:
         return f"{'terminal closed' if str(sig) == 'SIGHUP' else 'terminated'} ({sig})"
 
 
