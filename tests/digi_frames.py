@@ -66,18 +66,19 @@ class TimedBrace(PtyPort):
         self.sent = 0
 
     def start(self):
-        threading.Thread(target=self._run, daemon=True).start()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
 
     def _run(self):
         t_start = time.monotonic()
         try:
             for due, data in self.frames:
                 wait = t_start + due / self.speed - time.monotonic()
-                if wait > 0 and self._stop.wait(wait):
+                if self._stop.is_set() or (wait > 0 and self._stop.wait(wait)):
                     return
                 view = memoryview(data)
-                while view:
-                    select.select([], [self._master], [], 0.5)
+                while view and not self._stop.is_set():
+                    select.select([], [self._master], [], 0.1)
                     try:
                         view = view[os.write(self._master, view):]
                     except BlockingIOError:
@@ -91,7 +92,11 @@ class TimedBrace(PtyPort):
         return self.done.is_set() and self.unread_bytes() == 0
 
     def stop(self):
+        """Stop writing, then close the pty (never the other way: its fd numbers get reused)."""
         self._stop.set()
+        thread = getattr(self, "_thread", None)
+        if thread is not None:
+            thread.join(5.0)
         self._close()
 
 

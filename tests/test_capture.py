@@ -312,7 +312,8 @@ def test_sigterm_and_sighup_close_the_session_cleanly(tmp_path, sig):
     proc = subprocess.Popen([sys.executable, "-m", "elltio", "capture", "--simulate", "--speed", "1",
                              "--duration", "60", "--out", str(out)], cwd=ROOT, stdout=slave, stderr=slave)
     os.close(slave)
-    screen = threading.Thread(target=_drain, args=(master,), daemon=True)  # a terminal shows what it gets
+    shown = threading.Event()  # set: the terminal stops showing what it gets
+    screen = threading.Thread(target=_drain, args=(master, shown), daemon=True)
     screen.start()
 
     def calibrated():
@@ -322,25 +323,34 @@ def test_sigterm_and_sighup_close_the_session_cleanly(tmp_path, sig):
     try:
         assert _wait(calibrated, 30.0)
         time.sleep(0.5)
-        if sig == signal.SIGHUP:
-            os.close(master)  # the terminal is gone: drawing on it fails from now on
+        if sig == signal.SIGHUP:  # the window is closed: nobody reads, drawing fails from now on
+            shown.set()
+            screen.join()
+            os.close(master)
         proc.send_signal(sig)
         proc.wait(10)
     finally:
         proc.kill()
+        proc.wait()
         if sig != signal.SIGHUP:
+            shown.set()
+            screen.join()
             os.close(master)
     meta = json.loads((out / "session.json").read_text())
     assert meta["partial"] is False and meta["stopped"].endswith(f"({signal.Signals(sig).name})")
     assert read_recording(out).t.size == meta["samples_written"] > 100 and not (out / ".capture.lock").exists()
 
 
-def _drain(fd):
-    try:
-        while os.read(fd, 65536):
-            pass
-    except OSError:
-        pass
+def _drain(fd, stop):
+    """Read a pty master until ``stop`` (never after: the fd number may serve another pty then)."""
+    import select
+
+    while not stop.is_set():
+        if select.select([fd], [], [], 0.05)[0]:
+            try:
+                os.read(fd, 65536)
+            except OSError:
+                return
 
 
 def test_ctrl_c_during_the_calibration_window_refuses_to_calibrate(tmp_path):
