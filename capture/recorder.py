@@ -21,7 +21,9 @@ counts_per_rev, gear_ratio, sign, zero_count), ``calibration_settings`` and
 ``gaps`` (``t_s``, ``duration_s``, ``samples_missing``, ``packets_lost``,
 ``kind``), ``link_outages``, ``clock`` (brace clock drift against the PC),
 ``stopped`` (why it ended), ``error`` and ``recovered`` when relevant,
-``synthetic`` and ``simulator`` for simulated captures.
+``synthetic`` and ``simulator`` for simulated captures; ``brace_address`` (the
+bound brace) and ``epochs`` (one per brace epoch: start on the session clock,
+calibration, samples written), ``link_stats.sources`` (every source heard).
 """
 
 from __future__ import annotations
@@ -242,6 +244,7 @@ def prepare_session_dir(
     if not out.exists() or not any(out.iterdir()):
         return out, recovered
     if _holds_session(out):
+        check_writable(out.parent)  # the new session goes beside it
         if recover_session(out) is not None:
             recovered.append(out)
         return _fresh_name(out), recovered
