@@ -95,7 +95,8 @@ class Epoch:
             self.written += len(rows)
         return rows
 
-    def _window_us(self) -> int:
+    def window_us(self) -> int:
+        """Length of the still window (us)."""
         return int(round(self.settings.still_s * 1e6))
 
     def _calibrate(self, window: list[RawRow]) -> Calibration:
@@ -103,7 +104,7 @@ class Epoch:
         return calibrate((arr[:, 0] - self.origin_us) * 1e-6, arr[:, 1:], self.joints, self.settings)
 
     def _calibrate_strict(self) -> list[RawRow]:
-        end = self.origin_us + self._window_us()
+        end = self.origin_us + self.window_us()
         if self.pending[-1][0] < end:
             return []
         self.calibration = self._calibrate([r for r in self.pending if r[0] < end])
@@ -114,7 +115,7 @@ class Epoch:
         step = int(round(RECAL_STEP_S * 1e6))
         while self.pending:
             start = self.pending[0][0]
-            end = start + self._window_us()
+            end = start + self.window_us()
             if self.pending[-1][0] < end:
                 return []
             try:

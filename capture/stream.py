@@ -118,7 +118,7 @@ class SampleStream:
     def window_open(self) -> bool:
         """Whether the session's calibration window is still running (for the one-brace rule)."""
         ep = self.epoch
-        return ep is None or (ep.index == 0 and ep.last_us - ep.origin_us < ep._window_us())
+        return ep is None or (ep.index == 0 and ep.last_us - ep.origin_us < ep.window_us())
 
     @property
     def last_t_us(self) -> int | None:
