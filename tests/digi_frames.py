@@ -85,11 +85,16 @@ class TimedBrace(PtyPort):
                         continue
                 self.sent += 1
         finally:
+            self._done_at = time.monotonic()
             self.done.set()
 
     def drained(self):
-        """Everything written and read by the port's reader."""
-        return self.done.is_set() and self.unread_bytes() == 0
+        """Everything written and read by the port's reader.
+
+        The kernel hands what the master side wrote to the slave side a little
+        later (more on a busy machine): 0.2 s after the last write, nothing waits.
+        """
+        return self.done.is_set() and time.monotonic() - self._done_at >= 0.2 and self.unread_bytes() == 0
 
     def stop(self):
         """Stop writing, then close the pty (never the other way: its fd numbers get reused)."""

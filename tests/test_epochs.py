@@ -40,7 +40,8 @@ def test_a_restart_starts_a_new_epoch_recalibrated_on_a_still_window(tmp_path):
     meta = json.loads((d / "session.json").read_text())
     csv = pd.read_csv(d / "samples.csv")
     first, second = meta["epochs"]
-    assert second["calibration"] is not None and first["samples_written"] == len(before) == 450
+    why = (meta["gaps"], meta["link_stats"]["receiver"], meta["link_stats"]["decoder"])
+    assert second["calibration"] is not None and first["samples_written"] == len(before) == 450, why
     assert second["samples_written"] == 400 and second["samples_uncalibrated"] == 100  # moving to the pose
     assert second["start_s"] == pytest.approx(5.0, abs=0.15)  # placed by the PC arrival times
     assert second["first_written_s"] == pytest.approx(second["start_s"] + 1.0, abs=1e-9)
