@@ -157,7 +157,7 @@ def test_cli_exit_3_when_the_port_vanishes(tmp_path):
 
 def test_reconnect_continues_the_same_session_with_the_outage_as_a_gap(tmp_path):
     link = tmp_path / "ttyBRACE"
-    sim1 = make_sim(duration=10.0, speed=10.0, faults=Faults(disconnect_after_s=6.0))
+    sim1 = make_sim(duration=3.0, speed=10.0)  # 3 s still + 3 s of motion, then the cable is pulled
     os.symlink(sim1.port, link)
     n1 = 600 // 5  # packets sent before the cable is pulled (6 s at 100 Hz)
     result, sims = {}, {}
@@ -170,7 +170,10 @@ def test_reconnect_continues_the_same_session_with_the_outage_as_a_gap(tmp_path)
     thread = threading.Thread(target=run)
     thread.start()
     assert sim1.join(3.0)
-    time.sleep(0.6)
+    assert _wait(lambda: _pty_drained(sim1), 3.0)
+    time.sleep(0.2)
+    # the cable is pulled: the name goes first, then the device (a freed pty number is soon
+    # another program's; a name left pointing at it would lead the reader there)
     os.unlink(link)
     sim1.stop()
     time.sleep(0.4)  # the port is gone for a while; the brace keeps sampling (here: 40 packets)

@@ -110,8 +110,8 @@ def test_idle_port_is_not_a_busy_loop():
 def test_waiting_for_a_vanished_port_is_not_a_busy_loop(tmp_path):
     pty, sink = Pty(tmp_path / "brace"), Sink()
     reader = PortReader(pty.path, sink, reconnect=True).start_open()
-    pty.close()
     os.unlink(tmp_path / "brace")
+    pty.close()
     assert wait_for(lambda: reader.outages, 1.0)
     before = thread_cpu(reader)
     time.sleep(1.0)
@@ -126,8 +126,8 @@ def test_reconnect_continues_when_the_port_comes_back(tmp_path):
     reader = PortReader(str(link), sink, reconnect=True, poll_s=0.2).start_open()
     pty.write(b"before-")
     assert wait_for(lambda: sink.data == b"before-")
-    pty.close()
-    os.unlink(link)  # the cable is pulled: the device node goes away
+    os.unlink(link)  # the cable is pulled: the device node goes away (the name first: a freed
+    pty.close()      # pty number soon serves another program, which the name would lead to)
     assert wait_for(lambda: reader.outages and not reader.connected.is_set(), 1.0)
     time.sleep(0.5)
     pty2 = Pty(link)  # plugged in again (a new pty behind the same name)
