@@ -34,3 +34,7 @@ class WriteError(CaptureError, OSError):
 
 class LinkError(CaptureError, OSError):
     """The serial link failed: the port vanished, cannot be opened, or nothing answers."""
+
+
+class BraceConflictError(ConfigError):
+    """More than one brace sends samples and the session was not told which one to record."""

@@ -51,19 +51,24 @@ def capture_cmd(
                                     "drop, corrupt, truncate, garbage, dup or overflow, P a probability."),
     config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
     view: bool = typer.Option(False, "--view", help="Also show the capture live in a web page (this PC only)."),
+    brace: Optional[str] = typer.Option(None, "--brace", help="The brace's source address (16 hex digits, "
+                                        "or 4 for 0x81 frames); default: the first brace heard."),
 ) -> None:
     """Record a demonstration from the brace into a session directory."""
-    from elltio.capture.capture import capture_session, capture_simulated
+    from elltio.capture.capture import capture_session, capture_simulated, check_duration
+    from elltio.capture.link import check_baud
     from elltio.export.envelope import load_checked_config
     from elltio.pipeline.webserver import capture_page
 
+    check_baud(baud)  # bad input is refused before anything starts, with --simulate too
+    check_duration(duration)
     config = load_checked_config(config) if config is not None else None  # type: ignore[assignment]
     if not simulate and not port:
         raise ConfigError("--port: expected the serial port of the coordinator (or --simulate)")
     with capture_page(view, config, patient, exercise or ("exercise1" if simulate else None)) as live:
         common = dict(
             api_mode=api_mode, duration_s=duration, patient_id=patient, body=parse_body(body),
-            calibration=calibration, still_s=still, config=config, live=live,
+            calibration=calibration, still_s=still, config=config, live=live, brace=brace,
         )
         if simulate:
             capture_simulated(out, exercise=exercise or "exercise1", speed=speed, seed=seed,
@@ -78,11 +83,13 @@ def replay_cmd(
     out: Path = typer.Option(..., "--out", help="New session directory."),
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="Use this calibration file instead."),
     api_mode: Optional[int] = typer.Option(None, "--api-mode", help="Override the recorded API mode."),
+    brace: Optional[str] = typer.Option(None, "--brace", help="Decode this brace (source address) "
+                                        "instead of the one the capture recorded."),
 ) -> None:
     """Decode a session's raw.bin again (the same samples.csv, bit for bit)."""
     from elltio.capture.replay import replay
 
-    directory = replay(raw_bin, out, calibration=calibration, api_mode=api_mode)
+    directory = replay(raw_bin, out, calibration=calibration, api_mode=api_mode, brace=brace)
     typer.echo(f"replayed {raw_bin} into {directory}")
 
 
