@@ -13,8 +13,9 @@ from elltio.export.routine.motion import motion_limits
 from elltio.export.routine.build import build_routine
 from elltio.export.firmware.tables import (
     LONG_MAX, SCALES, build_tables, check_no_overflow, evaluate_ticks, hermite, linear,
-    quantise, rdiv, reference, sample_times,
+    quantise, rdiv, reference, sample_times, weights,
 )
+from elltio.export.firmware.interp import F1, FL, rsh
 from elltio.fitting.model import PAPER_EXERCISES
 
 LIMITS = motion_limits()
@@ -44,51 +45,72 @@ def test_rdiv_ties():
     assert rdiv(np.array([5, -5, 15, -15, 4, -4]), 10).tolist() == [1, -1, 2, -2, 0, 0]
 
 
-@given(st.lists(st.integers(-32768, 32767), min_size=4, max_size=4), st.sampled_from([(100, 10), (50, 20), (40, 25)]),
+@given(st.lists(st.integers(-32768, 32767), min_size=4, max_size=4), st.sampled_from([(100, 10), (50, 20), (40, 25), (125, 8)]),
        st.data())
 @settings(max_examples=300, deadline=None, derandomize=True)
 def test_integer_hermite_is_the_cubic_hermite_rounded(values, rates, data):
     p0, p1, m0, m1 = values
     R, D = rates
     j = data.draw(st.integers(0, D - 1))
-    G = 2
+    g = 1
+    w = weights(R, D)
     s = Fraction(j, D)
     exact = (p0 * (2 * s**3 - 3 * s**2 + 1) + p1 * (-2 * s**3 + 3 * s**2)
-             + Fraction(m0 * G, R) * (s**3 - 2 * s**2 + s) + Fraction(m1 * G, R) * (s**3 - s**2))
-    got = int(hermite(p0, p1, m0, m1, j, D, R, G))
-    assert abs(got - exact) <= Fraction(1, 2) + Fraction(1, R)  # one final and two inner roundings
-    assert int(hermite(p0, p1, m0, m1, 0, D, R, G)) == p0
+             + Fraction(m0 * 2**g, R) * (s**3 - 2 * s**2 + s) + Fraction(m1 * 2**g, R) * (s**3 - s**2))
+    got = int(hermite(p0, p1, m0, m1, j, w, g))
+    # one final rounding, the inner one and the weights' (half a weight unit each)
+    slack = (Fraction(1, 2) + Fraction(1 + abs(p1 - p0), 2 ** (F1 + 1))
+             + Fraction(2**g * (abs(m0) + abs(m1)), 2 ** (w.f2 + 1)))
+    assert abs(got - exact) <= slack
+    assert int(hermite(p0, p1, m0, m1, 0, w, g)) == p0
+
+
+def test_weights_are_the_basis_rounded_and_fit_16_bits():
+    for R, D in ((100, 10), (40, 25), (25, 40), (125, 8)):
+        w = weights(R, D)
+        assert w.w01[0] == w.w10[0] == w.w11[0] == w.wl[0] == 0
+        assert max(abs(a) + abs(b) for a, b in zip(w.w10, w.w11)) < 2**15 <= 2 * max(abs(a) + abs(b) for a, b in zip(w.w10, w.w11))
+        assert w.wl[D // 2] == round(2**FL * (D // 2) / D)
+        assert all(0 <= x <= 2**F1 for x in w.w01)
+
+
+def test_rsh_rounds_half_away_from_zero():
+    assert rsh(np.array([3, -3, 2, -2, 1, -1, 5]), 1).tolist() == [2, -2, 1, -1, 1, -1, 3]
+    assert rsh(np.array([7]), 0).tolist() == [7]
 
 
 def test_linear_interpolation_endpoints_and_midpoint():
-    assert linear(100, 200, 0, 10) == 100
-    assert linear(100, 200, 5, 10) == 150
-    assert linear(-100, -201, 5, 10) == -151  # -150.5 rounds away from zero
+    w = weights(100, 10)
+    assert linear(100, 200, 0, w) == 100
+    assert linear(100, 200, 5, w) == 150
+    assert linear(-100, -201, 5, w) == -151  # -150.5 rounds away from zero
 
 
 @pytest.mark.parametrize("R,D", [(100, 10), (50, 20), (40, 25), (25, 40)])
 def test_no_intermediate_reaches_2_31_for_any_int16_table(R, D):
-    bound = check_no_overflow(R, R * D)
+    bound = check_no_overflow(R, R * D, SCALES.shifts)
     assert bound < LONG_MAX
     worst = 0
-    G = 2 ** (SCALES.q_shift - SCALES.qd_shift)
+    w = weights(R, D)
+    g = SCALES.q_shift - SCALES.qd_shift
     for p0, p1 in ((-32768, 32767), (32767, -32768)):
         for m0 in (-32768, 32767):
             for m1 in (-32768, 32767):
-                a, b, d = m0 * G, m1 * G, p1 - p0
-                c2, c3 = 3 * R * d - 2 * a - b, -2 * R * d + a + b
                 for j in range(D):
-                    u3 = int(rdiv(np.array([j * c3]), D)[0])
-                    u2 = int(rdiv(np.array([j * (c2 + u3)]), D)[0])
-                    worst = max(worst, abs(j * c3), abs(j * (c2 + u3)), abs(j * (a + u2)))
+                    s2 = m0 * w.w10[j] + m1 * w.w11[j]
+                    inner = abs(s2) + 2 ** (w.f2 - F1 - g - 1)
+                    outer = abs((p1 - p0) * w.w01[j] + int(rsh(np.array([s2]), w.f2 - F1 - g)[0])) + 2 ** (F1 - 1)
+                    worst = max(worst, inner, outer)
     assert worst <= bound
 
 
 def test_overflowing_rates_are_refused():
-    with pytest.raises(InputError, match="overflow"):
-        check_no_overflow(1, 100000)
+    with pytest.raises(InputError, match="at most 1024 control ticks"):
+        check_no_overflow(1, 100000, SCALES.shifts)
+    with pytest.raises(InputError, match="cannot be interpolated"):
+        check_no_overflow(100, 1000, (14, 4, 2))
     with pytest.raises(InputError, match="multiple"):
-        check_no_overflow(30, 1000)
+        check_no_overflow(30, 1000, SCALES.shifts)
 
 
 def test_firmware_reference_is_within_the_stated_bound(ex2):
@@ -140,7 +162,9 @@ def test_memory_counts_every_table_and_run(ex2):
     _, tables, _ = ex2
     mem = tables.memory_bytes()
     assert mem["tables"] == 2 * 3 * tables.n_samples * 2
-    assert mem["program"] == len(tables.segments) * 16
+    assert mem["program"] == len(tables.segments) * 20
+    assert mem["interpolation"] == 8 * tables.decimation
+    assert tables.largest_object_bytes() == tables.n_samples * 2
     assert mem["total"] < LIMITS.memory_budget_bytes
 
 

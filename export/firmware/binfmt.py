@@ -95,7 +95,7 @@ def from_bytes(blob: bytes, source: str = "trajectory.bin") -> Tables:
     if J < 1 or S < 1 or N < 1 or rate < 1 or crate % rate:
         raise TableFormatError(f"{source}: inconsistent header (joints {J}, runs {S}, samples {N}, rates {rate}/{crate})")
     try:
-        check_no_overflow(int(rate), int(crate), Scales(s_q, s_qd, s_qdd))
+        check_no_overflow(int(rate), int(crate), (s_q, s_qd, s_qdd))
     except InputError as exc:
         raise TableFormatError(f"{source}: {exc}") from None
     segments = np.array([_RUN.unpack_from(blob, HEADER_SIZE + i * _RUN.size) for i in range(S)], dtype=np.int64)

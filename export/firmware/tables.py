@@ -12,21 +12,27 @@ the joint, the time and the value (no silent overflow).
 
 Interpolation (the one definition; ``trajectory.c`` is generated from the same text).
 With R the table rate, D = control rate / R ticks per sample, j = 0..D-1 the tick
-within a sample interval, (p0, p1) two consecutive samples of one level and (m0, m1)
-the samples of the next level (its derivative), G = 2^(shift_level - shift_next):
+within a sample interval and s = j/D, the cubic Hermite basis is tabulated once per
+phase j (:func:`weights`: exact rationals rounded half away from zero):
 
-    a = m0 G, b = m1 G, d = p1 - p0
-    c2 = 3 R d - 2 a - b,  c3 = -2 R d + a + b
-    u3 = rdiv(j c3, D);  u2 = rdiv(j (c2 + u3), D)
-    value = p0 + rdiv(j (a + u2), D R)
+    W01[j] = round(2^F1 (3 s^2 - 2 s^3))          F1 = 14
+    W10[j] = round(2^F2 (s^3 - 2 s^2 + s) / R)     F2 per rate, see below
+    W11[j] = round(2^F2 (s^3 - s^2) / R)
+    WL[j]  = round(2^FL s)                         FL = 15
 
-which is the cubic Hermite p0 h00 + h m0 h10 + p1 h01 + h m1 h11 at s = j/D in the
-units of p (Horner form, three roundings). ``rdiv(n, d)`` rounds n/d half away from
-zero using only non-negative operands (C89 leaves the division of negatives
-implementation-defined). q_d uses (q, qd), qd_d uses (qd, qdd); qdd_d is linear:
-``a0 + rdiv(j (a1 - a0), D)``. For every int16 input the intermediates stay below
-2^31 (checked by :func:`check_no_overflow` for the rates in use), so 32-bit ``long``
-suffices.
+For two consecutive samples (p0, p1) of one level and (m0, m1) of the next level
+(its derivative), g = shift_level - shift_next:
+
+    value = p0 + rsh((p1 - p0) W01[j] + rsh(m0 W10[j] + m1 W11[j], F2 - F1 - g), F1)
+
+which is the cubic Hermite p0 h00 + h m0 h10 + p1 h01 + h m1 h11 at s, in the units of
+p. ``rsh(n, k)`` is n / 2^k rounded half away from zero using only non-negative
+operands (C89 leaves shifts and divisions of negatives implementation-defined). There
+is no division: products with 16-bit weights and constant shifts, for any D.
+q_d uses (q, qd), qd_d uses (qd, qdd); qdd_d is linear: ``a0 + rsh((a1 - a0) WL[j], FL)``.
+F2 is the largest precision with |W10| + |W11| < 2^15 at every phase, so for every
+int16 input the intermediates stay below 2^31 (:func:`check_no_overflow`): a 32-bit
+``long`` suffices on every target.
 
 Program: runs of samples ``(start, length, repeats)``. At control tick k, the run is
 found by its tick span ``length*repeats*D``; the sample after a run's last sample is
@@ -34,11 +40,13 @@ the run's first (while repetitions remain), else the next run's first, else itse
 Ticks at or past the end give the final sample.
 
 Error bound against the continuous routine (per joint, :func:`quantisation_bound`):
-|q_fw - q| <= (2 + 1/R) dq + h dqd / 4 + h^4 max|q''''| / 384; one level up,
-|qd_fw - qd| <= (1.5 + 1/R) dqd + h dqdd / 4 + h^4 max|q'''''| / 384; and
-|qdd_fw - qdd| <= 1.5 dqdd + h^2 max|q''''| / 8. The terms: half a unit for the sample's
+|q_fw - q| <= (2 + e) dq + h dqd / 4 + h^4 max|q''''| / 384; one level up,
+|qd_fw - qd| <= (1.5 + e) dqd + h dqdd / 4 + h^4 max|q'''''| / 384; and
+|qdd_fw - qdd| <= (1.5 + e) dqdd + h^2 max|q''''| / 8. The terms: half a unit for the sample's
 rounding (a whole one for q next to a comfort limit, which is rounded inwards), half
-for the output's rounding plus 1/R for the two inner roundings, half for the ramp left
+for the output's rounding plus e for the tabulated weights (the inner rounding and
+the weights' roundings times the largest step and slopes the tables hold:
+:func:`elltio.export.firmware.interp.weight_error`, a few hundredths of a unit), half for the ramp left
 after the warm-up, the slopes' rounding through the Hermite basis (|h10|+|h11| <= 1/4),
 and the interpolation error of a cubic Hermite (linear for qdd). The derivative peaks
 are taken on a 1 ms grid with a margin of 1.5 (:data:`PEAK_MARGIN`).
@@ -52,12 +60,14 @@ from typing import Any
 
 import numpy as np
 
-from elltio.export.errors import InputError, SafetyError
+from elltio.export.errors import SafetyError
+from elltio.export.firmware.interp import (  # noqa: F401  (rdiv, rsh: the arithmetic's public names)
+    LONG_MAX, Weights, check_no_overflow, hermite, linear, linear_error, rdiv, rsh, weight_error, weights,
+)
 from elltio.export.routine.build import Routine
 
 KINDS = ("approach", "warmup", "period_tail", "period", "rest_in", "hold", "rest_out", "stop", "final")
 LEVELS = ("q", "qd", "qdd")
-LONG_MAX = 2**31 - 1
 #: Margin on derivative peaks estimated on a 1 ms grid (for the stated bound).
 PEAK_MARGIN = 1.5
 
@@ -132,55 +142,26 @@ class Tables:
         """Ticks of the whole routine (the final sample is reached at this tick)."""
         return int(self.run_ticks.sum())
 
+    @property
+    def weights(self) -> Weights:
+        """The interpolation weights at this table rate and decimation."""
+        return weights(self.table_rate_hz, self.decimation)
+
     def memory_bytes(self) -> dict[str, int]:
-        """Bytes in the firmware: int16 tables and the program (four 32-bit longs a run)."""
+        """Flash bytes in the firmware: int16 tables, the program and the weights.
+
+        The program is five 32-bit words a run (the four of ``trajectory.bin`` and its
+        first tick); the weights are four int16 per phase.
+        """
         tables = int(self.data.size) * 2
-        program = int(self.segments.shape[0]) * 4 * 4
-        return {"tables": tables, "program": program, "total": tables + program}
+        program = int(self.segments.shape[0]) * 5 * 4
+        interpolation = 4 * 2 * self.decimation
+        return {"tables": tables, "program": program, "interpolation": interpolation,
+                "total": tables + program + interpolation}
 
-
-def rdiv(n: np.ndarray, d: int) -> np.ndarray:
-    """n / d rounded half away from zero (d > 0), with non-negative operands only."""
-    n = np.asarray(n, dtype=np.int64)
-    half = d // 2
-    return np.where(n >= 0, (n + half) // d, -((-n + half) // d))
-
-
-def hermite(p0: np.ndarray, p1: np.ndarray, m0: np.ndarray, m1: np.ndarray,
-            j: np.ndarray, D: int, R: int, G: int) -> np.ndarray:
-    """Integer cubic Hermite (module docstring), vectorised; int64 results."""
-    p0, p1, m0, m1, j = (np.asarray(x, dtype=np.int64) for x in (p0, p1, m0, m1, j))
-    a, b, d = m0 * G, m1 * G, p1 - p0
-    c2 = 3 * R * d - 2 * a - b
-    c3 = -2 * R * d + a + b
-    u3 = rdiv(j * c3, D)
-    u2 = rdiv(j * (c2 + u3), D)
-    return p0 + rdiv(j * (a + u2), D * R)
-
-
-def linear(a0: np.ndarray, a1: np.ndarray, j: np.ndarray, D: int) -> np.ndarray:
-    """Integer linear interpolation ``a0 + rdiv(j (a1 - a0), D)``."""
-    a0 = np.asarray(a0, dtype=np.int64)
-    return a0 + rdiv(np.asarray(j, dtype=np.int64) * (np.asarray(a1, dtype=np.int64) - a0), D)
-
-
-def check_no_overflow(table_rate_hz: int, control_rate_hz: int, scales: Scales = SCALES) -> int:
-    """Largest intermediate of the interpolation for any int16 tables; error if >= 2^31."""
-    if table_rate_hz < 1 or control_rate_hz % table_rate_hz:
-        raise InputError(
-            f"firmware: control rate {control_rate_hz} Hz must be a multiple of the table rate {table_rate_hz} Hz"
-        )
-    R, D = table_rate_hz, control_rate_hz // table_rate_hz
-    worst = 0
-    for g_shift in (scales.q_shift - scales.qd_shift, scales.qd_shift - scales.qdd_shift):
-        if g_shift < 0:
-            raise InputError("firmware: each level's shift must not be below the next level's")
-        a = 32768 * 2**g_shift
-        c2, c3 = 3 * R * 65535 + 3 * a, 2 * R * 65535 + 2 * a
-        worst = max(worst, D * (a + c2 + c3), D * R)
-    if worst > LONG_MAX:
-        raise InputError(f"firmware: interpolation at {R} Hz x {D} would overflow 32 bits ({worst})")
-    return worst
+    def largest_object_bytes(self) -> int:
+        """Bytes of the largest single array the C holds (one joint's level, or the program)."""
+        return max(self.n_samples * 2, int(self.segments.shape[0]) * 16)
 
 
 def tick_indices(tables: Tables, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -216,12 +197,12 @@ def evaluate_ticks(tables: Tables, joint: int, ticks: np.ndarray,
     """
     i0, i1, j = tick_indices(tables, ticks) if indices is None else indices
     q, qd, qdd = (tables.data[joint, k].astype(np.int64) for k in range(3))
-    R, D = tables.table_rate_hz, tables.decimation
+    w = tables.weights
     sc = tables.scales
-    g1, g2 = 2 ** (sc.q_shift - sc.qd_shift), 2 ** (sc.qd_shift - sc.qdd_shift)
-    return (hermite(q[i0], q[i1], qd[i0], qd[i1], j, D, R, g1),
-            hermite(qd[i0], qd[i1], qdd[i0], qdd[i1], j, D, R, g2),
-            linear(qdd[i0], qdd[i1], j, D))
+    g1, g2 = sc.q_shift - sc.qd_shift, sc.qd_shift - sc.qdd_shift
+    return (hermite(q[i0], q[i1], qd[i0], qd[i1], j, w, g1),
+            hermite(qd[i0], qd[i1], qdd[i0], qdd[i1], j, w, g2),
+            linear(qdd[i0], qdd[i1], j, w))
 
 
 def reference(tables: Tables) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -266,7 +247,7 @@ def quantise(routine: Routine, control_rate_hz: int, scales: Scales = SCALES,
     SafetyError
         Naming joint, level, time and value of the first sample out of range, per joint and level.
     """
-    check_no_overflow(routine.rate_hz, control_rate_hz, scales)
+    check_no_overflow(routine.rate_hz, control_rate_hz, scales.shifts)
     times = sample_times(routine)
     data = np.empty((len(routine.joints), 3, routine.n_samples), dtype=np.int16)
     problems = []
@@ -329,18 +310,31 @@ def _peaks(routine: Routine, joint: str) -> tuple[float, float, float]:
     return tuple(PEAK_MARGIN * peaks)  # type: ignore[return-value]
 
 
+def _steps_and_slopes(tables: Tables, joint: int) -> tuple[np.ndarray, np.ndarray]:
+    """Largest |p1 - p0| over the intervals played and largest |value|, per level (units)."""
+    ticks = np.arange(0, tables.total_ticks + 1, tables.decimation, dtype=np.int64)
+    i0, i1, _ = tick_indices(tables, ticks)
+    data = tables.data[joint].astype(np.int64)
+    return np.abs(data[:, i1] - data[:, i0]).max(axis=1), np.abs(data).max(axis=1)
+
+
 def quantisation_bound(routine: Routine, tables: Tables) -> dict[str, dict[str, float]]:
     """Stated bound of |firmware - continuous| per joint (rad, rad/s, rad/s^2, and degrees)."""
     R = tables.table_rate_hz
     h = 1.0 / R
     dq, dqd, dqdd = tables.scales.lsb
+    sc = tables.scales
+    w = tables.weights
     out = {}
-    for joint in routine.joints:
+    for k, joint in enumerate(routine.joints):
         _, m4, m5 = _peaks(routine, joint)
+        steps, peaks = _steps_and_slopes(tables, k)
+        e_q = weight_error(w, sc.q_shift - sc.qd_shift, steps[0], peaks[1])
+        e_qd = weight_error(w, sc.qd_shift - sc.qdd_shift, steps[1], peaks[2])
         b = {
-            "q_rad": (2.0 + 1.0 / R) * dq + h * dqd / 4 + h**4 * m4 / 384,
-            "qd_rad_s": (1.5 + 1.0 / R) * dqd + h * dqdd / 4 + h**4 * m5 / 384,
-            "qdd_rad_s2": 1.5 * dqdd + h * h * m4 / 8,
+            "q_rad": (2.0 + e_q) * dq + h * dqd / 4 + h**4 * m4 / 384,
+            "qd_rad_s": (1.5 + e_qd) * dqd + h * dqdd / 4 + h**4 * m5 / 384,
+            "qdd_rad_s2": (1.5 + linear_error(steps[2])) * dqdd + h * h * m4 / 8,
         }
         b.update({k.replace("rad", "deg"): math.degrees(v) for k, v in list(b.items())})
         out[joint] = b
