@@ -1,8 +1,13 @@
-"""Generation of ``trajectory.h`` and ``trajectory.c`` (C89, integer arithmetic only).
+"""Generation of the C files (C89, integer arithmetic only, no division per tick).
 
-The C evaluation mirrors :mod:`elltio.export.firmware.tables` line for line (same formula, same
-rounding, same program rule); ``tests/test_cgen.py`` compiles it with
-``gcc -std=c89 -pedantic -Wall -Wextra -Werror`` and checks it bit for bit.
+``trajectory.h`` / ``trajectory.c``: the tables, the program and ``PREFIX_eval``;
+``trajectory_bin.h`` / ``trajectory_bin.c``: a reader of ``trajectory.bin`` with its CRC
+check. Every external symbol, macro and header guard starts with the C prefix
+(``elltio_traj`` by default), so exports with different prefixes link into one
+firmware. The evaluation mirrors :mod:`elltio.export.firmware.tables` line for line;
+``tests/test_cgen.py`` and ``tests/test_cross.py`` compile it for the host, an AVR and
+a Cortex-M0 and check it bit for bit. :func:`c_files` regenerates the text from the
+tables and the options recorded in ``trajectory.json`` (``c_options``).
 """
 
 from __future__ import annotations
@@ -11,98 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from elltio.export.firmware.tables import KINDS, Tables
+from elltio.export.firmware import csrc
+from elltio.export.firmware.interp import F1, FL
+from elltio.export.firmware.tables import KINDS, LEVELS, Tables, tick_indices
+from elltio.export.firmware.targets import Target, check_prefix, get_target
 
-PREFIX = "ELLTIO_TRAJ_"
+DEFAULT_PREFIX = "elltio_traj"
+C_FILES = ("trajectory.h", "trajectory.c", "trajectory_bin.h", "trajectory_bin.c")
 
-_C_EVAL = r"""
-/* n / d rounded half away from zero (d > 0), using only non-negative operands:
-   C89 leaves the division of negative integers implementation-defined. */
-static long elltio_rdiv(long n, long d)
-{
-    long half = d / 2L;
-    if (n >= 0L) {
-        return (n + half) / d;
-    }
-    return -((-n + half) / d);
-}
 
-/* Cubic Hermite at tick j of D between samples p0, p1 of one level, with the next
-   level's samples m0, m1 as slopes; g = 2^(shift of this level - shift of the next).
-   Every intermediate stays below 2^31 for any int16 tables at these rates. */
-static long elltio_hermite(long p0, long p1, long m0, long m1, long j, long g)
-{
-    const long R = ELLTIO_TRAJ_TABLE_RATE_HZ;
-    const long D = ELLTIO_TRAJ_DECIMATION;
-    long a = m0 * g;
-    long b = m1 * g;
-    long d = p1 - p0;
-    long c2 = 3L * R * d - 2L * a - b;
-    long c3 = -2L * R * d + a + b;
-    long u3 = elltio_rdiv(j * c3, D);
-    long u2 = elltio_rdiv(j * (c2 + u3), D);
-    return p0 + elltio_rdiv(j * (a + u2), D * R);
-}
-
-int elltio_traj_eval(int joint, long tick, long *q, long *qd, long *qdd)
-{
-    const long D = ELLTIO_TRAJ_DECIMATION;
-    const elltio_traj_run *run = 0;
-    long t0 = 0L;
-    long i0;
-    long i1;
-    long j = 0L;
-    int s;
-    int done = 0;
-    const short *tq;
-    const short *tqd;
-    const short *tqdd;
-
-    if (joint < 0 || joint >= ELLTIO_TRAJ_N_JOINTS || tick < 0L) {
-        return -1;
-    }
-    for (s = 0; s < ELLTIO_TRAJ_N_RUNS; ++s) {
-        long span = elltio_traj_program[s].length * elltio_traj_program[s].repeats * D;
-        if (tick < t0 + span) {
-            run = &elltio_traj_program[s];
-            break;
-        }
-        t0 += span;
-    }
-    if (run == 0) {
-        /* past the end: the final sample (the rest pose), held */
-        run = &elltio_traj_program[ELLTIO_TRAJ_N_RUNS - 1];
-        i0 = run->start + run->length - 1L;
-        i1 = i0;
-        done = 1;
-    } else {
-        long local = tick - t0;
-        long k = local / D;
-        long rep = k / run->length;
-        long idx = k % run->length;
-        j = local % D;
-        i0 = run->start + idx;
-        if (idx + 1L < run->length) {
-            i1 = i0 + 1L;
-        } else if (rep + 1L < run->repeats) {
-            i1 = run->start;
-        } else if (s + 1 < ELLTIO_TRAJ_N_RUNS) {
-            i1 = elltio_traj_program[s + 1].start;
-        } else {
-            i1 = i0;
-        }
-    }
-    tq = elltio_traj_table[joint][0];
-    tqd = elltio_traj_table[joint][1];
-    tqdd = elltio_traj_table[joint][2];
-    *q = elltio_hermite((long)tq[i0], (long)tq[i1], (long)tqd[i0], (long)tqd[i1], j,
-                        ELLTIO_TRAJ_G_Q);
-    *qd = elltio_hermite((long)tqd[i0], (long)tqd[i1], (long)tqdd[i0], (long)tqdd[i1], j,
-                         ELLTIO_TRAJ_G_QD);
-    *qdd = (long)tqdd[i0] + elltio_rdiv(j * ((long)tqdd[i1] - (long)tqdd[i0]), D);
-    return done;
-}
-"""
+def _fill(text: str, prefix: str) -> str:
+    return text.replace("@p@", prefix).replace("@P@", prefix.upper())
 
 
 def _int16(v: int) -> str:
@@ -110,102 +34,173 @@ def _int16(v: int) -> str:
     return "(-32767-1)" if v == -32768 else str(int(v))
 
 
-def _rows(values: np.ndarray, indent: str, per_line: int = 12) -> str:
-    items = [_int16(v) for v in values.tolist()]
-    lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
+def _rows(values: Any, indent: str, per_line: int = 12) -> str:
+    items = [_int16(v) for v in np.asarray(values).tolist()]
+    lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)] or ["0"]
     return (",\n" + indent).join(lines)
 
 
-def header_text(tables: Tables, info: dict[str, Any]) -> str:
-    """``trajectory.h``: constants, scales, the types and the evaluation's prototype."""
+def _array_name(prefix: str, joint: str, level: str) -> str:
+    return f"{prefix}_{joint}_{level}"
+
+
+def _constants(tables: Tables) -> dict[str, Any]:
     sc = tables.scales
-    bound = info.get("quantisation_bound", {})
-    lines = [
-        "/* trajectory.h: exercise tables exported by elltio " + str(info.get("software_version", "")) + ".",
-        " * Generated file, do not edit. Values are int16 (short) in binary fixed point:",
-        f" *   q_d   [rad]     = value / 2^{sc.q_shift}",
-        f" *   qd_d  [rad/s]   = value / 2^{sc.qd_shift}",
-        f" *   qdd_d [rad/s^2] = value / 2^{sc.qdd_shift}",
-        f" * Tables at {tables.table_rate_hz} Hz, interpolated to the {tables.control_rate_hz} Hz control rate",
-        " * by integer cubic Hermite (q from q, qd; qd from qd, qdd; qdd linear).",
-    ]
-    for joint, b in bound.items():
-        lines.append(
-            f" * Bound against the continuous routine, {joint}: q {b['q_deg']:.5f} deg, "
-            f"qd {b['qd_deg_s']:.5f} deg/s, qdd {b['qdd_deg_s2']:.5f} deg/s^2."
-        )
-    lines += [" */", "#ifndef ELLTIO_TRAJECTORY_H", "#define ELLTIO_TRAJECTORY_H", ""]
-    consts = {
-        "N_JOINTS": len(tables.joints),
-        "N_SAMPLES": f"{tables.n_samples}L",
-        "N_RUNS": len(tables.segments),
-        "TABLE_RATE_HZ": f"{tables.table_rate_hz}L",
-        "CONTROL_RATE_HZ": f"{tables.control_rate_hz}L",
-        "DECIMATION": f"{tables.decimation}L",
+    w = tables.weights
+    final = int(tables.segments[-1, 1] + tables.segments[-1, 2] - 1)
+    consts: dict[str, Any] = {
+        "N_JOINTS": len(tables.joints), "N_SAMPLES": f"{tables.n_samples}L", "N_RUNS": len(tables.segments),
+        "TABLE_RATE_HZ": f"{tables.table_rate_hz}L", "CONTROL_RATE_HZ": f"{tables.control_rate_hz}L",
+        "DECIMATION": tables.decimation,
         "Q_SHIFT": sc.q_shift, "QD_SHIFT": sc.qd_shift, "QDD_SHIFT": sc.qdd_shift,
-        "G_Q": f"{2 ** (sc.q_shift - sc.qd_shift)}L", "G_QD": f"{2 ** (sc.qd_shift - sc.qdd_shift)}L",
-        "TOTAL_TICKS": f"{tables.total_ticks}L",
+        "F1": F1, "F2": w.f2, "FL": FL,
+        "SH_Q": w.f2 - F1 - (sc.q_shift - sc.qd_shift), "SH_QD": w.f2 - F1 - (sc.qd_shift - sc.qdd_shift),
+        "TOTAL_TICKS": f"{tables.total_ticks}L", "FINAL_SAMPLE": f"{final}UL",
         "SETS": tables.structure.get("sets", 1),
         "REPETITIONS_PER_SET": tables.structure.get("repetitions_per_set", 1),
         "REST_TICKS": f"{tables.structure.get('rest_ticks', 0)}L",
     }
     for k, joint in enumerate(tables.joints):
         consts[f"JOINT_{joint.upper()}"] = k
+        consts[f"REST_Q_{joint.upper()}"] = f"{_int16(int(tables.data[k, 0, final]))}L"
     for k, kind in enumerate(KINDS):
         consts[f"RUN_{kind.upper()}"] = k
-    lines += [f"#define {PREFIX}{name} {value}" for name, value in consts.items()]
+    return consts
+
+
+def _types(prefix: str) -> str:
+    return _fill(csrc.TYPES, prefix)
+
+
+def header_text(tables: Tables, info: dict[str, Any], prefix: str = DEFAULT_PREFIX,
+                target: Target | None = None) -> str:
+    """``trajectory.h``: constants, scales, the design, the types and the prototypes."""
+    target = get_target(None) if target is None else target
+    P = prefix.upper()
+    sc = tables.scales
+    lines = [
+        "/* trajectory.h: exercise tables exported by elltio " + str(info.get("software_version", "")) + ".",
+        f" * Generated file, do not edit. Target {target.name}: {target.description}.",
+        " * Values are int16 (short) in binary fixed point:",
+        f" *   q_d   [rad]     = value / 2^{sc.q_shift}",
+        f" *   qd_d  [rad/s]   = value / 2^{sc.qd_shift}",
+        f" *   qdd_d [rad/s^2] = value / 2^{sc.qdd_shift}",
+        f" * Tables at {tables.table_rate_hz} Hz, interpolated to the {tables.control_rate_hz} Hz control rate",
+        " * by integer cubic Hermite (q from q, qd; qd from qd, qdd; qdd linear).",
+    ]
+    for joint, b in info.get("quantisation_bound", {}).items():
+        lines.append(f" * Bound against the continuous routine, {joint}: q {b['q_deg']:.5f} deg, "
+                     f"qd {b['qd_deg_s']:.5f} deg/s, qdd {b['qdd_deg_s2']:.5f} deg/s^2.")
+    lines += [_fill(csrc.DESIGN, prefix).strip("\n"), " */", f"#ifndef {P}_H", f"#define {P}_H",
+              _types(prefix).strip("\n"), _fill(csrc.PLACEMENT[target.placement], prefix).strip("\n"), "",
+              "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
+    lines += [f"#define {P}_{name} {value}" for name, value in _constants(tables).items()]
+    lines += ["", f"/* The program and the tables (in flash when {P}_IN_FLASH: read them with"
+              " pgm_read_*_far). */", f"extern const {prefix}_run {prefix}_program[{P}_N_RUNS] {P}_FLASH;"]
+    lines += [f"extern const short {_array_name(prefix, j, lvl)}[{P}_N_SAMPLES] {P}_FLASH;"
+              for j in tables.joints for lvl in LEVELS]
     lines += [
         "",
-        "/* One run of the program: `length` samples from `start`, played `repeats` times. */",
-        "typedef struct {",
-        "    long kind;",
-        "    long start;",
-        "    long length;",
-        "    long repeats;",
-        "} elltio_traj_run;",
-        "",
-        "extern const short elltio_traj_table[ELLTIO_TRAJ_N_JOINTS][3][ELLTIO_TRAJ_N_SAMPLES];",
-        "extern const elltio_traj_run elltio_traj_program[ELLTIO_TRAJ_N_RUNS];",
-        "",
-        "/* q_d, qd_d, qdd_d (table units above) of `joint` at control tick `tick` (0 = start).",
-        "   Returns 0 during the routine, 1 at or after its end (the rest pose, held),",
-        "   -1 for a bad joint or a negative tick. */",
-        "int elltio_traj_eval(int joint, long tick, long *q, long *qd, long *qdd);",
-        "",
-        "#endif /* ELLTIO_TRAJECTORY_H */",
-        "",
+        "/* q_d, qd_d, qdd_d (table units above) of `joint` at control tick `tick` (0 = start);",
+        "   return values and the safe hold on an error: see the top of this file. */",
+        f"int {prefix}_eval(int joint, long tick, long *q, long *qd, long *qdd);",
+        "", "#ifdef __cplusplus", "}", "#endif", f"#endif /* {P}_H */", "",
     ]
     return "\n".join(lines)
 
 
-def source_text(tables: Tables, info: dict[str, Any]) -> str:
-    """``trajectory.c``: the tables, the program and :c:func:`elltio_traj_eval`."""
-    parts = [
-        "/* trajectory.c: generated by elltio " + str(info.get("software_version", "")) + ", do not edit. */",
-        '#include "trajectory.h"',
-        "",
-        "const short elltio_traj_table[ELLTIO_TRAJ_N_JOINTS][3][ELLTIO_TRAJ_N_SAMPLES] = {",
-    ]
-    joint_blocks = []
+def _cursor0(tables: Tables, prefix: str) -> str:
+    """The cursor's static initialiser: tick 0, so that the first tick needs no search."""
+    _, i1, _ = tick_indices(tables, np.array([0]))
+    s = tables.segments[0]
+    return (f"{{0L, {int(s[1])}UL, {int(s[2])}UL, {int(s[3])}UL, 0UL, 0UL, {int(s[1])}UL, {int(i1[0])}UL, "
+            "0, 0, 0, 0, 0, 0}")
+
+
+def _fetch(tables: Tables, prefix: str) -> str:
+    P = prefix.upper()
+    out = []
     for k, joint in enumerate(tables.joints):
-        levels = []
-        for level, name in enumerate(("q", "qd", "qdd")):
-            levels.append(f"        /* {joint} {name} */\n        {{\n            "
-                          + _rows(tables.data[k, level], "            ") + "\n        }")
-        joint_blocks.append("    {\n" + ",\n".join(levels) + "\n    }")
-    parts.append(",\n".join(joint_blocks))
-    parts += ["};", "", "const elltio_traj_run elltio_traj_program[ELLTIO_TRAJ_N_RUNS] = {"]
-    runs = [f"    {{{int(r[0])}L, {int(r[1])}L, {int(r[2])}L, {int(r[3])}L}}  /* {KINDS[int(r[0])]} */"
-            for r in tables.segments]
-    parts.append(_join_runs(runs))
-    parts += ["};", _C_EVAL]
+        label = "    default:" if k == len(tables.joints) - 1 else f"    case {k}:"
+        reads = []
+        for level in LEVELS:
+            name = _array_name(prefix, joint, level)
+            n = 2 * LEVELS.index(level)
+            reads.append(f"        v[{n}] = {P}_RD16({name}, {prefix}_cur.i0);")
+            reads.append(f"        v[{n + 1}] = {P}_RD16({name}, {prefix}_cur.i1);")
+        out += [label, *reads, "        break;"]
+    return "\n".join(out)
+
+
+def _hold(tables: Tables, prefix: str) -> str:
+    P = prefix.upper()
+    return "\n".join(f"    if (joint == {k}) {{\n        *q = {P}_REST_Q_{j.upper()};\n    }}"
+                     for k, j in enumerate(tables.joints))
+
+
+def source_text(tables: Tables, info: dict[str, Any], prefix: str = DEFAULT_PREFIX,
+                target: Target | None = None) -> str:
+    """``trajectory.c``: the tables, the program, the weights and ``PREFIX_eval``."""
+    P = prefix.upper()
+    w = tables.weights
+    parts = ["/* trajectory.c: generated by elltio " + str(info.get("software_version", "")) + ", do not edit. */",
+             '#include "trajectory.h"', _fill(csrc.READS, prefix)]
+    for k, joint in enumerate(tables.joints):
+        for lv, level in enumerate(LEVELS):
+            parts += [f"const short {_array_name(prefix, joint, level)}[{P}_N_SAMPLES] {P}_FLASH = {{",
+                      "    " + _rows(tables.data[k, lv], "    "), "};", ""]
+    parts.append(f"const {prefix}_run {prefix}_program[{P}_N_RUNS] {P}_FLASH = {{")
+    parts.append(",\n".join(f"    {{{int(r[0])}UL, {int(r[1])}UL, {int(r[2])}UL, {int(r[3])}UL}} /* {KINDS[int(r[0])]} */"
+                            for r in tables.segments))
+    starts = np.concatenate([[0], np.cumsum(tables.run_ticks)])
+    parts += ["};", "", "/* First tick of each run, and the total. */",
+              f"static const {prefix}_u32 {prefix}_run_tick[{P}_N_RUNS + 1] {P}_FLASH = {{",
+              "    " + ", ".join(f"{int(t)}UL" for t in starts), "};", "",
+              "/* Hermite and linear weights per phase (see elltio.export.firmware.tables). */"]
+    for name, values in (("w01", w.w01), ("w10", w.w10), ("w11", w.w11), ("wl", w.wl)):
+        parts += [f"static const short {prefix}_{name}[{P}_DECIMATION] {P}_FLASH = {{",
+                  "    " + _rows(values, "    "), "};"]
+    body = (_fill(csrc.EVAL, prefix).replace("@CURSOR0@", _cursor0(tables, prefix))
+            .replace("@FETCH@", _fetch(tables, prefix)).replace("@HOLD@", _hold(tables, prefix)))
+    parts.append(body)
     return "\n".join(parts)
 
 
-def _join_runs(runs: list[str]) -> str:
-    out = []
-    for i, r in enumerate(runs):
-        body, comment = r.split("  /*", 1)
-        sep = "," if i < len(runs) - 1 else ""
-        out.append(f"{body}{sep}  /*{comment}")
-    return "\n".join(out)
+def reader_header_text(prefix: str = DEFAULT_PREFIX) -> str:
+    """``trajectory_bin.h``: the reader of ``trajectory.bin`` (independent of the tables)."""
+    P = prefix.upper()
+    return "\n".join([
+        "/* trajectory_bin.h: reader of trajectory.bin (layout: elltio.export.firmware.binfmt), C89.",
+        " * Generated by elltio, do not edit. Reads the little-endian fields byte by byte (any host). */",
+        f"#ifndef {P}_BIN_H", f"#define {P}_BIN_H", _types(prefix).strip("\n"), "",
+        "#ifdef __cplusplus", 'extern "C" {', "#endif", _fill(csrc.READER_H, prefix).rstrip("\n"),
+        "", "#ifdef __cplusplus", "}", "#endif", f"#endif /* {P}_BIN_H */", ""])
+
+
+def reader_source_text(prefix: str = DEFAULT_PREFIX) -> str:
+    """``trajectory_bin.c``: open (with the CRC and consistency checks), runs, values."""
+    return ("/* trajectory_bin.c: generated by elltio, do not edit. */\n#include \"trajectory_bin.h\"\n"
+            + _fill(csrc.READER_C, prefix))
+
+
+def c_files(tables: Tables, info: dict[str, Any], prefix: str = DEFAULT_PREFIX,
+            target: str | Target | None = None) -> dict[str, str]:
+    """The four C files' text from the tables and the generator options.
+
+    Parameters
+    ----------
+    tables
+        The tables (e.g. read back from ``trajectory.bin``).
+    info
+        ``software_version`` and ``quantisation_bound`` (as in ``trajectory.json``).
+    prefix, target
+        The options recorded in ``trajectory.json`` under ``c_options``.
+    """
+    prefix = check_prefix(prefix)
+    tgt = target if isinstance(target, Target) else get_target(target)
+    return {
+        "trajectory.h": header_text(tables, info, prefix, tgt),
+        "trajectory.c": source_text(tables, info, prefix, tgt),
+        "trajectory_bin.h": reader_header_text(prefix),
+        "trajectory_bin.c": reader_source_text(prefix),
+    }
