@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from elltio.export.errors import InputError, TableFormatError
-from elltio.export.firmware.tables import KINDS, Scales, Tables, check_no_overflow, reference
+from elltio.export.errors import InputError, SafetyError, TableFormatError
+from elltio.export.firmware.tables import KINDS, Scales, Tables, check_no_overflow, check_steps, reference
 
 MAGIC = b"ELLTIOTB"
 VERSION = 1
@@ -109,6 +109,10 @@ def from_bytes(blob: bytes, source: str = "trajectory.bin") -> Tables:
                     {"sets": int(sets), "repetitions_per_set": int(reps), "rest_ticks": int(rest)})
     if tables.total_ticks != total:
         raise TableFormatError(f"{source}: total ticks {total} in the header, the program gives {tables.total_ticks}")
+    try:
+        check_steps(tables)
+    except SafetyError as exc:
+        raise TableFormatError(f"{source}: {exc}") from None
     return tables
 
 

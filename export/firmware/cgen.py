@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 
 from elltio.export.firmware import csrc
-from elltio.export.firmware.interp import F1, FL
-from elltio.export.firmware.tables import KINDS, LEVELS, Tables, tick_indices
+from elltio.export.firmware.tables import KINDS, Tables, tick_indices
 from elltio.export.firmware.targets import Target, check_prefix, get_target
 
 DEFAULT_PREFIX = "elltio_traj"
@@ -30,18 +29,15 @@ def _fill(text: str, prefix: str) -> str:
 
 
 def _int16(v: int) -> str:
-    # -32768 is not an int literal on a 16-bit int target: write it as an expression.
-    return "(-32767-1)" if v == -32768 else str(int(v))
+    # -32768 is not an int literal on a 16-bit int target: write it as an expression;
+    # above 32767 (unsigned weights) the literal needs its U.
+    return "(-32767-1)" if v == -32768 else f"{int(v)}U" if v > 32767 else str(int(v))
 
 
 def _rows(values: Any, indent: str, per_line: int = 12) -> str:
     items = [_int16(v) for v in np.asarray(values).tolist()]
     lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)] or ["0"]
     return (",\n" + indent).join(lines)
-
-
-def _array_name(prefix: str, joint: str, level: str) -> str:
-    return f"{prefix}_{joint}_{level}"
 
 
 def _constants(tables: Tables) -> dict[str, Any]:
@@ -53,8 +49,8 @@ def _constants(tables: Tables) -> dict[str, Any]:
         "TABLE_RATE_HZ": f"{tables.table_rate_hz}L", "CONTROL_RATE_HZ": f"{tables.control_rate_hz}L",
         "DECIMATION": tables.decimation,
         "Q_SHIFT": sc.q_shift, "QD_SHIFT": sc.qd_shift, "QDD_SHIFT": sc.qdd_shift,
-        "F1": F1, "F2": w.f2, "FL": FL,
-        "SH_Q": w.f2 - F1 - (sc.q_shift - sc.qd_shift), "SH_QD": w.f2 - F1 - (sc.qd_shift - sc.qdd_shift),
+        "SLOPE_MUL_Q": f"{2 ** (sc.q_shift - sc.qd_shift - w.g_min)}L",
+        "SLOPE_MUL_QD": f"{2 ** (sc.qd_shift - sc.qdd_shift - w.g_min)}L",
         "TOTAL_TICKS": f"{tables.total_ticks}L", "FINAL_SAMPLE": f"{final}UL",
         "SETS": tables.structure.get("sets", 1),
         "REPETITIONS_PER_SET": tables.structure.get("repetitions_per_set", 1),
@@ -97,39 +93,48 @@ def header_text(tables: Tables, info: dict[str, Any], prefix: str = DEFAULT_PREF
     lines += [f"#define {P}_{name} {value}" for name, value in _constants(tables).items()]
     lines += ["", f"/* The program and the tables (in flash when {P}_IN_FLASH: read them with"
               " pgm_read_*_far). */", f"extern const {prefix}_run {prefix}_program[{P}_N_RUNS] {P}_FLASH;"]
-    lines += [f"extern const short {_array_name(prefix, j, lvl)}[{P}_N_SAMPLES] {P}_FLASH;"
-              for j in tables.joints for lvl in LEVELS]
+    lines += [f"extern const short {prefix}_{j}[{P}_N_SAMPLES][3] {P}_FLASH; /* per sample: q, qd, qdd */"
+              for j in tables.joints]
     lines += [
         "",
         "/* q_d, qd_d, qdd_d (table units above) of `joint` at control tick `tick` (0 = start);",
         "   return values and the safe hold on an error: see the top of this file. */",
         f"int {prefix}_eval(int joint, long tick, long *q, long *qd, long *qdd);",
+        "/* Cursor API: move the shared cursor to `tick` and evaluate every joint there",
+        f"   ({prefix}_eval does it on its first call at a tick). */",
+        f"void {prefix}_goto(long tick);",
         "", "#ifdef __cplusplus", "}", "#endif", f"#endif /* {P}_H */", "",
     ]
     return "\n".join(lines)
 
 
 def _cursor0(tables: Tables, prefix: str) -> str:
-    """The cursor's static initialiser: tick 0, so that the first tick needs no search."""
-    _, i1, _ = tick_indices(tables, np.array([0]))
+    """The cursor's static initialiser: at tick 0 with its samples and outputs, so the first tick costs nothing."""
+    from elltio.export.firmware.tables import evaluate_ticks
+
+    i0, i1, _ = tick_indices(tables, np.array([0]))
     s = tables.segments[0]
-    return (f"{{0L, {int(s[1])}UL, {int(s[2])}UL, {int(s[3])}UL, 0UL, 0UL, {int(s[1])}UL, {int(i1[0])}UL, "
-            "0, 0, 0, 0, 0, 0}")
+    v = ", ".join("{" + ", ".join(_int16(int(tables.data[k, lv, i])) for i_lv in range(3)
+                                  for lv, i in ((i_lv, i0[0]), (i_lv, i1[0]))) + "}" for k in range(len(tables.joints)))
+    out = ", ".join("{" + ", ".join(f"{int(x[0])}L" for x in evaluate_ticks(tables, k, np.array([0]))) + "}"
+                    for k in range(len(tables.joints)))
+    return (f"{{0L, {int(s[1])}UL, {int(s[2])}UL, {int(s[3])}UL, 0UL, 0UL, {int(i0[0])}UL, {int(i1[0])}UL, "
+            f"0, 0, 0U, 0U, 0U, 0U, {{{v}}}, {{{out}}}}}")
 
 
 def _fetch(tables: Tables, prefix: str) -> str:
+    """The body of ``PREFIX_fetch``, one block per joint (each reads its own table)."""
     P = prefix.upper()
-    out = []
+    lines = []
     for k, joint in enumerate(tables.joints):
-        label = "    default:" if k == len(tables.joints) - 1 else f"    case {k}:"
-        reads = []
-        for level in LEVELS:
-            name = _array_name(prefix, joint, level)
-            n = 2 * LEVELS.index(level)
-            reads.append(f"        v[{n}] = {P}_RD16({name}, {prefix}_cur.i0);")
-            reads.append(f"        v[{n + 1}] = {P}_RD16({name}, {prefix}_cur.i1);")
-        out += [label, *reads, "        break;"]
-    return "\n".join(out)
+        lines += [f"    v = {prefix}_cur.v[{k}];", "    if (shift) {",
+                  "        v[0] = v[1];", "        v[2] = v[3];", "        v[4] = v[5];", "    } else {",
+                  f"        row0 = {P}_ROW({prefix}_{joint}, {prefix}_cur.i0);",
+                  f"        v[0] = {P}_ROW_RD(row0, 0);", f"        v[2] = {P}_ROW_RD(row0, 1);",
+                  f"        v[4] = {P}_ROW_RD(row0, 2);", "    }",
+                  f"    row1 = {P}_ROW({prefix}_{joint}, {prefix}_cur.i1);",
+                  f"    v[1] = {P}_ROW_RD(row1, 0);", f"    v[3] = {P}_ROW_RD(row1, 1);", f"    v[5] = {P}_ROW_RD(row1, 2);"]
+    return "\n".join(lines)
 
 
 def _hold(tables: Tables, prefix: str) -> str:
@@ -146,9 +151,9 @@ def source_text(tables: Tables, info: dict[str, Any], prefix: str = DEFAULT_PREF
     parts = ["/* trajectory.c: generated by elltio " + str(info.get("software_version", "")) + ", do not edit. */",
              '#include "trajectory.h"', _fill(csrc.READS, prefix)]
     for k, joint in enumerate(tables.joints):
-        for lv, level in enumerate(LEVELS):
-            parts += [f"const short {_array_name(prefix, joint, level)}[{P}_N_SAMPLES] {P}_FLASH = {{",
-                      "    " + _rows(tables.data[k, lv], "    "), "};", ""]
+        rows = ",\n".join("    {" + ", ".join(_int16(int(x)) for x in tables.data[k, :, i]) + "}"
+                          for i in range(tables.n_samples))
+        parts += [f"const short {prefix}_{joint}[{P}_N_SAMPLES][3] {P}_FLASH = {{", rows, "};", ""]
     parts.append(f"const {prefix}_run {prefix}_program[{P}_N_RUNS] {P}_FLASH = {{")
     parts.append(",\n".join(f"    {{{int(r[0])}UL, {int(r[1])}UL, {int(r[2])}UL, {int(r[3])}UL}} /* {KINDS[int(r[0])]} */"
                             for r in tables.segments))
@@ -156,10 +161,9 @@ def source_text(tables: Tables, info: dict[str, Any], prefix: str = DEFAULT_PREF
     parts += ["};", "", "/* First tick of each run, and the total. */",
               f"static const {prefix}_u32 {prefix}_run_tick[{P}_N_RUNS + 1] {P}_FLASH = {{",
               "    " + ", ".join(f"{int(t)}UL" for t in starts), "};", "",
-              "/* Hermite and linear weights per phase (see elltio.export.firmware.tables). */"]
-    for name, values in (("w01", w.w01), ("w10", w.w10), ("w11", w.w11), ("wl", w.wl)):
-        parts += [f"static const short {prefix}_{name}[{P}_DECIMATION] {P}_FLASH = {{",
-                  "    " + _rows(values, "    "), "};"]
+              "/* Weights per phase: W01, W10, -W11, WL (see elltio.export.firmware.tables); in RAM on AVR. */",
+              f"static const unsigned short {prefix}_weight[4 * {P}_DECIMATION] = {{",
+              "    " + _rows([x for row in zip(w.w01, w.w10, [-v for v in w.w11], w.wl) for x in row], "    "), "};"]
     body = (_fill(csrc.EVAL, prefix).replace("@CURSOR0@", _cursor0(tables, prefix))
             .replace("@FETCH@", _fetch(tables, prefix)).replace("@HOLD@", _hold(tables, prefix)))
     parts.append(body)

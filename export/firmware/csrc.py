@@ -80,17 +80,35 @@ PLACEMENT = {
 READS = r"""
 #if @P@_IN_FLASH
 /* Far reads: the tables may lie anywhere in flash (above 64 KiB too). */
-#define @P@_RD16(tbl, i) ((short)pgm_read_word_far(pgm_get_far_address(tbl) + 2UL * (unsigned long)(i)))
+#define @P@_ROW_T unsigned long
+#define @P@_ROW(tbl, i) (pgm_get_far_address(tbl) + ((unsigned long)(i) << 2) + ((unsigned long)(i) << 1))
+#define @P@_ROW_RD(row, k) ((short)pgm_read_word_far((row) + 2UL * (k)))
 #define @P@_RD32(tbl, i) ((@p@_u32)pgm_read_dword_far(pgm_get_far_address(tbl) + 4UL * (unsigned long)(i)))
 #define @P@_RUN_FIELD(s, f) \
     ((@p@_u32)pgm_read_dword_far(pgm_get_far_address(@p@_program) + 16UL * (unsigned long)(s) + 4UL * (f)))
 #else
-#define @P@_RD16(tbl, i) ((tbl)[i])
+#define @P@_ROW_T const short *
+#define @P@_ROW(tbl, i) ((tbl)[i])
+#define @P@_ROW_RD(row, k) ((row)[k])
 #define @P@_RD32(tbl, i) ((tbl)[i])
 #define @P@_RUN_FIELD(s, f) ((f) == 1 ? @p@_program[s].start : (f) == 2 ? @p@_program[s].length : @p@_program[s].repeats)
 #endif
-/* n / 2^k rounded half away from zero, k >= 1, with non-negative operands only. */
-#define @P@_RSH(n, k) ((n) >= 0L ? (((n) + (1L << ((k) - 1))) >> (k)) : -(((-(n)) + (1L << ((k) - 1))) >> (k)))
+/* The weights are read at every tick: they stay in RAM (8 bytes a phase). */
+#define @P@_WEIGHT(j, k) (@p@_weight[4 * (j) + (k)])
+/* r = a * b: signed 16 x unsigned 16 -> 32 bits. On an AVR with a multiplier, inline
+   (Atmel AVR201: four hardware products, about 20 cycles, not a 40-cycle libgcc call). */
+#if defined(__AVR__) && defined(__AVR_HAVE_MUL__)
+#define @P@_MULSU(r, a, b, z) \
+    __asm__("clr %1\n\t" "mulsu %B2, %B3\n\t" "movw %C0, r0\n\t" "mul %A2, %A3\n\t" "movw %A0, r0\n\t" \
+            "mulsu %B2, %A3\n\t" "sbc %D0, %1\n\t" "add %B0, r0\n\t" "adc %C0, r1\n\t" "adc %D0, %1\n\t" \
+            "mul %A2, %B3\n\t" "add %B0, r0\n\t" "adc %C0, r1\n\t" "adc %D0, %1\n\t" "clr __zero_reg__" \
+            : "=&r"(r), "=&r"(z) : "a"(a), "a"(b))
+#else
+#define @P@_MULSU(r, a, b, z) ((r) = (long)(a) * (long)(b), (void)(z))
+#endif
+/* floor(n / 2^16 + 1/2) for |n| < 2^31 - 2^15: n + 2^31 + 2^15 in unsigned 32-bit
+   arithmetic (defined for any sign), its upper half, minus 2^15. */
+#define @P@_RND16(n) ((long)((@p@_u32)((@p@_u32)(n) + (@p@_u32)0x80008000UL) >> 16) - 0x8000L)
 """
 
 EVAL = r"""
@@ -102,15 +120,27 @@ static struct @p@_cursor_s {
     @p@_u32 i0, i1;                 /* the sample and the one played after it */
     int run;                         /* @P@_N_RUNS: at or past the end */
     int j;                           /* phase 0..@P@_DECIMATION-1 */
-    short w01, w10, w11, wl;         /* the phase's weights */
+    unsigned short w01, w10, w11, wl; /* the phase's weights (w11: -W11) */
+    short v[@P@_N_JOINTS][6];        /* per joint: q, qd, qdd at i0 and at i1 */
+    long out[@P@_N_JOINTS][3];       /* per joint: q, qd, qdd at `tick` */
 } @p@_cur = @CURSOR0@;
+
+/* The samples of every joint at i1, and at i0 unless `shift`: then i0 is the previous
+   i1 (a step into the next interval), whose samples the cursor holds already. */
+static void @p@_fetch(int shift)
+{
+    @P@_ROW_T row0;
+    @P@_ROW_T row1;
+    short *v;
+@FETCH@
+}
 
 static void @p@_weights(void)
 {
-    @p@_cur.w01 = @P@_RD16(@p@_w01, @p@_cur.j);
-    @p@_cur.w10 = @P@_RD16(@p@_w10, @p@_cur.j);
-    @p@_cur.w11 = @P@_RD16(@p@_w11, @p@_cur.j);
-    @p@_cur.wl = @P@_RD16(@p@_wl, @p@_cur.j);
+    @p@_cur.w01 = @P@_WEIGHT(@p@_cur.j, 0);
+    @p@_cur.w10 = @P@_WEIGHT(@p@_cur.j, 1);
+    @p@_cur.w11 = @P@_WEIGHT(@p@_cur.j, 2);
+    @p@_cur.wl = @P@_WEIGHT(@p@_cur.j, 3);
 }
 
 static void @p@_load_run(void)
@@ -122,7 +152,7 @@ static void @p@_load_run(void)
 
 /* i0 from the run and sample; i1: the next sample, the run's first while repetitions
    remain, else the next run's first, else itself. */
-static void @p@_pair(void)
+static void @p@_pair(int shift)
 {
     @p@_cur.i0 = @p@_cur.start + @p@_cur.idx;
     if (@p@_cur.idx + 1UL < @p@_cur.length) {
@@ -134,6 +164,16 @@ static void @p@_pair(void)
     } else {
         @p@_cur.i1 = @p@_cur.i0;
     }
+    @p@_fetch(shift);
+}
+
+static void @p@_phase0(void)
+{
+    @p@_cur.j = 0;
+    @p@_cur.w01 = 0U;
+    @p@_cur.w10 = 0U;
+    @p@_cur.w11 = 0U;
+    @p@_cur.wl = 0U;
 }
 
 static void @p@_at_end(void)
@@ -141,11 +181,8 @@ static void @p@_at_end(void)
     @p@_cur.run = @P@_N_RUNS;
     @p@_cur.i0 = @P@_FINAL_SAMPLE;
     @p@_cur.i1 = @P@_FINAL_SAMPLE;
-    @p@_cur.j = 0;
-    @p@_cur.w01 = 0;
-    @p@_cur.w10 = 0;
-    @p@_cur.w11 = 0;
-    @p@_cur.wl = 0;
+    @p@_phase0();
+    @p@_fetch(0);
 }
 
 /* The next tick: one step, no search, no division. */
@@ -159,11 +196,7 @@ static void @p@_step(void)
         @p@_weights();
         return;
     }
-    @p@_cur.j = 0;
-    @p@_cur.w01 = 0;
-    @p@_cur.w10 = 0;
-    @p@_cur.w11 = 0;
-    @p@_cur.wl = 0;
+    @p@_phase0();
     if (++@p@_cur.idx >= @p@_cur.length) {
         @p@_cur.idx = 0UL;
         if (++@p@_cur.rep >= @p@_cur.repeats) {
@@ -175,7 +208,7 @@ static void @p@_step(void)
             @p@_load_run();
         }
     }
-    @p@_pair();
+    @p@_pair(1);
 }
 
 /* Any tick: the run by its first tick, then the sample and phase (a jump). */
@@ -199,25 +232,8 @@ static void @p@_seek(long tick)
     @p@_cur.j = (int)(local % (@p@_u32)@P@_DECIMATION);
     @p@_cur.rep = k / @p@_cur.length;
     @p@_cur.idx = k % @p@_cur.length;
-    @p@_pair();
+    @p@_pair(0);
     @p@_weights();
-}
-
-/* Cubic Hermite of one level between samples p0, p1 with the next level's m0, m1. */
-static long @p@_hermite_q(short p0, short p1, short m0, short m1)
-{
-    long s = (long)m0 * (long)@p@_cur.w10 + (long)m1 * (long)@p@_cur.w11;
-    s = @P@_RSH(s, @P@_SH_Q);
-    s += ((long)p1 - (long)p0) * (long)@p@_cur.w01;
-    return (long)p0 + @P@_RSH(s, @P@_F1);
-}
-
-static long @p@_hermite_qd(short p0, short p1, short m0, short m1)
-{
-    long s = (long)m0 * (long)@p@_cur.w10 + (long)m1 * (long)@p@_cur.w11;
-    s = @P@_RSH(s, @P@_SH_QD);
-    s += ((long)p1 - (long)p0) * (long)@p@_cur.w01;
-    return (long)p0 + @P@_RSH(s, @P@_F1);
 }
 
 static void @p@_hold(int joint, long *q, long *qd, long *qdd)
@@ -228,10 +244,76 @@ static void @p@_hold(int joint, long *q, long *qd, long *qdd)
     *qdd = 0L;
 }
 
-int @p@_eval(int joint, long tick, long *q, long *qd, long *qdd)
+/* Every joint's q, qd, qdd at the cursor: q from (q, qd), qd from (qd, qdd) by cubic
+   Hermite with one rounding, qdd linear. Steps |p1 - p0| < 2^14 (checked at export),
+   so each difference fits a short. */
+static void @p@_outputs(void)
 {
-    short v[6];
+    int k;
+    short d;
     long s;
+    long t;
+    unsigned char z = 0;
+    const unsigned short w01 = @p@_cur.w01;
+    const unsigned short w10 = @p@_cur.w10;
+    const unsigned short w11 = @p@_cur.w11;
+    const short *v;
+    long *out;
+    for (k = 0; k < @P@_N_JOINTS; ++k) {
+        v = @p@_cur.v[k];
+        out = @p@_cur.out[k];
+        if (@p@_cur.j == 0) {
+            /* phase 0: every weight is 0, the values are the samples (the tick that
+               crosses into a new interval, run or repetition does no product) */
+            out[0] = (long)v[0];
+            out[1] = (long)v[2];
+            out[2] = (long)v[4];
+            continue;
+        }
+        @P@_MULSU(s, v[2], w10, z);
+        @P@_MULSU(t, v[3], w11, z);
+        s = (s - t) * @P@_SLOPE_MUL_Q;
+        d = (short)(v[1] - v[0]);
+        @P@_MULSU(t, d, w01, z);
+        out[0] = (long)v[0] + @P@_RND16(s + t);
+        @P@_MULSU(s, v[4], w10, z);
+        @P@_MULSU(t, v[5], w11, z);
+        s = (s - t) * @P@_SLOPE_MUL_QD;
+        d = (short)(v[3] - v[2]);
+        @P@_MULSU(t, d, w01, z);
+        out[1] = (long)v[2] + @P@_RND16(s + t);
+        d = (short)(v[5] - v[4]);
+        @P@_MULSU(t, d, @p@_cur.wl, z);
+        out[2] = (long)v[4] + @P@_RND16(t);
+    }
+}
+
+/* The cursor API: move the shared cursor to `tick` (>= 0) and evaluate every joint
+   there. @p@_eval calls it on the first call at a new tick; a loop may call it once
+   per tick itself, then read each joint with @p@_eval at that tick. */
+void @p@_goto(long tick)
+{
+    if (tick == @p@_cur.tick || tick < 0L) {
+        return;
+    }
+    if (tick > @p@_cur.tick && tick - @p@_cur.tick == 1L) {
+        @p@_step();
+    } else {
+        @p@_seek(tick);
+    }
+    @p@_outputs();
+}
+
+static void @p@_copy(int joint, long *q, long *qd, long *qdd)
+{
+    const long *out = @p@_cur.out[joint];
+    *q = out[0];
+    *qd = out[1];
+    *qdd = out[2];
+}
+
+static int @p@_eval_slow(int joint, long tick, long *q, long *qd, long *qdd)
+{
     if (q == 0 || qd == 0 || qdd == 0) {
         return -1;
     }
@@ -239,21 +321,19 @@ int @p@_eval(int joint, long tick, long *q, long *qd, long *qdd)
         @p@_hold(joint, q, qd, qdd);
         return -1;
     }
-    if (tick != @p@_cur.tick) {
-        if (tick > @p@_cur.tick && tick - @p@_cur.tick == 1L) {
-            @p@_step();
-        } else {
-            @p@_seek(tick);
-        }
-    }
-    switch (joint) {
-@FETCH@
-    }
-    *q = @p@_hermite_q(v[0], v[1], v[2], v[3]);
-    *qd = @p@_hermite_qd(v[2], v[3], v[4], v[5]);
-    s = ((long)v[5] - (long)v[4]) * (long)@p@_cur.wl;
-    *qdd = (long)v[4] + @P@_RSH(s, @P@_FL);
+    @p@_goto(tick); /* the first call at a tick evaluates every joint */
+    @p@_copy(joint, q, qd, qdd);
     return @p@_cur.run >= @P@_N_RUNS ? 1 : 0;
+}
+
+int @p@_eval(int joint, long tick, long *q, long *qd, long *qdd)
+{
+    /* the other joints at the same tick: a copy */
+    if (tick == @p@_cur.tick && joint >= 0 && joint < @P@_N_JOINTS && q != 0 && qd != 0 && qdd != 0) {
+        @p@_copy(joint, q, qd, qdd);
+        return @p@_cur.run >= @P@_N_RUNS ? 1 : 0;
+    }
+    return @p@_eval_slow(joint, tick, q, qd, qdd);
 }
 """
 

@@ -13,26 +13,28 @@ the joint, the time and the value (no silent overflow).
 Interpolation (the one definition; ``trajectory.c`` is generated from the same text).
 With R the table rate, D = control rate / R ticks per sample, j = 0..D-1 the tick
 within a sample interval and s = j/D, the cubic Hermite basis is tabulated once per
-phase j (:func:`weights`: exact rationals rounded half away from zero):
+phase j (:func:`weights`: exact rationals rounded half away from zero; F1 = 16, and
+g_min the smaller of the two level-shift differences):
 
-    W01[j] = round(2^F1 (3 s^2 - 2 s^3))          F1 = 14
-    W10[j] = round(2^F2 (s^3 - 2 s^2 + s) / R)     F2 per rate, see below
-    W11[j] = round(2^F2 (s^3 - s^2) / R)
-    WL[j]  = round(2^FL s)                         FL = 15
+    W01[j] = round(2^F1 (3 s^2 - 2 s^3))                 (unsigned 16 bits)
+    W10[j] = round(2^(F1 + g_min) (s^3 - 2 s^2 + s) / R)  (signed 16 bits)
+    W11[j] = round(2^(F1 + g_min) (s^3 - s^2) / R)
+    WL[j]  = round(2^F1 s)                                (unsigned 16 bits)
 
 For two consecutive samples (p0, p1) of one level and (m0, m1) of the next level
 (its derivative), g = shift_level - shift_next:
 
-    value = p0 + rsh((p1 - p0) W01[j] + rsh(m0 W10[j] + m1 W11[j], F2 - F1 - g), F1)
+    value = p0 + rsh((p1 - p0) W01[j] + (m0 W10[j] + m1 W11[j]) 2^(g - g_min), F1)
 
 which is the cubic Hermite p0 h00 + h m0 h10 + p1 h01 + h m1 h11 at s, in the units of
-p. ``rsh(n, k)`` is n / 2^k rounded half away from zero using only non-negative
-operands (C89 leaves shifts and divisions of negatives implementation-defined). There
-is no division: products with 16-bit weights and constant shifts, for any D.
-q_d uses (q, qd), qd_d uses (qd, qdd); qdd_d is linear: ``a0 + rsh((a1 - a0) WL[j], FL)``.
-F2 is the largest precision with |W10| + |W11| < 2^15 at every phase, so for every
-int16 input the intermediates stay below 2^31 (:func:`check_no_overflow`): a 32-bit
-``long`` suffices on every target.
+p, with a single rounding. ``rsh(n, 16)`` is floor(n / 2^16 + 1/2): the firmware adds
+2^31 + 2^15 in unsigned 32-bit arithmetic and takes the upper half (well defined in
+C89 for any sign, a move of two bytes on an 8-bit CPU). There is no division: products
+of two 16-bit factors and that shift, for any D up to 256. q_d uses (q, qd), qd_d uses
+(qd, qdd); qdd_d is linear: ``a0 + rsh((a1 - a0) WL[j], F1)``. Two samples played one
+after the other may differ by at most 2^14 - 1 units at every level (1 rad of q within
+one sample: far beyond any motion limit; :func:`check_steps`), so for every such
+table the intermediates stay below 2^31 - 2^15 (:func:`check_no_overflow`).
 
 Program: runs of samples ``(start, length, repeats)``. At control tick k, the run is
 found by its tick span ``length*repeats*D``; the sample after a run's last sample is
@@ -44,8 +46,8 @@ Error bound against the continuous routine (per joint, :func:`quantisation_bound
 |qd_fw - qd| <= (1.5 + e) dqd + h dqdd / 4 + h^4 max|q'''''| / 384; and
 |qdd_fw - qdd| <= (1.5 + e) dqdd + h^2 max|q''''| / 8. The terms: half a unit for the sample's
 rounding (a whole one for q next to a comfort limit, which is rounded inwards), half
-for the output's rounding plus e for the tabulated weights (the inner rounding and
-the weights' roundings times the largest step and slopes the tables hold:
+for the output's rounding plus e for the tabulated weights (the weights' roundings
+times the largest step and slopes the tables hold:
 :func:`elltio.export.firmware.interp.weight_error`, a few hundredths of a unit), half for the ramp left
 after the warm-up, the slopes' rounding through the Hermite basis (|h10|+|h11| <= 1/4),
 and the interpolation error of a cubic Hermite (linear for qdd). The derivative peaks
@@ -62,7 +64,7 @@ import numpy as np
 
 from elltio.export.errors import SafetyError
 from elltio.export.firmware.interp import (  # noqa: F401  (rdiv, rsh: the arithmetic's public names)
-    LONG_MAX, Weights, check_no_overflow, hermite, linear, linear_error, rdiv, rsh, weight_error, weights,
+    LONG_MAX, MAX_STEP, Weights, check_no_overflow, hermite, linear, linear_error, rdiv, rsh, weight_error, weights,
 )
 from elltio.export.routine.build import Routine
 
@@ -145,7 +147,8 @@ class Tables:
     @property
     def weights(self) -> Weights:
         """The interpolation weights at this table rate and decimation."""
-        return weights(self.table_rate_hz, self.decimation)
+        sc = self.scales
+        return weights(self.table_rate_hz, self.decimation, min(sc.q_shift - sc.qd_shift, sc.qd_shift - sc.qdd_shift))
 
     def memory_bytes(self) -> dict[str, int]:
         """Flash bytes in the firmware: int16 tables, the program and the weights.
@@ -160,8 +163,8 @@ class Tables:
                 "total": tables + program + interpolation}
 
     def largest_object_bytes(self) -> int:
-        """Bytes of the largest single array the C holds (one joint's level, or the program)."""
-        return max(self.n_samples * 2, int(self.segments.shape[0]) * 16)
+        """Bytes of the largest single array the C holds (one joint's samples, or the program)."""
+        return max(self.n_samples * 6, int(self.segments.shape[0]) * 16)
 
 
 def tick_indices(tables: Tables, ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -287,6 +290,7 @@ def quantise(routine: Routine, control_rate_hz: int, scales: Scales = SCALES,
             f"routine length: {tables.total_ticks} control ticks ({tables.total_ticks / control_rate_hz:.0f} s) "
             f"exceed the firmware's signed 32-bit tick counter ({MAX_TICKS} ticks) by {tables.total_ticks - MAX_TICKS}"
         )
+    check_steps(tables)
     return tables
 
 
@@ -316,6 +320,26 @@ def _steps_and_slopes(tables: Tables, joint: int) -> tuple[np.ndarray, np.ndarra
     i0, i1, _ = tick_indices(tables, ticks)
     data = tables.data[joint].astype(np.int64)
     return np.abs(data[:, i1] - data[:, i0]).max(axis=1), np.abs(data).max(axis=1)
+
+
+def check_steps(tables: Tables) -> None:
+    """Refuse tables with two samples played in a row more than ``MAX_STEP`` units apart.
+
+    Raises
+    ------
+    SafetyError
+        Naming the joint, the level, the time and the step.
+    """
+    ticks = np.arange(0, tables.total_ticks + 1, tables.decimation, dtype=np.int64)
+    i0, i1, _ = tick_indices(tables, ticks)
+    for k, joint in enumerate(tables.joints):
+        steps = np.abs(tables.data[k][:, i1].astype(np.int64) - tables.data[k][:, i0])
+        for level in range(3):
+            if steps[level].max() > MAX_STEP:
+                at = int(np.argmax(steps[level]))
+                raise SafetyError(
+                    f"table step: {joint} {LEVELS[level]}_d jumps by {int(steps[level, at])} units between two "
+                    f"samples at t = {ticks[at] / tables.control_rate_hz:.3f} s (at most {MAX_STEP})")
 
 
 def quantisation_bound(routine: Routine, tables: Tables) -> dict[str, dict[str, float]]:

@@ -1,0 +1,218 @@
+"""Cross-building the exported C and running it in emulators (used by the tests and the benchmark).
+
+- AVR: avr-gcc ``-mmcu=atmega2560`` and simavr; cycles from Timer1 counting at the CPU clock.
+- Cortex-M0: ``zig cc -target thumb-freestanding-eabi -mcpu=cortex_m0`` and unicorn;
+  instructions from unicorn's block hook (each block's Thumb instructions decoded once).
+
+A harness program evaluates every joint at each tick of a list (``ticks``), and again
+at consecutive ticks 0..``n_steps``-1 as a control loop does, and reports a CRC-32 of
+every (rc, q, qd, qdd) it computed, so a run is compared bit for bit with the Python
+model (:func:`expected_crc`) without printing every value.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import struct
+import subprocess
+import sys
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+STRICT = ["-std=c89", "-pedantic", "-Wall", "-Wextra", "-Werror"]
+AVR_GCC, AVR_SIZE, SIMAVR = shutil.which("avr-gcc"), shutil.which("avr-size"), shutil.which("simavr")
+AVR_FLAGS = ["-mmcu=atmega2560", "-Os", "-DF_CPU=16000000UL"]
+M0_FLAGS = ["-target", "thumb-freestanding-eabi", "-mcpu=cortex_m0", "-Os", "-ffreestanding"]
+
+
+def require(*tools: str) -> None:
+    """Fail (never skip) when a tool the test needs is missing."""
+    import pytest
+
+    missing = [t for t in tools if shutil.which(t) is None]
+    if missing:
+        pytest.fail(f"{', '.join(missing)} required (Debian: apt-get install gcc-avr avr-libc simavr)")
+
+
+def expected_crc(tables_list: list, ticks: np.ndarray) -> int:
+    """CRC-32 of (rc int8, q, qd, qdd int32 little-endian) per tick and joint, for each export in turn."""
+    from elltio.export.firmware.tables import evaluate_ticks
+
+    crc = 0
+    ticks = np.asarray(ticks, dtype=np.int64)
+    row = np.dtype([("rc", "i1"), ("q", "<i4"), ("qd", "<i4"), ("qdd", "<i4")])
+    for tables in tables_list:
+        out = np.zeros((ticks.size, len(tables.joints)), dtype=row)
+        out["rc"] = (ticks >= tables.total_ticks)[:, None]
+        for k in range(len(tables.joints)):
+            out["q"][:, k], out["qd"][:, k], out["qdd"][:, k] = evaluate_ticks(tables, k, ticks)
+        crc = zlib.crc32(out.tobytes(), crc)
+    return crc & 0xFFFFFFFF
+
+
+def _ticks_c(ticks: np.ndarray, flash: bool) -> str:
+    attr = " PROGMEM" if flash else ""
+    body = ",\n".join(", ".join(f"{int(t)}UL" for t in ticks[i:i + 10]) for i in range(0, len(ticks), 10)) or "0UL"
+    return f"static const unsigned long ticks[{max(len(ticks), 1)}]{attr} = {{\n{body}\n}};\n#define N_TICKS {len(ticks)}UL\n"
+
+
+HARNESS = r"""
+#include "trajectory.h"
+@INCLUDES@
+@TICKS@
+static unsigned long crc = 0xFFFFFFFFUL;
+static void crc_byte(unsigned char b)
+{
+    int k;
+    crc ^= b;
+    for (k = 0; k < 8; ++k) {
+        crc = (crc & 1UL) ? ((crc >> 1) ^ 0xEDB88320UL) : (crc >> 1);
+    }
+}
+static void crc_long(long v)
+{
+    unsigned long u = (unsigned long)v;
+    crc_byte((unsigned char)(u & 0xFF));
+    crc_byte((unsigned char)((u >> 8) & 0xFF));
+    crc_byte((unsigned char)((u >> 16) & 0xFF));
+    crc_byte((unsigned char)((u >> 24) & 0xFF));
+}
+@EVALS@
+"""
+
+
+def _evals(prefixes: list[str], n_joints: int, read_tick: str) -> str:
+    """C of the two phases: the tick list (for each export), then consecutive ticks (timed)."""
+    lines = ["static void run_list(void)", "{", "    unsigned long i;", "    long q, qd, qdd;", "    int joint, rc;"]
+    for p in prefixes:
+        lines += ["    for (i = 0UL; i < N_TICKS; ++i) {",
+                  f"        for (joint = 0; joint < {n_joints}; ++joint) {{",
+                  f"            rc = {p}_eval(joint, (long){read_tick}, &q, &qd, &qdd);",
+                  "            crc_byte((unsigned char)(signed char)rc); crc_long(q); crc_long(qd); crc_long(qdd);",
+                  "        }", "    }"]
+    lines += ["}", ""]
+    lines += ["static void run_steps(long n, const char *name, int which)", "{", "    long t;", "    long q[4], qd[4], qdd[4];",
+              "    int rc[4];", "    int k;",
+              "    unsigned long c, worst = 0UL, sum = 0UL, first = 0UL;", "    crc = 0xFFFFFFFFUL;",
+              "    for (t = 0L; t < n; ++t) {",
+              "        TIMER_START();", "        switch (which) {"]
+    for i, p in enumerate(prefixes):
+        calls = " ".join(f"rc[{k}] = {p}_eval({k}, t, &q[{k}], &qd[{k}], &qdd[{k}]);" for k in range(n_joints))
+        lines += [f"        case {i}: {calls} break;"]
+    lines += ["        default: break;", "        }", "        c = TIMER_STOP();", "        if (t == 0L) { first = c; }",
+              "        if (c > worst) { worst = c; }", "        sum += c;",
+              f"        for (k = 0; k < {n_joints}; ++k) {{",
+              "            crc_byte((unsigned char)(signed char)rc[k]); crc_long(q[k]); crc_long(qd[k]); crc_long(qdd[k]);",
+              "        }", "    }",
+              "    REPORT(name, worst, sum, first, (unsigned long)n, crc ^ 0xFFFFFFFFUL);", "}"]
+    return "\n".join(lines)
+
+
+AVR_MAIN = r"""
+#include <avr/io.h>
+#include <avr/sleep.h>
+#include <avr/interrupt.h>
+#include <stdlib.h>
+static void put(char c) { while (!(UCSR0A & (1 << UDRE0))) {} UDR0 = c; }
+static void puts_(const char *s) { while (*s) { put(*s++); } }
+static void putu(unsigned long v) { char b[12]; ultoa(v, b, 10); puts_(b); put(' '); }
+static unsigned short t_start;
+#define TIMER_START() (t_start = TCNT1)
+#define TIMER_STOP() ((unsigned long)(unsigned short)(TCNT1 - t_start) - overhead)
+static unsigned long overhead = 0UL;
+#define REPORT(name, w, s, f, n, c) do { puts_("STEPS "); puts_(name); put(' '); putu(w); putu(s); putu(f); putu(n); putu(c); put('\n'); } while (0)
+@BODY@
+int main(void)
+{
+    UCSR0B = (1 << TXEN0);
+    TCCR1B = 1;
+    TIMER_START(); overhead = TIMER_STOP();
+@STEPS@
+    crc = 0xFFFFFFFFUL;
+    run_list();
+    puts_("CRC "); putu(crc ^ 0xFFFFFFFFUL); put('\n');
+    puts_("END\n");
+    cli();
+    sleep_mode();
+    return 0;
+}
+"""
+
+
+@dataclass
+class Steps:
+    """Cost of consecutive ticks (all joints per tick): worst, mean, first tick, count."""
+
+    worst: int
+    mean: float
+    first: int
+    n: int
+    crc: int
+
+
+@dataclass
+class RunResult:
+    """What a harness reported: the CRC of the tick list and the cost of consecutive ticks per export."""
+
+    crc: int
+    steps: dict[str, Steps]
+
+
+def _parse(text: str) -> RunResult:
+    text = re.sub(r"\x1b\[[0-9;]*m", "", text)
+    m = re.search(r"CRC (\d+)", text)
+    if m is None or "END" not in text:
+        raise AssertionError(f"harness did not finish: {text[-2000:]}")
+    steps = {}
+    for name, w, s, f, n, c in re.findall(r"STEPS (\S+) (\d+) (\d+) (\d+) (\d+) (\d+)", text):
+        steps[name] = Steps(int(w), int(s) / max(int(n), 1), int(f), int(n), int(c))
+    return RunResult(int(m.group(1)), steps)
+
+
+def write_export(directory: Path, files: dict[str, str]) -> Path:
+    """Write the generated C files into ``directory`` (created)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        (directory / name).write_text(text)
+    return directory
+
+
+def build_avr(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, steps: list[int], n_joints: int = 2) -> Path:
+    """Compile each export strictly for an ATmega2560 and link a harness; returns the ELF."""
+    objs = []
+    for prefix, d in exports:
+        obj = work / f"{prefix}.o"
+        subprocess.run([AVR_GCC, *STRICT, *AVR_FLAGS, "-c", str(d / "trajectory.c"), "-o", str(obj)], check=True,
+                       capture_output=True, text=True)
+        objs.append(obj)
+    prefixes = [p for p, _ in exports]
+    body = (HARNESS.replace("@INCLUDES@", "\n".join(f'#include "{d}/trajectory.h"' for _, d in exports[1:]))
+            .replace("@TICKS@", "#include <avr/pgmspace.h>\n" + _ticks_c(ticks, True))
+            .replace("@EVALS@", _evals(prefixes, n_joints, "pgm_read_dword_far(pgm_get_far_address(ticks) + 4UL * i)")))
+    calls = "\n".join(f'    run_steps({n}L, "{p}", {i});' for i, (p, n) in enumerate(zip(prefixes, steps)))
+    (work / "main.c").write_text(AVR_MAIN.replace("@BODY@", body).replace("@STEPS@", calls))
+    elf = work / "harness.elf"
+    subprocess.run([AVR_GCC, *AVR_FLAGS, "-std=gnu99", f"-I{exports[0][1]}", str(work / "main.c"), *map(str, objs),
+                    "-o", str(elf)], check=True, capture_output=True, text=True)
+    return elf
+
+
+def run_simavr(elf: Path, timeout: float = 600.0) -> RunResult:
+    """Run a harness in simavr (16 MHz ATmega2560) and parse its report."""
+    out = subprocess.run([SIMAVR, "-m", "atmega2560", "-f", "16000000", str(elf)], capture_output=True, text=True,
+                         timeout=timeout)
+    return _parse(out.stdout + out.stderr)
+
+
+def avr_size(*paths: Path) -> str:
+    """``avr-size`` of objects or ELFs (text, data, bss: RAM is data + bss)."""
+    return subprocess.run([AVR_SIZE, *map(str, paths)], check=True, capture_output=True, text=True).stdout
+
+
+def zig() -> list[str]:
+    """The zig C compiler of the ``ziglang`` package."""
+    return [sys.executable, "-m", "ziglang", "cc"]
