@@ -1,11 +1,18 @@
 """Export orchestration: fit -> routine -> tables -> safety gate -> atomic write of all files.
 
-Output directory (written only when the gate passes, all four files at once: they are
+Output directory (written only when the gate passes, all files at once: they are
 written into a temporary sibling directory which is then renamed into place)::
 
-    trajectory.h, trajectory.c   C89 tables and elltio_traj_eval (elltio.export.firmware.cgen)
+    trajectory.h, trajectory.c   C89 tables and PREFIX_eval (elltio.export.firmware.cgen)
+    trajectory_bin.h, .c         C89 reader of trajectory.bin with its CRC check
     trajectory.bin               header, program, tables, CRC-32 (elltio.export.firmware.binfmt)
-    trajectory.json              the same in readable form, with provenance
+    trajectory.json              the same in readable form, with provenance and the C
+                                 options (``c_options``: target, prefix)
+
+The C is made for a target profile (:mod:`elltio.export.firmware.targets`): its memory
+budget (the smaller of the profile's and the configuration's) and largest object
+choose the table rate; :func:`regenerate_c` rebuilds the C text from the tables and
+the recorded options.
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ import os
 import shutil
 import tempfile
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -27,7 +34,8 @@ import numpy as np
 
 from elltio.capture.config import load_config
 from elltio.export.firmware.binfmt import tables_to_json, to_bytes
-from elltio.export.firmware.cgen import header_text, source_text
+from elltio.export.firmware.cgen import C_FILES, DEFAULT_PREFIX, c_files
+from elltio.export.firmware.targets import Target, check_prefix, get_target
 from elltio.export.envelope import check_envelope
 from elltio.export.errors import InputError, SafetyError
 from elltio.export.routine.fitinput import load_fit, load_params, read_json
@@ -36,7 +44,7 @@ from elltio.export.routine.motion import MotionLimits, motion_limits
 from elltio.export.routine.build import Routine, build_routine
 from elltio.export.firmware.tables import Tables, quantisation_bound
 
-FILES = ("trajectory.h", "trajectory.c", "trajectory.bin", "trajectory.json")
+FILES = (*C_FILES, "trajectory.bin", "trajectory.json")
 
 
 @dataclass
@@ -65,25 +73,65 @@ def candidate_rates(limits: MotionLimits) -> list[int]:
             if limits.control_rate_hz % r == 0] or [limits.table_rate_hz]
 
 
-def _estimate_bytes(routine: Routine) -> int:
-    return routine.n_samples * len(routine.joints) * 3 * 2 + len(routine.segments) * 16
+def _estimate_bytes(routine: Routine, control_rate_hz: int) -> int:
+    return (routine.n_samples * len(routine.joints) * 3 * 2 + len(routine.segments) * 20
+            + 8 * (control_rate_hz // routine.rate_hz))
+
+
+def for_target(limits: MotionLimits, target: Target) -> MotionLimits:
+    """The limits with the target's memory budget applied (the smaller of the two)."""
+    return replace(limits, memory_budget_bytes=min(limits.memory_budget_bytes, target.memory_budget_bytes))
+
+
+def _fits(routine: Routine, limits: MotionLimits, target: Target) -> bool:
+    largest = max(routine.n_samples * 6, len(routine.segments) * 16)
+    return (_estimate_bytes(routine, limits.control_rate_hz) <= limits.memory_budget_bytes
+            and (target.max_object_bytes is None or largest <= target.max_object_bytes))
+
+
+def target_failures(tables: Tables, target: Target) -> list[str]:
+    """The target's limits the tables break (the largest single object)."""
+    largest = tables.largest_object_bytes()
+    if target.max_object_bytes is not None and largest > target.max_object_bytes:
+        return [f"largest object: one joint's table takes {largest} B, more than the {target.max_object_bytes} B "
+                f"one object may take on --target {target.name} by {largest - target.max_object_bytes} B"]
+    return []
+
+
+def build_planned_routine(fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
+                          target: Target | None = None) -> Routine:
+    """The routine at the highest candidate table rate within the target's budget (no gate)."""
+    target = get_target(None) if target is None else target
+    routine = None
+    for rate in candidate_rates(limits):
+        routine = build_routine(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s, rate_hz=rate)
+        if _fits(routine, limits, target):
+            break
+    assert routine is not None
+    return routine
 
 
 def plan(
     fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
     config: dict[str, Any] | None = None,
     body: dict[str, Any] | None = None,
+    target: Target | None = None,
 ) -> tuple[Routine | None, GateReport, Tables | None]:
-    """Build the routine at the highest table rate within the memory budget, then gate it."""
-    rates = candidate_rates(limits)
+    """Build the routine at the highest table rate within the memory budget, then gate it.
+
+    ``limits`` should carry the target's budget already (:func:`for_target`).
+    """
+    target = get_target(None) if target is None else target
     try:
-        for rate in rates:
-            routine = build_routine(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s, rate_hz=rate)
-            if _estimate_bytes(routine) <= limits.memory_budget_bytes:
-                break
+        routine = build_planned_routine(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s, target=target)
     except SafetyError as exc:  # a blend that cannot be made safe
         return None, GateReport(passed=False, failures=[str(exc), *model_diagnostics(fit, limits)]), None
     report, tables = run_gate(routine, limits, config=config, body=body)
+    if tables is not None:
+        extra = target_failures(tables, target)
+        if extra:
+            report.failures.extend(extra)
+            report.passed = False
     return routine, report, tables
 
 
@@ -114,20 +162,34 @@ def _params_json(routine: Routine) -> dict[str, Any]:
     return out
 
 
+def regenerate_c(tables: Tables, doc: dict[str, Any]) -> dict[str, bytes]:
+    """The C files' bytes from the tables and a ``trajectory.json`` document's options.
+
+    ``doc`` gives ``software_version``, ``quantisation_bound`` and ``c_options``
+    (``target``, ``prefix``; absent: the defaults). The result equals the exported
+    files when the tables are the exported ones.
+    """
+    options = doc.get("c_options") or {}
+    info = {"software_version": doc.get("software_version", ""), "quantisation_bound": doc.get("quantisation_bound", {})}
+    texts = c_files(tables, info, prefix=str(options.get("prefix", DEFAULT_PREFIX)),
+                    target=options.get("target"))
+    return {name: text.encode("ascii") for name, text in texts.items()}
+
+
 def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenance: dict[str, Any],
-                limits: MotionLimits) -> tuple[dict[str, bytes], dict[str, Any]]:
-    """The four files' bytes and the JSON document."""
+                limits: MotionLimits, c_options: dict[str, str] | None = None) -> tuple[dict[str, bytes], dict[str, Any]]:
+    """The files' bytes and the JSON document (``c_options``: ``target``, ``prefix``)."""
     routine, tables, bound, report = result_parts
-    info = {"software_version": software_version(), "quantisation_bound": bound}
-    files = {
-        "trajectory.h": header_text(tables, info).encode("ascii"),
-        "trajectory.c": source_text(tables, info).encode("ascii"),
-        "trajectory.bin": to_bytes(tables),
-    }
+    options = {"target": get_target((c_options or {}).get("target")).name,
+               "prefix": check_prefix((c_options or {}).get("prefix", DEFAULT_PREFIX))}
+    info = {"software_version": software_version(), "quantisation_bound": bound, "c_options": options}
+    files = regenerate_c(tables, info)
+    files["trajectory.bin"] = to_bytes(tables)
     sc = tables.scales
     doc = {
         "format": "elltio-trajectory",
         "software_version": info["software_version"],
+        "c_options": options,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "provenance": provenance,
         "routine": {**routine.structure, "table_rate_hz": tables.table_rate_hz,
@@ -135,7 +197,7 @@ def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenan
         "scales": {"q_rad_per_unit": sc.lsb[0], "qd_rad_s_per_unit": sc.lsb[1], "qdd_rad_s2_per_unit": sc.lsb[2]},
         "quantisation_bound": bound,
         "memory_bytes": dict(tables.memory_bytes(), budget=limits.memory_budget_bytes,
-                             bin_file=len(files["trajectory.bin"])),
+                             largest_object=tables.largest_object_bytes(), bin_file=len(files["trajectory.bin"])),
         "limits_applied": limits.raw,
         "gate": _summary(report.to_json()),
         "verification": _summary(report.verification),
@@ -257,6 +319,8 @@ def export_routine(
     session: str | int | None = None,
     config_file: str | Path | None = None,
     params_file: str | Path | None = None,
+    target: str | None = None,
+    c_prefix: str = DEFAULT_PREFIX,
 ) -> ExportResult:
     """Export a fit (or typed parameters) as firmware tables, if and only if the gate passes.
 
@@ -274,6 +338,10 @@ def export_routine(
         Clinic configuration overriding ``data/*.toml``.
     params_file
         A therapist's parameter file (degrees) instead of a fit.
+    target
+        The C target profile (default ``portable``, :mod:`elltio.export.firmware.targets`).
+    c_prefix
+        Prefix of every external C symbol, macro and header guard.
 
     Raises
     ------
@@ -282,19 +350,22 @@ def export_routine(
     InputError
         For unusable inputs.
     """
+    profile = get_target(target)
+    check_prefix(c_prefix)
     if out_dir is not None:
         check_out_dir(out_dir)
     config = load_config(config_file)
     check_envelope(config)
-    limits = motion_limits(config)
+    limits = for_target(motion_limits(config), profile)
     if (fit_json is None) == (params_file is None):
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
-                                   config=config, body=provenance.get("body"))
+                                   config=config, body=provenance.get("body"), target=profile)
     if not report.passed or tables is None or routine is None:
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)
-    files, doc = build_files((routine, tables, bound, report), provenance, limits)
+    files, doc = build_files((routine, tables, bound, report), provenance, limits,
+                             {"target": profile.name, "prefix": c_prefix})
     written = write_table_dir(out_dir, files) if out_dir is not None else None
     return ExportResult(written, routine, tables, bound, report, doc)

@@ -37,9 +37,15 @@ def register(app: typer.Typer) -> None:
         config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML."),
         params: Optional[Path] = typer.Option(None, "--params", help="Therapist's parameters (TOML/JSON, degrees) instead of a fit."),
         as_json: bool = typer.Option(False, "--json", help="Print a JSON summary."),
+        target: str = typer.Option("portable", "--target",
+                                   help="C target: portable (default: C89 for any compiler, tables in flash on AVR), "
+                                        "avr, cortex-m0, cortex-m4, host."),
+        c_prefix: str = typer.Option("elltio_traj", "--c-prefix",
+                                     help="Prefix of every C symbol, macro and header guard (two exports in one firmware)."),
     ) -> None:
         """Build the routine, check it (range, velocity, acceleration, jerk, table range,
-        memory, closed-loop verification) and write trajectory.{h,c,bin,json}.
+        memory, closed-loop verification) and write trajectory.{h,c,bin,json} and
+        trajectory_bin.{h,c} (a C reader of the .bin).
 
         Exit 0 written, 1 the gate failed (nothing written), 2 bad input.
         """
@@ -49,6 +55,7 @@ def register(app: typer.Typer) -> None:
             result = export_routine(
                 fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
                 session=session, config_file=config, params_file=params,
+                target=target, c_prefix=c_prefix,
             )
         except SafetyError as exc:
             raise _report_failure(exc) from None
@@ -58,6 +65,7 @@ def register(app: typer.Typer) -> None:
             "table_rate_hz": result.tables.table_rate_hz,
             "duration_s": result.routine.duration_s,
             "memory_bytes": doc["memory_bytes"],
+            "c_options": doc["c_options"],
             "quantisation_bound": result.bound,
             "gate": doc["gate"],
             "adjustments": result.routine.structure.get("adjustments", []),
@@ -68,7 +76,8 @@ def register(app: typer.Typer) -> None:
         mem = doc["memory_bytes"]
         typer.echo(
             f"wrote {result.out_dir}: {result.routine.duration_s:.1f} s routine, tables at "
-            f"{result.tables.table_rate_hz} Hz, {mem['total']} B of {mem['budget']} B"
+            f"{result.tables.table_rate_hz} Hz, {mem['total']} B of {mem['budget']} B "
+            f"(C for {doc['c_options']['target']}, prefix {doc['c_options']['prefix']})"
         )
         for note in result.routine.structure.get("adjustments", []):
             typer.echo(f"  note: {note}")

@@ -13,9 +13,9 @@ from elltio.export.routine.motion import motion_limits
 from elltio.export.routine.build import build_routine
 from elltio.export.firmware.tables import (
     LONG_MAX, SCALES, build_tables, check_no_overflow, evaluate_ticks, hermite, linear,
-    quantise, rdiv, reference, sample_times, weights,
+    check_steps, quantise, rdiv, reference, sample_times, weights,
 )
-from elltio.export.firmware.interp import F1, FL, rsh
+from elltio.export.firmware.interp import F1, FL, MAX_STEP, rsh
 from elltio.fitting.model import PAPER_EXERCISES
 
 LIMITS = motion_limits()
@@ -45,67 +45,74 @@ def test_rdiv_ties():
     assert rdiv(np.array([5, -5, 15, -15, 4, -4]), 10).tolist() == [1, -1, 2, -2, 0, 0]
 
 
-@given(st.lists(st.integers(-32768, 32767), min_size=4, max_size=4), st.sampled_from([(100, 10), (50, 20), (40, 25), (125, 8)]),
-       st.data())
+@given(st.integers(-32768, 32767), st.integers(-MAX_STEP, MAX_STEP), st.integers(-32768, 32767),
+       st.integers(-32768, 32767), st.sampled_from([(100, 10), (50, 20), (40, 25), (125, 8)]), st.data())
 @settings(max_examples=300, deadline=None, derandomize=True)
-def test_integer_hermite_is_the_cubic_hermite_rounded(values, rates, data):
-    p0, p1, m0, m1 = values
+def test_integer_hermite_is_the_cubic_hermite_rounded(p0, step, m0, m1, rates, data):
+    p1 = min(max(p0 + step, -32768), 32767)
     R, D = rates
     j = data.draw(st.integers(0, D - 1))
     g = 1
-    w = weights(R, D)
+    w = weights(R, D, g)
     s = Fraction(j, D)
     exact = (p0 * (2 * s**3 - 3 * s**2 + 1) + p1 * (-2 * s**3 + 3 * s**2)
              + Fraction(m0 * 2**g, R) * (s**3 - 2 * s**2 + s) + Fraction(m1 * 2**g, R) * (s**3 - s**2))
     got = int(hermite(p0, p1, m0, m1, j, w, g))
-    # one final rounding, the inner one and the weights' (half a weight unit each)
-    slack = (Fraction(1, 2) + Fraction(1 + abs(p1 - p0), 2 ** (F1 + 1))
-             + Fraction(2**g * (abs(m0) + abs(m1)), 2 ** (w.f2 + 1)))
+    # one final rounding and the weights' (half a weight unit each)
+    slack = Fraction(1, 2) + Fraction(abs(p1 - p0), 2 ** (F1 + 1)) + Fraction(abs(m0) + abs(m1), 2 ** (F1 + 1))
     assert abs(got - exact) <= slack
     assert int(hermite(p0, p1, m0, m1, 0, w, g)) == p0
 
 
 def test_weights_are_the_basis_rounded_and_fit_16_bits():
-    for R, D in ((100, 10), (40, 25), (25, 40), (125, 8)):
+    for R, D in ((100, 10), (40, 25), (25, 40), (125, 8), (4, 250)):
         w = weights(R, D)
         assert w.w01[0] == w.w10[0] == w.w11[0] == w.wl[0] == 0
-        assert max(abs(a) + abs(b) for a, b in zip(w.w10, w.w11)) < 2**15 <= 2 * max(abs(a) + abs(b) for a, b in zip(w.w10, w.w11))
+        assert max(abs(a) + abs(b) for a, b in zip(w.w10, w.w11)) < 2**15
+        assert all(0 <= x < 2**16 for x in w.w01 + w.wl) and all(b <= 0 <= a for a, b in zip(w.w10, w.w11))
         assert w.wl[D // 2] == round(2**FL * (D // 2) / D)
-        assert all(0 <= x <= 2**F1 for x in w.w01)
+        assert w.w01[D // 2] == round(2**F1 * (3 * (D // 2 / D) ** 2 - 2 * (D // 2 / D) ** 3))
 
 
-def test_rsh_rounds_half_away_from_zero():
-    assert rsh(np.array([3, -3, 2, -2, 1, -1, 5]), 1).tolist() == [2, -2, 1, -1, 1, -1, 3]
-    assert rsh(np.array([7]), 0).tolist() == [7]
+def test_rsh_rounds_halves_up():
+    assert rsh(np.array([3, -3, 2, -2, 1, -1, 5]), 1).tolist() == [2, -1, 1, -1, 1, 0, 3]
+    assert rsh(np.array([2**16 * 7 + 2**15, -(2**16) * 7 - 2**15]), 16).tolist() == [8, -7]
 
 
 def test_linear_interpolation_endpoints_and_midpoint():
     w = weights(100, 10)
     assert linear(100, 200, 0, w) == 100
     assert linear(100, 200, 5, w) == 150
-    assert linear(-100, -201, 5, w) == -151  # -150.5 rounds away from zero
+    assert linear(-100, -201, 5, w) == -150  # -150.5 rounds up
 
 
 @pytest.mark.parametrize("R,D", [(100, 10), (50, 20), (40, 25), (25, 40)])
-def test_no_intermediate_reaches_2_31_for_any_int16_table(R, D):
+def test_no_intermediate_reaches_2_31_for_any_table_with_small_steps(R, D):
     bound = check_no_overflow(R, R * D, SCALES.shifts)
-    assert bound < LONG_MAX
+    assert bound < LONG_MAX - 2**15
     worst = 0
     w = weights(R, D)
-    g = SCALES.q_shift - SCALES.qd_shift
-    for p0, p1 in ((-32768, 32767), (32767, -32768)):
+    for step in (-MAX_STEP, MAX_STEP):
         for m0 in (-32768, 32767):
             for m1 in (-32768, 32767):
                 for j in range(D):
-                    s2 = m0 * w.w10[j] + m1 * w.w11[j]
-                    inner = abs(s2) + 2 ** (w.f2 - F1 - g - 1)
-                    outer = abs((p1 - p0) * w.w01[j] + int(rsh(np.array([s2]), w.f2 - F1 - g)[0])) + 2 ** (F1 - 1)
-                    worst = max(worst, inner, outer)
+                    total = step * w.w01[j] + (m0 * w.w10[j] + m1 * w.w11[j]) * 2
+                    worst = max(worst, abs(total) + 2**15, abs(step * w.wl[j]) + 2**15)
     assert worst <= bound
 
 
+def test_a_step_beyond_the_limit_is_refused(ex2):
+    import dataclasses
+
+    _, tables, _ = ex2
+    data = tables.data.copy()
+    data[0, 0, 500] = data[0, 0, 499] + MAX_STEP + 1
+    with pytest.raises(SafetyError, match="table step: knee q_d jumps by"):
+        check_steps(dataclasses.replace(tables, data=data))
+
+
 def test_overflowing_rates_are_refused():
-    with pytest.raises(InputError, match="at most 1024 control ticks"):
+    with pytest.raises(InputError, match="1 to 256 control ticks"):
         check_no_overflow(1, 100000, SCALES.shifts)
     with pytest.raises(InputError, match="cannot be interpolated"):
         check_no_overflow(100, 1000, (14, 4, 2))
@@ -164,7 +171,7 @@ def test_memory_counts_every_table_and_run(ex2):
     assert mem["tables"] == 2 * 3 * tables.n_samples * 2
     assert mem["program"] == len(tables.segments) * 20
     assert mem["interpolation"] == 8 * tables.decimation
-    assert tables.largest_object_bytes() == tables.n_samples * 2
+    assert tables.largest_object_bytes() == tables.n_samples * 6
     assert mem["total"] < LIMITS.memory_budget_bytes
 
 
