@@ -216,3 +216,127 @@ def avr_size(*paths: Path) -> str:
 def zig() -> list[str]:
     """The zig C compiler of the ``ziglang`` package."""
     return [sys.executable, "-m", "ziglang", "cc"]
+
+
+M0_MAIN = r"""
+volatile unsigned long results[8];
+static int n_reports = 0;
+void tick_mark(void) __attribute__((noinline));
+void tick_mark(void) { __asm__ volatile(""); }
+#define TIMER_START() tick_mark()
+#define TIMER_STOP() (tick_mark(), 0UL)
+#define REPORT(name, w, s, f, n, c) do { (void)(name); (void)(w); (void)(s); (void)(f); (void)(n); \
+    results[1 + n_reports++] = (c); } while (0)
+/* No C library: the unsigned division helpers the seek of a jump calls (ARM EABI). */
+unsigned __aeabi_uidiv(unsigned a, unsigned b)
+{
+    unsigned q = 0U, r = 0U;
+    int i;
+    for (i = 31; i >= 0; --i) {
+        r = (r << 1) | ((a >> i) & 1U);
+        if (r >= b) { r -= b; q |= 1U << i; }
+    }
+    return q;
+}
+unsigned long long __aeabi_uidivmod(unsigned a, unsigned b)
+{
+    unsigned q = __aeabi_uidiv(a, b);
+    return (unsigned long long)q | ((unsigned long long)(a - q * b) << 32);
+}
+@BODY@
+void halt(void) __attribute__((noinline));
+void halt(void) { for (;;) { __asm__ volatile(""); } }
+void _start(void)
+{
+@STEPS@
+    crc = 0xFFFFFFFFUL;
+    run_list();
+    results[0] = crc ^ 0xFFFFFFFFUL;
+    halt();
+}
+"""
+
+
+def build_m0(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, steps: list[int],
+             n_joints: int = 2) -> Path:
+    """Compile each export strictly for a Cortex-M0 (zig cc, Thumb) and link a bare harness."""
+    objs = []
+    for prefix, d in exports:
+        obj = work / f"{prefix}.m0.o"
+        subprocess.run([*zig(), *M0_FLAGS, *STRICT, "-c", str(d / "trajectory.c"), "-o", str(obj)], check=True,
+                       capture_output=True, text=True)
+        objs.append(obj)
+    prefixes = [p for p, _ in exports]
+    body = (HARNESS.replace("@INCLUDES@", "\n".join(f'#include "{d}/trajectory.h"' for _, d in exports[1:]))
+            .replace("@TICKS@", _ticks_c(ticks, False)).replace("@EVALS@", _evals(prefixes, n_joints, "ticks[i]")))
+    calls = "\n".join(f'    run_steps({n}L, "{p}", {i});' for i, (p, n) in enumerate(zip(prefixes, steps)))
+    (work / "m0main.c").write_text(M0_MAIN.replace("@BODY@", body).replace("@STEPS@", calls))
+    elf = work / "harness_m0.elf"
+    subprocess.run([*zig(), *M0_FLAGS, "-std=gnu99", "-nostdlib", "-g", f"-I{exports[0][1]}", str(work / "m0main.c"),
+                    *map(str, objs), "-o", str(elf), "-Wl,-e,_start"], check=True, capture_output=True, text=True)
+    return elf
+
+
+def _symbols(elf: Path) -> dict[str, int]:
+    out = subprocess.run(["nm", str(elf)], check=True, capture_output=True, text=True).stdout
+    return {parts[2]: int(parts[0], 16) for parts in (line.split() for line in out.splitlines()) if len(parts) == 3}
+
+
+def _load_segments(elf: Path) -> tuple[int, list[tuple[int, bytes, int]]]:
+    blob = elf.read_bytes()
+    entry, phoff = struct.unpack_from("<II", blob, 24)
+    phentsize, phnum = struct.unpack_from("<HH", blob, 42)
+    segs = []
+    for i in range(phnum):
+        ptype, off, vaddr, _, filesz, memsz, _, _ = struct.unpack_from("<8I", blob, phoff + i * phentsize)
+        if ptype == 1 and memsz:
+            segs.append((vaddr, blob[off:off + filesz], memsz))
+    return entry, segs
+
+
+def run_unicorn(elf: Path, count_instructions: bool = False, max_ticks_counted: int = 0) -> tuple[list[int], list[int]]:
+    """Run a Cortex-M0 harness in unicorn; returns (results words, instructions between tick marks).
+
+    With ``count_instructions`` a block hook counts the Thumb instructions executed
+    (each block's 16- and 32-bit encodings decoded once) and records the count at
+    every ``tick_mark`` call: the difference of consecutive marks of a tick is its cost.
+    """
+    from unicorn import UC_ARCH_ARM, UC_HOOK_BLOCK, UC_MODE_MCLASS, UC_MODE_THUMB, Uc
+    from unicorn.arm_const import UC_ARM_REG_SP
+
+    entry, segs = _load_segments(elf)
+    syms = _symbols(elf)
+    uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+    lo = min(v for v, _, _ in segs) & ~0xFFFF
+    hi = (max(v + m for v, _, m in segs) + 0xFFFF) & ~0xFFFF
+    uc.mem_map(lo, hi - lo)
+    for vaddr, data, _ in segs:
+        uc.mem_write(vaddr, data)
+    stack = 0x0800_0000
+    uc.mem_map(stack - 0x10000, 0x10000)
+    uc.reg_write(UC_ARM_REG_SP, stack - 16)
+    marks: list[int] = []
+    if count_instructions:
+        count = [0]
+        cache: dict[tuple[int, int], int] = {}
+        mark = syms["tick_mark"] & ~1
+
+        def block(u, address, size, _data):  # noqa: ANN001
+            key = (address, size)
+            n = cache.get(key)
+            if n is None:
+                code, n, i = bytes(u.mem_read(address, size)), 0, 0
+                while i < size:
+                    hw = code[i] | (code[i + 1] << 8)
+                    i += 4 if (hw >> 11) in (0b11101, 0b11110, 0b11111) else 2
+                    n += 1
+                cache[key] = n
+            if address == mark and len(marks) < 2 * max_ticks_counted:
+                marks.append(count[0])
+            count[0] += n
+
+        uc.hook_add(UC_HOOK_BLOCK, block)
+    uc.emu_start(entry | 1, syms["halt"] & ~1, timeout=0, count=0)
+    words = struct.unpack("<8I", bytes(uc.mem_read(syms["results"], 32)))
+    costs = [marks[i + 1] - marks[i] for i in range(0, len(marks) - 1, 2)]
+    return list(words), costs
