@@ -55,9 +55,32 @@ def expected_crc(tables_list: list, ticks: np.ndarray) -> int:
 
 
 def _ticks_c(ticks: np.ndarray, flash: bool) -> str:
+    """The tick list in chunks of at most 8,000 (one object stays below 32 KiB), and ``tick_at(i)``."""
     attr = " PROGMEM" if flash else ""
-    body = ",\n".join(", ".join(f"{int(t)}UL" for t in ticks[i:i + 10]) for i in range(0, len(ticks), 10)) or "0UL"
-    return f"static const unsigned long ticks[{max(len(ticks), 1)}]{attr} = {{\n{body}\n}};\n#define N_TICKS {len(ticks)}UL\n"
+    ticks = np.asarray(ticks, dtype=np.int64) if len(ticks) else np.zeros(1, dtype=np.int64)
+    chunks = [ticks[i:i + 8000] for i in range(0, len(ticks), 8000)]
+    out = []
+    for c, chunk in enumerate(chunks):
+        body = ",\n".join(", ".join(f"{int(t)}UL" for t in chunk[i:i + 10]) for i in range(0, len(chunk), 10))
+        out.append(f"static const unsigned long ticks{c}[{len(chunk)}]{attr} = {{\n{body}\n}};")
+    read = ("pgm_read_dword_far(pgm_get_far_address(ticks{c}) + 4UL * (i - {start}UL))" if flash
+            else "ticks{c}[i - {start}UL]")
+    out.append("static unsigned long tick_at(unsigned long i)\n{")
+    for c, chunk in enumerate(chunks):
+        out.append(f"    if (i < {c * 8000 + len(chunk)}UL) {{ return {read.format(c=c, start=c * 8000)}; }}")
+    out.append("    return 0UL;\n}")
+    table = ", ".join(f"{_crc_entry(b)}UL" for b in range(256))
+    out.append(f"static const unsigned long crc_table[256]{attr} = {{{table}}};")
+    out.append("#define CRC_ENTRY(k) " + ("pgm_read_dword_far(pgm_get_far_address(crc_table) + 4UL * (k))"
+                                         if flash else "crc_table[k]"))
+    return "\n".join(out) + f"\n#define N_TICKS {len(ticks)}UL\n"
+
+
+def _crc_entry(b: int) -> int:
+    c = b
+    for _ in range(8):
+        c = (c >> 1) ^ 0xEDB88320 if c & 1 else c >> 1
+    return c
 
 
 HARNESS = r"""
@@ -67,11 +90,7 @@ HARNESS = r"""
 static unsigned long crc = 0xFFFFFFFFUL;
 static void crc_byte(unsigned char b)
 {
-    int k;
-    crc ^= b;
-    for (k = 0; k < 8; ++k) {
-        crc = (crc & 1UL) ? ((crc >> 1) ^ 0xEDB88320UL) : (crc >> 1);
-    }
+    crc = (crc >> 8) ^ CRC_ENTRY((crc ^ b) & 0xFFUL);
 }
 static void crc_long(long v)
 {
@@ -192,7 +211,7 @@ def build_avr(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, st
     prefixes = [p for p, _ in exports]
     body = (HARNESS.replace("@INCLUDES@", "\n".join(f'#include "{d}/trajectory.h"' for _, d in exports[1:]))
             .replace("@TICKS@", "#include <avr/pgmspace.h>\n" + _ticks_c(ticks, True))
-            .replace("@EVALS@", _evals(prefixes, n_joints, "pgm_read_dword_far(pgm_get_far_address(ticks) + 4UL * i)")))
+            .replace("@EVALS@", _evals(prefixes, n_joints, "tick_at(i)")))
     calls = "\n".join(f'    run_steps({n}L, "{p}", {i});' for i, (p, n) in enumerate(zip(prefixes, steps)))
     (work / "main.c").write_text(AVR_MAIN.replace("@BODY@", body).replace("@STEPS@", calls))
     elf = work / "harness.elf"
@@ -268,7 +287,7 @@ def build_m0(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, ste
         objs.append(obj)
     prefixes = [p for p, _ in exports]
     body = (HARNESS.replace("@INCLUDES@", "\n".join(f'#include "{d}/trajectory.h"' for _, d in exports[1:]))
-            .replace("@TICKS@", _ticks_c(ticks, False)).replace("@EVALS@", _evals(prefixes, n_joints, "ticks[i]")))
+            .replace("@TICKS@", _ticks_c(ticks, False)).replace("@EVALS@", _evals(prefixes, n_joints, "tick_at(i)")))
     calls = "\n".join(f'    run_steps({n}L, "{p}", {i});' for i, (p, n) in enumerate(zip(prefixes, steps)))
     (work / "m0main.c").write_text(M0_MAIN.replace("@BODY@", body).replace("@STEPS@", calls))
     elf = work / "harness_m0.elf"
