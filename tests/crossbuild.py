@@ -25,7 +25,7 @@ import numpy as np
 
 STRICT = ["-std=c89", "-pedantic", "-Wall", "-Wextra", "-Werror"]
 AVR_GCC, AVR_SIZE, SIMAVR = shutil.which("avr-gcc"), shutil.which("avr-size"), shutil.which("simavr")
-AVR_FLAGS = ["-mmcu=atmega2560", "-Os", "-DF_CPU=16000000UL"]
+AVR_FLAGS = ["-Os", "-DF_CPU=16000000UL"]
 M0_FLAGS = ["-target", "thumb-freestanding-eabi", "-mcpu=cortex_m0", "-Os", "-ffreestanding"]
 
 
@@ -114,20 +114,25 @@ def _evals(prefixes: list[str], n_joints: int, read_tick: str) -> str:
                   "            crc_byte((unsigned char)(signed char)rc); crc_long(q); crc_long(qd); crc_long(qdd);",
                   "        }", "    }"]
     lines += ["}", ""]
-    lines += ["static void run_steps(long n, const char *name, int which)", "{", "    long t;", "    long q[4], qd[4], qdd[4];",
-              "    int rc[4];", "    int k;",
-              "    unsigned long c, worst = 0UL, sum = 0UL, first = 0UL;", "    crc = 0xFFFFFFFFUL;",
-              "    for (t = 0L; t < n; ++t) {",
-              "        TIMER_START();", "        switch (which) {"]
+    lines += ["static unsigned long worst, sum, first, count;",
+              "static void run_steps(long t0, long n, int which)", "{", "    long t;", "    long q[4], qd[4], qdd[4];",
+              "    int rc[4];", "    int k;", "    unsigned long c;",
+              "    for (t = t0 > 0L ? t0 - 1L : 0L; t < t0 + n; ++t) {",
+              "        if (t < t0) {  /* the jump into a window: not timed, not in the CRC */"]
+    for i, p in enumerate(prefixes):
+        calls = " ".join(f"{p}_eval({k}, t, &q[{k}], &qd[{k}], &qdd[{k}]);" for k in range(n_joints))
+        lines += [f"            if (which == {i}) {{ {calls} }}"]
+    lines += ["            continue;", "        }", "        TIMER_START();", "        switch (which) {"]
     for i, p in enumerate(prefixes):
         calls = " ".join(f"rc[{k}] = {p}_eval({k}, t, &q[{k}], &qd[{k}], &qdd[{k}]);" for k in range(n_joints))
         lines += [f"        case {i}: {calls} break;"]
     lines += ["        default: break;", "        }", "        c = TIMER_STOP();", "        if (t == 0L) { first = c; }",
-              "        if (c > worst) { worst = c; }", "        sum += c;",
+              "        if (c > worst) { worst = c; }", "        sum += c;", "        ++count;",
               f"        for (k = 0; k < {n_joints}; ++k) {{",
               "            crc_byte((unsigned char)(signed char)rc[k]); crc_long(q[k]); crc_long(qd[k]); crc_long(qdd[k]);",
-              "        }", "    }",
-              "    REPORT(name, worst, sum, first, (unsigned long)n, crc ^ 0xFFFFFFFFUL);", "}"]
+              "        }", "    }", "}", "",
+              "static void steps_begin(void) { worst = sum = first = count = 0UL; crc = 0xFFFFFFFFUL; }",
+              "static void steps_end(const char *name) { REPORT(name, worst, sum, first, count, crc ^ 0xFFFFFFFFUL); }"]
     return "\n".join(lines)
 
 
@@ -200,29 +205,49 @@ def write_export(directory: Path, files: dict[str, str]) -> Path:
     return directory
 
 
-def build_avr(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, steps: list[int], n_joints: int = 2) -> Path:
+def windows(steps: int | list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Consecutive-tick windows (first tick, count): an int n is [(0, n)]."""
+    return [(0, int(steps))] if isinstance(steps, (int, np.integer)) else [(int(a), int(b)) for a, b in steps]
+
+
+def window_ticks(steps: int | list[tuple[int, int]]) -> np.ndarray:
+    """Every tick the windows evaluate in a row (what their CRC covers)."""
+    return np.concatenate([np.arange(a, a + b) for a, b in windows(steps)])
+
+
+def _step_calls(prefixes: list[str], steps: list) -> str:
+    out = []
+    for i, (p, st) in enumerate(zip(prefixes, steps)):
+        out.append("    steps_begin();")
+        out += [f"    run_steps({a}L, {b}L, {i});" for a, b in windows(st)]
+        out.append(f'    steps_end("{p}");')
+    return "\n".join(out)
+
+
+def build_avr(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, steps: list, n_joints: int = 2,
+              mcu: str = "atmega2560") -> Path:
     """Compile each export strictly for an ATmega2560 and link a harness; returns the ELF."""
     objs = []
     for prefix, d in exports:
         obj = work / f"{prefix}.o"
-        subprocess.run([AVR_GCC, *STRICT, *AVR_FLAGS, "-c", str(d / "trajectory.c"), "-o", str(obj)], check=True,
+        subprocess.run([AVR_GCC, *STRICT, f"-mmcu={mcu}", *AVR_FLAGS, "-c", str(d / "trajectory.c"), "-o", str(obj)], check=True,
                        capture_output=True, text=True)
         objs.append(obj)
     prefixes = [p for p, _ in exports]
     body = (HARNESS.replace("@INCLUDES@", "\n".join(f'#include "{d}/trajectory.h"' for _, d in exports[1:]))
             .replace("@TICKS@", "#include <avr/pgmspace.h>\n" + _ticks_c(ticks, True))
             .replace("@EVALS@", _evals(prefixes, n_joints, "tick_at(i)")))
-    calls = "\n".join(f'    run_steps({n}L, "{p}", {i});' for i, (p, n) in enumerate(zip(prefixes, steps)))
+    calls = _step_calls(prefixes, steps)
     (work / "main.c").write_text(AVR_MAIN.replace("@BODY@", body).replace("@STEPS@", calls))
     elf = work / "harness.elf"
-    subprocess.run([AVR_GCC, *AVR_FLAGS, "-std=gnu99", f"-I{exports[0][1]}", str(work / "main.c"), *map(str, objs),
+    subprocess.run([AVR_GCC, f"-mmcu={mcu}", *AVR_FLAGS, "-std=gnu99", f"-I{exports[0][1]}", str(work / "main.c"), *map(str, objs),
                     "-o", str(elf)], check=True, capture_output=True, text=True)
     return elf
 
 
-def run_simavr(elf: Path, timeout: float = 600.0) -> RunResult:
-    """Run a harness in simavr (16 MHz ATmega2560) and parse its report."""
-    out = subprocess.run([SIMAVR, "-m", "atmega2560", "-f", "16000000", str(elf)], capture_output=True, text=True,
+def run_simavr(elf: Path, timeout: float = 600.0, mcu: str = "atmega2560") -> RunResult:
+    """Run a harness in simavr (16 MHz, an ATmega2560 by default) and parse its report."""
+    out = subprocess.run([SIMAVR, "-m", mcu, "-f", "16000000", str(elf)], capture_output=True, text=True,
                          timeout=timeout)
     return _parse(out.stdout + out.stderr)
 
@@ -246,6 +271,7 @@ void tick_mark(void) { __asm__ volatile(""); }
 #define TIMER_STOP() (tick_mark(), 0UL)
 #define REPORT(name, w, s, f, n, c) do { (void)(name); (void)(w); (void)(s); (void)(f); (void)(n); \
     results[1 + n_reports++] = (c); } while (0)
+#ifndef USE_COMPILER_RT
 /* No C library: the unsigned division helpers the seek of a jump calls (ARM EABI). */
 unsigned __aeabi_uidiv(unsigned a, unsigned b)
 {
@@ -262,6 +288,7 @@ unsigned long long __aeabi_uidivmod(unsigned a, unsigned b)
     unsigned q = __aeabi_uidiv(a, b);
     return (unsigned long long)q | ((unsigned long long)(a - q * b) << 32);
 }
+#endif
 @BODY@
 void halt(void) __attribute__((noinline));
 void halt(void) { for (;;) { __asm__ volatile(""); } }
@@ -276,8 +303,8 @@ void _start(void)
 """
 
 
-def build_m0(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, steps: list[int],
-             n_joints: int = 2) -> Path:
+def build_m0(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, steps: list,
+             n_joints: int = 2, compiler_rt: bool = False) -> Path:
     """Compile each export strictly for a Cortex-M0 (zig cc, Thumb) and link a bare harness."""
     objs = []
     for prefix, d in exports:
@@ -288,10 +315,11 @@ def build_m0(work: Path, exports: list[tuple[str, Path]], ticks: np.ndarray, ste
     prefixes = [p for p, _ in exports]
     body = (HARNESS.replace("@INCLUDES@", "\n".join(f'#include "{d}/trajectory.h"' for _, d in exports[1:]))
             .replace("@TICKS@", _ticks_c(ticks, False)).replace("@EVALS@", _evals(prefixes, n_joints, "tick_at(i)")))
-    calls = "\n".join(f'    run_steps({n}L, "{p}", {i});' for i, (p, n) in enumerate(zip(prefixes, steps)))
+    calls = _step_calls(prefixes, steps)
     (work / "m0main.c").write_text(M0_MAIN.replace("@BODY@", body).replace("@STEPS@", calls))
     elf = work / "harness_m0.elf"
-    subprocess.run([*zig(), *M0_FLAGS, "-std=gnu99", "-nostdlib", "-g", f"-I{exports[0][1]}", str(work / "m0main.c"),
+    libs = ["-DUSE_COMPILER_RT"] if compiler_rt else ["-nostdlib"]
+    subprocess.run([*zig(), *M0_FLAGS, "-std=gnu99", *libs, "-g", f"-I{exports[0][1]}", str(work / "m0main.c"),
                     *map(str, objs), "-o", str(elf), "-Wl,-e,_start"], check=True, capture_output=True, text=True)
     return elf
 

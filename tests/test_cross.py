@@ -80,9 +80,9 @@ def test_the_portable_default_builds_strictly_for_both_targets(small):
     d = cb.write_export(work / "portable", c_files(tables, {}))
     import subprocess
 
-    subprocess.run([cb.AVR_GCC, *cb.STRICT, *cb.AVR_FLAGS, "-c", str(d / "trajectory.c"), "-o", str(work / "p.o")],
-                   check=True, capture_output=True)
-    subprocess.run([cb.AVR_GCC, *cb.STRICT, *cb.AVR_FLAGS, "-c", str(d / "trajectory_bin.c"), "-o",
+    subprocess.run([cb.AVR_GCC, *cb.STRICT, "-mmcu=atmega2560", *cb.AVR_FLAGS, "-c", str(d / "trajectory.c"), "-o",
+                    str(work / "p.o")], check=True, capture_output=True)
+    subprocess.run([cb.AVR_GCC, *cb.STRICT, "-mmcu=atmega2560", *cb.AVR_FLAGS, "-c", str(d / "trajectory_bin.c"), "-o",
                     str(work / "pb.o")], check=True, capture_output=True)
     subprocess.run([*cb.zig(), *cb.M0_FLAGS, *cb.STRICT, "-c", str(d / "trajectory.c"), "-o", str(work / "p0.o")],
                    check=True, capture_output=True)
