@@ -103,8 +103,8 @@ def test_both_paper_exercises_link_into_one_atmega2560_firmware_bit_identical(pa
     ticks = np.concatenate([tk for *_, tk in exports])
     steps = [3000, 3000]
     elf = cb.build_avr(work, dirs, ticks, steps)
-    objects = cb.avr_size(*(work / f"{p}.o" for p, _ in dirs))
-    assert _ram(objects) < 2048, objects
+    firmware = cb.avr_size(elf)  # the whole firmware, harness included: RAM = data + bss
+    assert _ram(firmware) < 2048, firmware
     res = cb.run_simavr(elf)
     tables = [t for _, _, t, _ in exports]
     assert res.crc == cb.expected_crc(tables, ticks)

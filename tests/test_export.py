@@ -218,3 +218,28 @@ def test_an_out_directory_that_cannot_be_written_is_bad_input(tmp_path):
     with pytest.raises(InputError, match="holds other files"):
         check_out_dir(tmp_path / "mine")
     assert check_out_dir(tmp_path / "new" / "table") == (tmp_path / "new").resolve()
+
+
+def test_target_and_prefix_are_applied_recorded_and_reproducible(fit_file, tmp_path):
+    out = tmp_path / "tables"
+    res = RUNNER.invoke(app, ["export", str(fit_file), "--out", str(out), *PRESCRIPTION, "--target", "avr",
+                              "--c-prefix", "knee_ex2", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["c_options"] == {"target": "avr", "prefix": "knee_ex2"}
+    doc = json.loads((out / "trajectory.json").read_text())
+    assert doc["c_options"] == {"target": "avr", "prefix": "knee_ex2"}
+    header = (out / "trajectory.h").read_text()
+    assert "#ifndef KNEE_EX2_H" in header and "int knee_ex2_eval(int joint" in header and "PROGMEM" in header
+    assert doc["memory_bytes"]["largest_object"] <= 32767
+    again = exporter.regenerate_c(read_bin(out / "trajectory.bin"), doc)
+    assert set(again) == {"trajectory.h", "trajectory.c", "trajectory_bin.h", "trajectory_bin.c"}
+    for name, data in again.items():
+        assert data == (out / name).read_bytes(), name
+
+
+def test_an_unknown_target_or_a_bad_prefix_is_refused_before_any_work(fit_file, tmp_path):
+    res = RUNNER.invoke(app, ["export", str(fit_file), "--out", str(tmp_path / "o"), "--target", "z80"])
+    assert res.exit_code == 2 and "unknown target 'z80'" in res.output and "portable" in res.output
+    res = RUNNER.invoke(app, ["export", str(fit_file), "--out", str(tmp_path / "o"), "--c-prefix", "9bad"])
+    assert res.exit_code == 2 and "--c-prefix: '9bad' is not a C prefix" in res.output
+    assert not (tmp_path / "o").exists()
