@@ -179,7 +179,14 @@ def test_two_exports_with_their_prefixes_link_into_one_program_also_from_cpp(tmp
 READER = r"""
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
+#include "trajectory.h"
 #include "trajectory_bin.h"
+
+static const void *elltio_traj_program_bytes(void)
+{
+    return (const void *)elltio_traj_program;
+}
 
 int main(int argc, char **argv)
 {
@@ -194,6 +201,11 @@ int main(int argc, char **argv)
     fclose(f);
     printf("rc %d\n", rc);
     if (rc != ELLTIO_TRAJ_BIN_OK) {
+        return 0;
+    }
+    /* the run struct of the headers is the file's run layout (little-endian host) */
+    if (sizeof(elltio_traj_run) != 16U || memcmp(buf + 48, elltio_traj_program_bytes(), 16U * bin.n_runs) != 0) {
+        printf("layout differs\n");
         return 0;
     }
     printf("head %u %u %lu %lu %lu %u %u %u %u %u %lu %lu\n", bin.n_joints, bin.n_runs, (unsigned long)bin.n_samples,
@@ -222,7 +234,7 @@ def test_the_c_reader_agrees_with_the_python_reader_and_refuses_a_damaged_file(t
     _, tables, _ = small
     _write(tmp_path, tables)
     (tmp_path / "reader.c").write_text(READER)
-    subprocess.run([GCC, *FLAGS, "reader.c", "trajectory_bin.c", "-o", "reader"], cwd=tmp_path, check=True,
+    subprocess.run([GCC, *FLAGS, "reader.c", "trajectory_bin.c", "trajectory.c", "-o", "reader"], cwd=tmp_path, check=True,
                    capture_output=True)
     blob = to_bytes(tables)
     good = tmp_path / "trajectory.bin"
@@ -231,7 +243,7 @@ def test_the_c_reader_agrees_with_the_python_reader_and_refuses_a_damaged_file(t
                            check=True).stdout.splitlines()
     back = read_bin(good)
     st = back.structure
-    assert lines[0] == "rc 0"
+    assert lines[0] == "rc 0" and "layout differs" not in lines
     assert lines[1].split()[1:] == [str(v) for v in (
         len(back.joints), len(back.segments), back.n_samples, back.table_rate_hz, back.control_rate_hz,
         *back.scales.shifts, st["sets"], st["repetitions_per_set"], st["rest_ticks"], back.total_ticks)]
