@@ -163,7 +163,7 @@ def run_gate(
     if mem["total"] > limits.memory_budget_bytes:
         report.failures.append(
             f"memory: the tables take {mem['total']} B at {tables.table_rate_hz} Hz, over the budget of "
-            f"{limits.memory_budget_bytes} B ([firmware] memory_budget_kib) by {mem['total'] - limits.memory_budget_bytes} B"
+            f"{limits.memory_budget_bytes} B ([firmware] memory_budget_kib, or the --target's budget) by {mem['total'] - limits.memory_budget_bytes} B"
         )
     report.timing_s["limits"] = time.perf_counter() - t0
     if report.failures:

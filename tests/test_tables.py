@@ -13,9 +13,9 @@ from elltio.export.routine.motion import motion_limits
 from elltio.export.routine.build import build_routine
 from elltio.export.firmware.tables import (
     LONG_MAX, SCALES, build_tables, check_no_overflow, evaluate_ticks, hermite, linear,
-    check_steps, quantise, rdiv, reference, sample_times, weights,
+    check_steps, quantise, reference, sample_times, weights,
 )
-from elltio.export.firmware.interp import F1, FL, MAX_STEP, rsh
+from elltio.export.firmware.interp import F1, FL, MAX_STEP, round_half_away, rsh
 from elltio.fitting.model import PAPER_EXERCISES
 
 LIMITS = motion_limits()
@@ -37,12 +37,16 @@ def _round_half_away(fr: Fraction) -> int:
 
 @given(st.integers(-2**40, 2**40), st.integers(1, 10**6))
 @settings(max_examples=300, deadline=None, derandomize=True)
-def test_rdiv_rounds_half_away_from_zero(n, d):
-    assert int(rdiv(np.array([n]), d)[0]) == _round_half_away(Fraction(n, d))
+def test_round_half_away_rounds_halves_away_from_zero(n, d):
+    assert round_half_away(Fraction(n, d)) == _round_half_away(Fraction(n, d))
 
 
-def test_rdiv_ties():
-    assert rdiv(np.array([5, -5, 15, -15, 4, -4]), 10).tolist() == [1, -1, 2, -2, 0, 0]
+@given(st.integers(-2**31, 2**31 - 1), st.integers(1, 20))
+@settings(max_examples=300, deadline=None, derandomize=True)
+def test_rsh_is_the_nearest_integer_with_halves_up(n, k):
+    exact = Fraction(n, 2**k)
+    got = int(rsh(np.array([n]), k)[0])
+    assert exact - Fraction(1, 2) < got <= exact + Fraction(1, 2)
 
 
 @given(st.integers(-32768, 32767), st.integers(-MAX_STEP, MAX_STEP), st.integers(-32768, 32767),

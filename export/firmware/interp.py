@@ -70,13 +70,6 @@ def weights(table_rate_hz: int, decimation: int, g_min: int = 1) -> Weights:
     return Weights(g_min, w01, w10, w11, wl)
 
 
-def rdiv(n: np.ndarray, d: int) -> np.ndarray:
-    """n / d rounded half away from zero (d > 0), with non-negative operands only."""
-    n = np.asarray(n, dtype=np.int64)
-    half = d // 2
-    return np.where(n >= 0, (n + half) // d, -((-n + half) // d))
-
-
 def rsh(n: np.ndarray, k: int) -> np.ndarray:
     """floor(n / 2^k + 1/2): n / 2^k rounded, halves up (the firmware's biased unsigned shift)."""
     return (np.asarray(n, dtype=np.int64) + (1 << (k - 1))) >> k

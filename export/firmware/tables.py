@@ -63,8 +63,8 @@ from typing import Any
 import numpy as np
 
 from elltio.export.errors import SafetyError
-from elltio.export.firmware.interp import (  # noqa: F401  (rdiv, rsh: the arithmetic's public names)
-    LONG_MAX, MAX_STEP, Weights, check_no_overflow, hermite, linear, linear_error, rdiv, rsh, weight_error, weights,
+from elltio.export.firmware.interp import (  # noqa: F401  (rsh: the arithmetic's public name)
+    LONG_MAX, MAX_STEP, Weights, check_no_overflow, hermite, linear, linear_error, rsh, weight_error, weights,
 )
 from elltio.export.routine.build import Routine
 
