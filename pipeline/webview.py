@@ -248,10 +248,7 @@ class TeeView(LiveView):
     def update(self, snap: dict[str, Any], now: float | None = None) -> None:
         """Forward to the page (first: it only stores), then redraw the terminal line."""
         self.web.update(snap, now)
-        if now is None:
-            super().update(snap)  # a watcher that passes no clock: the terminal view reads its own
-        else:
-            super().update(snap, now)
+        super().update(snap)  # the terminal view keeps its own clock
 
     def close(self, summary: str) -> None:
         """Print the summary and show it on the page."""

@@ -225,7 +225,7 @@ def test_target_and_prefix_are_applied_recorded_and_reproducible(fit_file, tmp_p
     res = RUNNER.invoke(app, ["export", str(fit_file), "--out", str(out), *PRESCRIPTION, "--target", "avr",
                               "--c-prefix", "knee_ex2", "--json"])
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output)["c_options"] == {"target": "avr", "prefix": "knee_ex2"}
+    assert json.loads(res.stdout)["c_options"] == {"target": "avr", "prefix": "knee_ex2"}
     doc = json.loads((out / "trajectory.json").read_text())
     assert doc["c_options"] == {"target": "avr", "prefix": "knee_ex2"}
     header = (out / "trajectory.h").read_text()
