@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from elltio.capture.errors import SessionError
+from elltio.capture.opensim import read_motion, sniff
 
 SCHEMA_VERSION = 1
 JOINTS = ("hip", "knee", "ankle")
@@ -230,13 +231,16 @@ def read_meta(session_dir: str | Path) -> dict[str, Any]:
     return meta
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Read a session directory or a bare samples CSV.
+def read_recording(path: str | Path, side: str = "r") -> Recording:
+    """Read a session directory, a bare samples CSV or an OpenSim motion file.
 
     Parameters
     ----------
     path
-        A session directory (``session.json`` + ``samples.csv``) or a CSV file.
+        A session directory (``session.json`` + ``samples.csv``), a CSV file, or an
+        OpenSim ``.mot``/``.sto`` (:mod:`elltio.capture.opensim`).
+    side
+        The leg whose coordinates an OpenSim file gives (``"r"`` or ``"l"``).
 
     Raises
     ------
@@ -250,6 +254,13 @@ def read_recording(path: str | Path) -> Recording:
         return frame_to_recording(_read_csv(csv), csv, meta)
     if not path.exists():
         raise SessionError(f"{path}: no such session directory or CSV file")
+    kind = sniff(path)
+    if kind == "opensim":
+        motion = read_motion(path, side=side)
+        return frame_to_recording(motion.frame, path, {**motion.meta, "notes": motion.notes})
+    if kind != "csv":
+        raise SessionError(f"{path}: not supported: {kind}; expected a session directory, a samples "
+                           "CSV or an OpenSim motion file (.mot, .sto)")
     return frame_to_recording(_read_csv(path), path)
 
 

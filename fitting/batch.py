@@ -23,6 +23,8 @@ from elltio.fitting.model import Form
 from elltio.fitting.session_fit import fit_recording
 
 _GLOB_CHARS = set("*?[")
+#: Files inside a folder that are sessions: samples CSVs and OpenSim motion files.
+SAMPLE_SUFFIXES = (".csv", ".mot", ".sto")
 
 
 @dataclass
@@ -65,7 +67,7 @@ def _sessions_under(folder: Path) -> list[Path]:
             dirs[:] = []  # a session's own files are not sessions
             continue
         dirs.sort()
-        found += [here / f for f in sorted(files) if f.lower().endswith(".csv")]
+        found += [here / f for f in sorted(files) if f.lower().endswith(SAMPLE_SUFFIXES)]
     return found
 
 
@@ -100,16 +102,18 @@ def expand_paths(paths: Iterable[str | Path]) -> tuple[list[str], list[Failure]]
     return unique, failures
 
 
-def fit_path(path: str, joints: list[str] | None = None, form: Form = "intended") -> dict[str, Any]:
+def fit_path(path: str, joints: list[str] | None = None, form: Form = "intended",
+             side: str = "r") -> dict[str, Any]:
     """Read and fit one session; the JSON-ready result (raises on bad input)."""
-    return fit_recording(read_recording(path), joints=joints, form=form).to_dict()
+    return fit_recording(read_recording(path, side=side), joints=joints, form=form).to_dict()
 
 
-def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form) -> list[tuple[str, Any, str | None]]:
+def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form,
+               side: str = "r") -> list[tuple[str, Any, str | None]]:
     out: list[tuple[str, Any, str | None]] = []
     for path in paths:
         try:
-            out.append((path, fit_path(path, joints, form), None))
+            out.append((path, fit_path(path, joints, form, side), None))
         except (ValueError, OSError) as exc:
             out.append((path, None, str(exc) or type(exc).__name__))
         except Exception as exc:  # a bug must not stop the batch either; say what it was
@@ -222,6 +226,7 @@ def fit_many(
     form: Form = "intended",
     workers: int | None = None,
     progress: bool | None = None,
+    side: str = "r",
 ) -> BatchResult:
     """Fit every session the paths name, in parallel; failures are listed, not raised.
 
@@ -236,6 +241,8 @@ def fit_many(
         1 fits in this process.
     progress
         Draw a progress bar on stderr; default: only when stderr is a terminal.
+    side
+        The leg an OpenSim motion file's coordinates are read for (``"r"``, ``"l"``).
 
     Returns
     -------
@@ -255,7 +262,7 @@ def fit_many(
         before = limit_blas_threads(1)
         try:
             for path in sessions:
-                ((_, value, error),) = _fit_chunk([path], joints, form)
+                ((_, value, error),) = _fit_chunk([path], joints, form, side)
                 done[path] = (value, error)
                 bar.update(1, error is not None)
         finally:
@@ -263,7 +270,7 @@ def fit_many(
     else:
         size = max(1, min(8, len(sessions) // (4 * n_workers)))
         with ProcessPoolExecutor(max_workers=n_workers, initializer=_worker_init) as pool:
-            futures = {pool.submit(_fit_chunk, chunk, joints, form): chunk
+            futures = {pool.submit(_fit_chunk, chunk, joints, form, side): chunk
                        for chunk in _chunks(sessions, size)}
             for future in as_completed(futures):
                 try:

@@ -116,6 +116,7 @@ class SessionFit:
             "exercise": self.meta.get("exercise"),
             "synthetic": bool(self.meta.get("synthetic", False)),
             "time_origin_s": self.time_origin_s,
+            "input_conventions": list(self.meta.get("notes") or []),
             "joints": {name: j.to_dict() for name, j in self.joints.items()},
         }
 

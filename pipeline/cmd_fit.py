@@ -18,7 +18,7 @@ OUT_FORMATS = (".json", ".csv", ".parquet")
 
 HELP = (
     "Fit the paper's trajectory to sessions. PATH is a session directory, a CSV file "
-    "(t_s plus hip_rad/knee_rad/ankle_rad or *_deg), a directory of them (searched "
+    "(t_s plus hip_rad/knee_rad/ankle_rad or *_deg), an OpenSim .mot/.sto (--side r|l), a directory of them (searched "
     "recursively) or a glob. Each joint gets B, C, Ci, omega, t_shift and its holds with "
     "standard errors, the per-cycle consistency, CPM terms and a model comparison; a joint "
     "that does not move is reported as static unless --joints asks for it."
@@ -121,8 +121,11 @@ def run_fit(
     joints: str | None = None,
     form: str = "intended",
     workers: int | None = None,
+    side: str = "r",
 ) -> BatchResult:
     """The command's work, without typer: fit, print, write; raise on bad input."""
+    if side not in ("r", "l"):
+        raise PipelineError(f"--side: expected 'r' or 'l', got {side!r}")
     names = parse_joints(joints)
     if form not in ("intended", "paper"):
         raise PipelineError(f"--form: expected 'intended' or 'paper', got {form!r}")
@@ -132,11 +135,14 @@ def run_fit(
         raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
     from elltio.fitting.batch import fit_many
 
-    result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
+    result = fit_many(paths, joints=names, form=form, workers=workers, side=side)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
         raise PipelineError(result.failures[0].error)  # one bad input: one clear line, nothing written
     if result.sessions and out is not None:
         write_output(out, result)
+    for session in result.sessions:  # what was applied to an OpenSim file, on stderr (stdout stays JSON)
+        for note in session.get("input_conventions") or []:
+            typer.echo(f"elltio: {session['source']}: {note}", err=True)
     typer.echo(result_json(result) if as_json else table(result), nl=not as_json)
     for failure in result.failures:
         typer.echo(f"elltio: error: {failure.error}", err=True)
@@ -158,7 +164,8 @@ def register(app: typer.Typer) -> None:
         joints: Optional[str] = typer.Option(None, "--joints", help="Joints to fit, e.g. knee,ankle (each must move)."),
         form: str = typer.Option("intended", "--form", help="Trajectory reading: intended or paper."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes (default: CPU count)."),
+        side: str = typer.Option("r", "--side", help="Leg of an OpenSim .mot/.sto to read: r or l."),
     ) -> None:
-        result = run_fit(paths, as_json=as_json, out=out, joints=joints, form=form, workers=workers)
+        result = run_fit(paths, as_json=as_json, out=out, joints=joints, form=form, workers=workers, side=side)
         if result.failures:
             raise typer.Exit(EXIT_BAD_INPUT)

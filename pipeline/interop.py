@@ -140,7 +140,7 @@ def convert_session(
     """
     if to not in FORMATS:
         raise PipelineError(f"--to: expected one of {list(FORMATS)}, got {to!r}")
-    rec = read_recording(session)
+    rec = read_recording(session, side=side)
     text = to_sto(rec, units=units, side=side) if to == "sto" else to_csv(rec, units=units)
     out = Path(out_file)
     atomic_write_text(out, text)
