@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Iterable, TextIO
 
 from elltio.capture.session import read_recording
+from elltio.fitting.errors import NotFittable
 from elltio.fitting.model import Form
 from elltio.fitting.session_fit import fit_recording
 
@@ -29,14 +30,19 @@ SAMPLE_SUFFIXES = (".csv", ".mot", ".sto")
 
 @dataclass
 class Failure:
-    """A session that could not be fitted."""
+    """A session that could not be fitted.
+
+    ``kind`` is ``"bad_input"`` (the input is malformed or unreadable) or ``"not_fittable"``
+    (a well-formed recording the paper's model cannot be fitted to, e.g. one stride).
+    """
 
     source: str
     error: str
+    kind: str = "bad_input"
 
     def to_dict(self) -> dict[str, str]:
-        """``{"source": ..., "error": ...}``."""
-        return {"source": self.source, "error": self.error}
+        """``{"source": ..., "error": ..., "kind": ...}``."""
+        return {"source": self.source, "error": self.error, "kind": self.kind}
 
 
 @dataclass
@@ -108,12 +114,18 @@ def fit_path(path: str, joints: list[str] | None = None, form: Form = "intended"
     return fit_recording(read_recording(path, side=side), joints=joints, form=form).to_dict()
 
 
+#: Marks an error message of a recording that cannot be fitted (not bad input) across processes.
+NOT_FITTABLE = "\x00not_fittable\x00"
+
+
 def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form,
                side: str = "r") -> list[tuple[str, Any, str | None]]:
     out: list[tuple[str, Any, str | None]] = []
     for path in paths:
         try:
             out.append((path, fit_path(path, joints, form, side), None))
+        except NotFittable as exc:
+            out.append((path, None, NOT_FITTABLE + str(exc)))
         except (ValueError, OSError) as exc:
             out.append((path, None, str(exc) or type(exc).__name__))
         except Exception as exc:  # a bug must not stop the batch either; say what it was
@@ -285,6 +297,8 @@ def fit_many(
         value, error = done[path]
         if error is None:
             result.sessions.append(value)
+        elif error.startswith(NOT_FITTABLE):
+            result.failures.append(Failure(path, error[len(NOT_FITTABLE):], "not_fittable"))
         else:
             result.failures.append(Failure(path, error))
     return result

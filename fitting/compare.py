@@ -57,6 +57,7 @@ class Comparison:
     n: int
     noise_floor_rad: float
     scores: dict[str, ModelScore]
+    variance_rad2: float = 0.0
 
     @property
     def best(self) -> str:
@@ -103,6 +104,7 @@ class Comparison:
             "window_s": list(self.window_s),
             "n": self.n,
             "noise_floor_rad": self.noise_floor_rad,
+            "variance_rad2": self.variance_rad2,
             "models": {name: s.to_dict(paper.bic) for name, s in self.scores.items()},
             "best": self.best,
             "delta_bic_best": best.bic - paper.bic,
@@ -217,4 +219,4 @@ def compare_models(
             scaled = scaled_template_score(tw, qw, crossings, template.detail["nodes"], trans)
             if scaled is not None:
                 scores["template_scaled"] = scaled
-    return Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise_floor(tw, qw), scores)
+    return Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise_floor(tw, qw), scores, float(np.var(qw)))

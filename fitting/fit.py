@@ -38,16 +38,18 @@ import numpy as np
 
 from elltio.fitting.clipmodel import NAMES, ClippedModel
 from elltio.fitting.errors import InputError
-from elltio.fitting.lsq_kernels import check_stats, flattened_tstat
-from elltio.fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams
-from elltio.fitting.spectral import refine_omega, spectral_omega
-from elltio.fitting.start import Start, start_values
+from elltio.fitting.fundamental import fundamental_omega
+from elltio.fitting.holds import drop_empty_holds, recheck_hold
+from elltio.fitting.lsq import least_squares, values_of
+from elltio.fitting.lsq_kernels import check_stats
+from elltio.fitting.drift import Drift, measure_drift
+from elltio.fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams, clipped
+from elltio.fitting.start import start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
-RAMPS_OVER_TAU = 15.0  # s of model time: the offset ramp below 1 % (exp(-0.02 tau^2)), the amplitude ramp long over
-HOLD_MIN_FRACTION = 0.01  # a hold found late must hold this fraction of the settled samples
-GN_DECIMATED_LEN = 8000  # samples of the coarse Gauss-Newton stage (skipped when n < 2x this)
+#: The fit on the phase clock must beat the steady-tempo fit by this many noise variances.
+DRIFT_MIN_GAIN = 25.0
 
 
 @dataclass
@@ -67,6 +69,9 @@ class JointFit:
     converged: bool
     message: str
     residuals: np.ndarray = field(repr=False)
+    fundamental: dict[str, Any] = field(default_factory=dict)
+    drift: dict[str, Any] = field(default_factory=dict)
+    clock: Drift | None = field(default=None, repr=False)  # the phase clock the fit ran on, if not t
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (radians, rad/s, seconds)."""
@@ -88,6 +93,8 @@ class JointFit:
             "n": self.n,
             "converged": self.converged,
             "form": p.form,
+            "fundamental": dict(self.fundamental),
+            "drift": dict(self.drift),
         }
 
 
@@ -111,90 +118,6 @@ def _check(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if ptp < max(MIN_MOTION_RAD, 10.0 * sigma):
         raise InputError(f"joint does not move: peak-to-peak {ptp:.4g} rad")
     return t, q
-
-
-def _params(s: Start, form: Form) -> lmfit.Parameters:
-    p = lmfit.Parameters()
-    p.add("B", value=s.B)
-    p.add("C", value=s.C)
-    p.add("Ci", value=s.Ci, vary=s.ci_free)
-    p.add("omega", value=s.omega)
-    p.add("t_shift", value=s.t_shift)
-    if s.sat_high is not None:
-        p.add("sat_high", value=s.sat_high)
-    if s.sat_low is not None:
-        p.add("sat_low", value=s.sat_low)
-    return p
-
-
-def _values(p: lmfit.Parameters) -> dict[str, float | None]:
-    return {k: (p[k].value if k in p else None) for k in NAMES}
-
-
-def _least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer.MinimizerResult:
-    """Gauss-Newton on a decimated copy, then on all samples, then lmfit for the last word.
-
-    The final pass is lmfit's ``least_squares`` (scipy's trust-region
-    reflective solver, the analytic Jacobian of :mod:`elltio.fitting.kernels`) on every
-    sample (LSMR trust-region steps), from the Gauss-Newton optimum. lmfit varies each parameter in units
-    of its (uncorrelated) standard error about that optimum,
-    ``p = p0 + se0 x``, ``se0 = sqrt(s^2 / (J^T J)_jj)``: every Jacobian column
-    then has the norm of the noise, so the solver's gradient test
-    ``max_j |J_j^T r| < gtol`` with ``gtol = 0.01 s_n s`` (``s_n^2 = SSE / n``,
-    ``s^2 = SSE / (n - k)``) is MINPACK's scale-free one,
-    ``|J_j^T r| / (|J_j| |r|) < 0.01 / sqrt(n)``: a remaining step of about 1 %
-    of a standard error. At the optimum it stops after one evaluation
-    (:meth:`ClippedModel.polish` has checked the same test on the fused normal
-    equations and taken the Gauss-Newton steps still needed); if not (a hold's
-    kink can keep the gradient from vanishing) it iterates on, until a step is
-    below ``xtol (xtol + |x|)`` with ``xtol = 0.1``: 1-2 % of a standard error in
-    these units (or by its cost test). Its covariance
-    ``inv(J^T J)``, scaled by the reduced chi-square, gives the standard errors;
-    values, errors and covariance are mapped back to the parameters' units
-    (``x -> p0 + se0 x``, ``stderr -> se0 stderr``; correlations are unchanged).
-    """
-    params = _params(s, form)
-    names = [k for k in params if params[k].vary]
-    v = _values(params)
-    n = len(model.t)
-    stride = n // GN_DECIMATED_LEN
-    if stride >= 2:
-        coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
-        v, _ = coarse.gauss_newton(v, names)
-        model.nfev += coarse.nfev
-    v, _ = model.gauss_newton(v, names, max_iter=6)
-    v = model.polish(v, names, 0.01 / np.sqrt(n))
-    sse, H, _ = model.normal_equations(v)
-    s2 = sse / max(n - len(names), 1)
-    idx = [NAMES.index(k) for k in names]
-    se0 = np.sqrt(s2 / np.maximum(np.diag(H)[idx], 1e-300))
-    p0 = np.array([float(v[k]) for k in names])  # type: ignore[arg-type]
-    for name in names:
-        params[name].value = 0.0
-
-    def physical(p: lmfit.Parameters) -> dict[str, float | None]:
-        out = _values(p)
-        for k, name in enumerate(names):
-            out[name] = float(p0[k] + se0[k] * p[name].value)
-        return out
-
-    def resid(p: lmfit.Parameters) -> np.ndarray:
-        return model.residual(physical(p))
-
-    def jac(p: lmfit.Parameters, **_: object) -> np.ndarray:
-        return model.jacobian(physical(p), names, se0, rows_last=True)
-
-    res = lmfit.minimize(resid, params, method="least_squares", jac=jac,
-                         gtol=0.01 * np.sqrt(sse / n) * np.sqrt(s2), xtol=0.1, tr_solver="lsmr")
-    for k, name in enumerate(names):
-        par = res.params[name]
-        par.value = float(p0[k] + se0[k] * par.value)
-        par.init_value = float(p0[k])
-        if par.stderr is not None:
-            par.stderr = float(se0[k] * par.stderr)
-    if res.covar is not None:
-        res.covar = res.covar * np.outer(se0, se0)
-    return res
 
 
 def _ci_unidentified(res: lmfit.minimizer.MinimizerResult) -> bool:
@@ -222,89 +145,6 @@ def _acf(r: np.ndarray, t: np.ndarray, omega: float) -> dict[str, float]:
     }
 
 
-def _drop_empty_holds(res: lmfit.minimizer.MinimizerResult, model: ClippedModel, s: Start) -> bool:
-    """Remove a fitted hold that holds no sample; True when the start was changed."""
-    changed = False
-    v = _values(res.params)
-    model.residual(v)
-    held_hi, held_lo = model.held_hi, model.held_lo
-    if s.sat_high is not None and int(np.sum(held_hi)) < 1:
-        s.sat_high, changed = None, True
-    if s.sat_low is not None and int(np.sum(held_lo)) < 1:
-        s.sat_low, changed = None, True
-    if changed:
-        for k in ("B", "C", "Ci", "omega", "t_shift"):
-            setattr(s, k, float(res.params[k].value))
-    return changed
-
-
-def _flattened(model: ClippedModel, r: np.ndarray, ts: float, high: bool, s2: float) -> bool:
-    """Screen for a shallow hold: near the model's extreme, do the residuals fall with the model?
-
-    Residuals (model - data) regressed on the model's depth into its top
-    (bottom) 5 %, on the periodic part (model time past :data:`RAMPS_OVER_TAU`):
-    a flattened extreme leaves the data ever further inside the model towards
-    the extreme (t-statistic beyond 5); a pure sine leaves none. One numba pass
-    (:func:`elltio.fitting.lsq_kernels.flattened_tstat`).
-    """
-    tstat, _ = flattened_tstat(model.model, r, model.t, ts, RAMPS_OVER_TAU, high)
-    return tstat / np.sqrt(s2) > 5.0  # r = model - data grows towards the extreme
-
-
-def _recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
-    """Look again for a shallow hold the start missed (a top flattened by a few percent).
-
-    A shallow hold is absorbed by a smaller amplitude, so no residual mean
-    betrays it. A trial level is put just inside the fitted extreme and fitted
-    by Gauss-Newton on a decimated copy; only when that lowers the cost by more
-    than one parameter's worth (``max(25, 3 ln n)`` noise variances, scaled to
-    the full data) is the full fit redone with the hold, and kept if it wins there
-    too and holds at least :data:`HOLD_MIN_FRACTION` of the samples after the ramps
-    (a level that only clips the onset, e.g. a rest at a limit, is not a hold).
-    """
-    if getattr(s, side) is not None:
-        return res
-    v0 = _values(res.params)
-    r = model.residual(v0)
-    sse, n = float(r @ r), len(r)
-    s2 = sse / max(n - res.nvarys, 1)
-    thr = max(25.0, 3.0 * np.log(n))
-    high = side == "sat_high"
-    if not _flattened(model, r, float(v0["t_shift"]), high, s2):
-        return res
-    v = dict(v0)
-    v[side] = float(model.model.max() - 2 * np.sqrt(s2)) if high else float(model.model.min() + 2 * np.sqrt(s2))
-    base_names = [k for k in res.params if res.params[k].vary]
-    stride = max(1, n // GN_DECIMATED_LEN)
-    coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
-    v_base, _ = coarse.gauss_newton(v0, base_names)  # both sides at their optimum on the copy
-    rc0 = coarse.residual(v_base)
-    v, _ = coarse.gauss_newton(v, base_names + [side])
-    rc = coarse.residual(v)
-    held = coarse.held_hi if high else coarse.held_lo
-    if held is None or int(held.sum()) < 3 or (float(rc0 @ rc0) - float(rc @ rc)) * stride / s2 < thr:
-        model.residual(v0)
-        return res
-    trial = Start(**{**s.__dict__})
-    for k in ("B", "C", "Ci", "omega", "t_shift", side):
-        setattr(trial, k, float(v[k]))
-    res2 = _least_squares(model, trial, form)
-    v2 = _values(res2.params)
-    r2 = model.residual(v2)
-    held = model.held_hi if high else model.held_lo
-    if held is not None:  # a hold belongs to the periodic motion: count it after the ramps only
-        settled = model.t + float(v2["t_shift"]) > RAMPS_OVER_TAU
-        if int(settled.sum()) < 10:
-            settled = np.ones(n, dtype=bool)
-        held = held & settled
-        enough = int(held.sum()) >= max(3, int(HOLD_MIN_FRACTION * int(settled.sum())))
-    if held is not None and enough and (sse - float(r2 @ r2)) / s2 > thr:
-        setattr(s, side, float(res2.params[side].value))
-        return res2
-    model.residual(v0)
-    return res
-
-
 def fit_joint(
     t: np.ndarray,
     q: np.ndarray,
@@ -312,8 +152,13 @@ def fit_joint(
     joint: str = "knee",
     form: Form = "intended",
     comfort: tuple[float, float] | None = None,
+    omega_hint: float | None = None,
 ) -> JointFit:
     """Fit the hard-clipped paper trajectory to one joint.
+
+    The frequency is the fundamental (:mod:`elltio.fitting.fundamental`). When the
+    cycles show a tempo drift (:mod:`elltio.fitting.drift`), the parameters are those
+    of the average cycle, fitted on the recording's phase clock, and ``drift`` says so.
 
     Parameters
     ----------
@@ -327,6 +172,9 @@ def fit_joint(
         ``"intended"`` (default) or ``"paper"`` (the bracket as printed).
     comfort
         Optional comfort range (rad): starting values for the hold levels only.
+    omega_hint
+        A frequency (rad/s) to start from instead of the spectrum's peak (the rhythm
+        another joint of the same recording shows).
 
     Returns
     -------
@@ -335,23 +183,42 @@ def fit_joint(
     Raises
     ------
     elltio.fitting.errors.InputError
-        NaN/inf, time not increasing, a joint that does not move, fewer than two cycles.
+        NaN/inf, time not increasing, a joint that does not move.
+    elltio.fitting.errors.NotFittable
+        Fewer than two cycles of the fundamental, or a motion that does not repeat.
     """
     if form not in ("intended", "paper"):
         raise InputError(f"form: expected 'intended' or 'paper', got {form!r}")
     t, q = _check(t, q)
-    omega = refine_omega(t, q, spectral_omega(t, q), RAMP_A)
-    duration = float(t[-1] - t[0])
-    cycles = omega * duration / (2.0 * np.pi)
-    if cycles < MIN_CYCLES:
-        raise InputError(f"found {cycles:.1f} cycles over {duration:.1f} s, need at least 2")
+    omega, fundamental = fundamental_omega(t, q, RAMP_A, MIN_CYCLES, omega_hint)
+    out = fit_at(t, q, omega, joint=joint, form=form, comfort=comfort)
+    out.fundamental = fundamental.to_dict()
+    drift = measure_drift(t, q, out.params.omega, out.params.sat_low, out.params.sat_high)
+    if drift is None or not drift.material:
+        out.drift = drift.to_dict(False) if drift is not None else {}
+        return out
+    tw = drift.warp(t)
+    warped = fit_at(tw, q, 2.0 * np.pi / drift.period_s, joint=joint, form=form, comfort=comfort)
+    s2 = out.rmse**2 * out.n / max(out.n - 7, 1)
+    if (out.rmse**2 - warped.rmse**2) * out.n < DRIFT_MIN_GAIN * s2:
+        out.drift = drift.to_dict(False)
+        return out
+    warped.fundamental, warped.clock = out.fundamental, drift
+    warped.drift = {**drift.to_dict(True), "rmse_recording_clock": _rmse(t, q, warped.params),
+                    "rmse_steady_tempo_fit": out.rmse}
+    return warped
+
+
+def fit_at(t: np.ndarray, q: np.ndarray, omega: float, *, joint: str = "knee", form: Form = "intended",
+           comfort: tuple[float, float] | None = None) -> JointFit:
+    """The fit from a starting omega: start values, least squares, holds checked again, Ci decided."""
     start = start_values(t, q, omega, form, RAMP_A, RAMP_B, comfort)
     model = ClippedModel(t, q, form, RAMP_A, RAMP_B)
-    res = _least_squares(model, start, form)
-    if _drop_empty_holds(res, model, start):
-        res = _least_squares(model, start, form)
+    res = least_squares(model, start, form)
+    if drop_empty_holds(res, model, start):
+        res = least_squares(model, start, form)
     for side in ("sat_high", "sat_low"):
-        res = _recheck_hold(model, res, start, form, side)
+        res = recheck_hold(model, res, start, form, side)
     if start.ci_free and _ci_unidentified(res):
         start.ci_free = False  # fixed by convention (see the module docstring)
         for k in ("B", "C", "omega", "t_shift", "sat_high", "sat_low"):
@@ -360,13 +227,18 @@ def fit_joint(
         if form == "paper" and not abs(start.B) < 10.0:  # walked along the B = Ci valley
             start.B = float(np.median(q))
         start.Ci = start.B if form == "intended" else 0.0
-        res = _least_squares(model, start, form)
+        res = least_squares(model, start, form)
     return _package(joint, form, t, q, res, model)
+
+
+def _rmse(t: np.ndarray, q: np.ndarray, p: TrajectoryParams) -> float:
+    r = clipped(t, p) - q
+    return float(np.sqrt(np.mean(r * r)))
 
 
 def _package(joint, form, t, q, res, model: ClippedModel) -> JointFit:
     p = res.params
-    v = _values(p)
+    v = values_of(p)
     r = model.residual(v)
     n = len(q)
     sse = float(r @ r)

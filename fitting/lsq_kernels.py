@@ -150,6 +150,14 @@ def _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m):
 
 
 @njit(cache=True)
+def _count(mask):
+    k = 0
+    for v in mask:
+        k += 1 if v else 0
+    return k
+
+
+@njit(cache=True)
 def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
     """Least squares of the clipped linear model ``clip(X beta)`` (see :func:`elltio.fitting.start._solve`).
 
@@ -158,6 +166,8 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
     (beta, model, sse, hi, lo, n_held)
     """
     n = X.shape[0]
+    if _count(free) < X.shape[1]:  # levels that hold (nearly) every sample determine nothing:
+        free[:] = True  # start from the unclipped fit instead
     beta = _lsq_rows(X, q, free)
     m = np.empty(n)
     cost = _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m)
@@ -182,6 +192,8 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
             if lw:
                 nl += 1
                 sl += q[i]
+        if n - nh - nl < X.shape[1]:
+            break  # the model would hold every sample: no step is defined, keep beta
         new_hi = sh / nh if nh >= hold_min else hi
         new_lo = sl / nl if nl >= hold_min else lo
         target = _lsq_rows(X, q, free)

@@ -25,9 +25,11 @@ from elltio.capture.session import JOINTS, Recording
 from elltio.fitting.compare import Comparison, compare_models, fitted_cycles
 from elltio.fitting.cpm import cpm_summary
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
-from elltio.fitting.errors import FittingError, InputError
+from elltio.fitting.errors import FittingError, InputError, NotFittable
 from elltio.fitting.fit import JointFit, fit_joint
 from elltio.fitting.model import Form
+from elltio.fitting.rows import flat_rows  # noqa: F401  (the tabular form, here for callers)
+from elltio.fitting.verdict import Verdict, judge
 
 #: A joint whose smoothed peak-to-peak stays below this many quantisation steps does not move.
 STATIC_LSB_STEPS = 4
@@ -44,6 +46,7 @@ class JointResult:
     cycles: CycleAnalysis
     cpm: dict[str, Any]
     comparison: Comparison
+    verdict: Verdict
 
     def to_dict(self) -> dict[str, Any]:
         """The contract's per-joint dict (radians, rad/s, seconds; degrees only in ``cpm``).
@@ -58,6 +61,7 @@ class JointResult:
         out["cycles"] = self.cycles.to_dict()
         out["cpm"] = self.cpm
         out["comparison"] = self.comparison.to_dict()
+        out.update(self.verdict.to_dict())
         return out
 
 
@@ -92,10 +96,18 @@ class StaticJoint:
     std: float
     reason: str
     error: FittingError | None = field(default=None, repr=False)
+    moving: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        """``{"static": true, "mean": ..., "std": ..., "reason": ...}`` in radians."""
-        return {"static": True, "mean": self.mean, "std": self.std, "reason": self.reason}
+        """``{"static": true, "mean", "std", "reason", "moving", "verdict", "verdict_reason"}`` in radians.
+
+        A joint that moves but could not be fitted (``moving``) gets the verdict
+        ``does not describe``; a still one none (``null``): there is nothing to describe.
+        """
+        return {"static": True, "mean": self.mean, "std": self.std, "reason": self.reason,
+                "moving": self.moving, "verdict": "does not describe" if self.moving else None,
+                "verdict_reason": (f"The {self.joint} moves but the paper's model could not be fitted: "
+                                   f"{self.reason}." if self.moving else None)}
 
 
 @dataclass
@@ -164,7 +176,10 @@ def joint_lsb(meta: dict[str, Any], joint: str) -> float:
 
 
 def _column_name(rec: Recording, joint: str) -> str:
-    """The joint's column as the file names it (``knee_rad`` or ``knee_deg``)."""
+    """The joint's column as the file names it (``knee_rad``, ``knee_deg``, OpenSim's ``knee_angle_r``)."""
+    conventions = (rec.meta.get("opensim") or {}).get("conventions") or {}
+    if joint in conventions:
+        return str(conventions[joint]["column"])
     try:
         with open(rec.source, encoding="utf-8", errors="replace") as fh:
             header = fh.readline().strip().split(",")
@@ -189,11 +204,18 @@ def analyse_joint(
     """Cycles, CPM terms and model comparison of one fitted joint."""
     p = fit.params
     cycles = fitted_cycles(t, q, p, lsb_rad)
-    return JointResult(fit.joint, fit, cycles, cpm_summary(p, cycles, lsb_rad), compare_models(t, q, p, cycles=cycles))
+    if fit.clock is None:
+        comparison = compare_models(t, q, p, cycles=cycles)
+    else:  # the shape on the phase clock the fit ran on (the tempo drift is reported apart)
+        tc = fit.clock.warp(t)
+        comparison = compare_models(tc, q, p, cycles=fitted_cycles(tc, q, p, lsb_rad))
+    verdict = judge(fit.joint, comparison, fit.drift)
+    return JointResult(fit.joint, fit, cycles, cpm_summary(p, cycles, lsb_rad), comparison, verdict)
 
 
 def _fit_one(rec: Recording, joint: str, t: np.ndarray, q: np.ndarray, form: Form,
-             comfort: tuple[float, float] | None, lsb: float, asked: bool) -> JointResult | StaticJoint:
+             comfort: tuple[float, float] | None, lsb: float, asked: bool,
+             omega_hint: float | None = None) -> JointResult | StaticJoint:
     ptp = _smoothed_ptp(t, q)
     static = StaticJoint(joint, float(np.mean(q)), float(np.std(q)), "")
     if ptp < STATIC_LSB_STEPS * lsb:
@@ -206,18 +228,27 @@ def _fit_one(rec: Recording, joint: str, t: np.ndarray, q: np.ndarray, form: For
         static.reason = f"does not move: smoothed peak-to-peak {ptp:.4g} rad < {STATIC_LSB_STEPS} LSB"
         return static
     try:
-        fit = fit_joint(t, q, joint=joint, form=form, comfort=comfort)
-    except FittingError as exc:  # InputError, or a ConvergenceError: same class, located
-        error = type(exc)(f"{_where(rec, joint)}: {exc}")
+        fit = fit_joint(t, q, joint=joint, form=form, comfort=comfort, omega_hint=omega_hint)
+    except FittingError as exc:  # InputError, NotFittable or a ConvergenceError: same class, located
+        error = _located(rec, joint, exc)
         if asked:
             raise error from exc
         static.reason = str(exc)
         static.error = None if isinstance(exc, InputError) and "does not move" in str(exc) else error
+        static.moving = static.error is not None
         return static
     if not asked and not (fit.r2 >= MIN_PERIODIC_R2):
         static.reason = f"no periodic motion: the fitted sine explains R2 = {fit.r2:.3g}"
+        static.moving = True
         return static
     return analyse_joint(t, q, fit, lsb)
+
+
+def _located(rec: Recording, joint: str, exc: FittingError) -> FittingError:
+    """The same error, its message naming the file and the joint's column."""
+    if isinstance(exc, NotFittable):
+        return NotFittable(f"{_where(rec, joint)}: {exc}", exc.period_s)
+    return type(exc)(f"{_where(rec, joint)}: {exc}")
 
 
 def fit_recording(
@@ -282,6 +313,7 @@ def fit_recording(
         q = rec.angles[joint][keep]
         lsb = joint_lsb(rec.meta, joint)
         out.joints[joint] = _fit_one(rec, joint, t, q, form, comfort.get(joint), lsb, asked)
+    shared_rhythm(rec, out, t, keep, form, comfort, asked)
     if not any(isinstance(j, JointResult) for j in out.joints.values()):
         for j in out.joints.values():
             if isinstance(j, StaticJoint) and j.error is not None:
@@ -294,53 +326,35 @@ def fit_recording(
     return out
 
 
-_STDERR_UNITS = {"B": "rad", "C": "rad", "Ci": "rad", "omega": "rad_s", "t_shift": "s",
-                 "sat_low": "rad", "sat_high": "rad"}
-_CPM_KEYS = ("rom_min_deg", "rom_max_deg", "rom_span_deg", "speed_deg_min", "pause_low_s",
-             "pause_high_s", "warm_up_s", "cycles_per_min")
+#: Period ratios at which one joint's fit is a harmonic of another's.
+HARMONIC_RATIOS = (2.0, 3.0)
+RATIO_TOL = 0.08
 
 
-def _moving_row(j: dict[str, Any]) -> dict[str, Any]:
-    row: dict[str, Any] = {
-        "form": j.get("form"), "B_rad": j["B"], "C_rad": j["C"], "Ci_rad": j["Ci"],
-        "omega_rad_s": j["omega"], "period_s": 2 * math.pi / j["omega"] if j["omega"] else None,
-        "t_shift_s": j["t_shift"], "sat_low_rad": j["sat_low"], "sat_high_rad": j["sat_high"],
-    }
-    for name, unit in _STDERR_UNITS.items():
-        row[f"stderr_{name}_{unit}"] = j.get("stderr", {}).get(name)
-    row.update({"rmse_rad": j["rmse"], "r2": j["r2"], "aic": j["aic"], "bic": j["bic"],
-                "n": j["n"], "converged": j["converged"]})
-    cons = j["cycles"]["consistency"]
-    row.update({
-        "n_cycles": j["cycles"]["n_cycles"],
-        "period_mean_s": cons["period_s"]["mean"], "period_cv": cons["period_s"]["cv"],
-        "amplitude_mean_rad": cons["amplitude_rad"]["mean"], "amplitude_cv": cons["amplitude_rad"]["cv"],
-        "hold_low_mean_s": cons["hold_low_s"]["mean"], "hold_high_mean_s": cons["hold_high_s"]["mean"],
-    })
-    row.update({f"cpm_{k}": j["cpm"][k] for k in _CPM_KEYS})
-    cmp_ = j["comparison"]
-    models = cmp_["models"]
-    row.update({
-        "noise_floor_rad": cmp_["noise_floor_rad"], "best_model": cmp_["best"],
-        "delta_bic_best": cmp_["delta_bic_best"], "paper_window_rmse_rad": models["paper"]["rmse"],
-        "fourier_K": models["fourier"]["K"], "fourier_rmse_rad": models["fourier"]["rmse"],
-        "template_rmse_rad": models.get("template", {}).get("rmse"),
-        "template_scaled_rmse_rad": models.get("template_scaled", {}).get("rmse"),
-        "cycle_gain_cv": models.get("template_scaled", {}).get("gain_cv"),
-    })
-    return row
+def shared_rhythm(rec: Recording, out: SessionFit, t: np.ndarray, keep: np.ndarray, form: Form,
+                  comfort: dict[str, tuple[float, float] | None], asked: bool) -> None:
+    """One recording, one rhythm (the paper's joints share omega).
 
-
-def flat_rows(session: dict[str, Any]) -> list[dict[str, Any]]:
-    """One flat row per joint of a :meth:`SessionFit.to_dict` result (units in column names)."""
-    head = {k: session.get(k) for k in ("source", "session_id", "patient_id", "exercise", "synthetic")}
-    head["time_origin_s"] = session.get("time_origin_s")
-    rows = []
-    for name, j in session["joints"].items():
-        row = {**head, "joint": name, "static": bool(j.get("static"))}
-        if j.get("static"):
-            row.update({"mean_rad": j["mean"], "std_rad": j["std"]})
-        else:
-            row.update(_moving_row(j))
-        rows.append(row)
-    return rows
+    A joint fitted at a half or a third of another joint's period is fitted again from
+    that period (it is kept when the fit stays there). A joint fitted far faster than
+    another joint's rhythm that the recording cannot hold twice is told so in its verdict.
+    """
+    fitted = {j: r for j, r in out.joints.items() if isinstance(r, JointResult)}
+    periods = {j: 2 * math.pi / r.fit.params.omega for j, r in fitted.items()}
+    unfit = [s.error.period_s for s in out.joints.values()
+             if isinstance(s, StaticJoint) and isinstance(s.error, NotFittable) and s.error.period_s]
+    for joint, result in fitted.items():
+        period = periods[joint]
+        slower = [po for o, po in periods.items() if o != joint
+                  and any(abs(po / period / m - 1) < RATIO_TOL for m in HARMONIC_RATIOS)]
+        if slower:
+            lsb = joint_lsb(rec.meta, joint)
+            again = _fit_one(rec, joint, t, rec.angles[joint][keep], form, comfort.get(joint), lsb, asked,
+                             omega_hint=2 * math.pi / max(slower))
+            if isinstance(again, JointResult) and abs(2 * math.pi / again.fit.params.omega / max(slower) - 1) < RATIO_TOL:
+                out.joints[joint] = again
+        elif unfit and max(unfit) > 1.5 * period:
+            result.verdict = Verdict("does not describe", (
+                f"The other joints of this recording repeat with about {max(unfit):.3g} s, longer than half the "
+                f"recording, so this {joint}'s {period:.3g} s may be a harmonic of that rhythm and the "
+                "recording is too short to tell."), result.verdict.numbers)

@@ -240,7 +240,9 @@ def start_values(
     if hold is not None:
         base = hold
     hi, lo = base.hi, base.lo
-    sine_beta = base.beta[:3]  # offset, sin, cos (without the settling column of a short one)
+    sine_beta = np.array(base.beta[:3], dtype=float)  # offset, sin, cos
+    if short:  # the settling column is nearly a constant over a short record: fold its mean in
+        sine_beta[0] += float(base.beta[3]) * float(np.mean(Xs[:, 3]))
     omega, ts0, hi, lo, settled_beta = _settled_fit(t, q, omega, sine_beta, hi, lo, form, ramp_a, ramp_b)
     period = 2.0 * np.pi / omega
     ts, ci_free = _pick_shift(t, q, omega, ts0, period, form, ramp_a, ramp_b, hi, lo, settled_beta)

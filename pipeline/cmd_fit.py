@@ -12,7 +12,7 @@ import typer
 
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
 from elltio.pipeline.cliutil import handle_errors, json_safe
-from elltio.pipeline.errors import EXIT_BAD_INPUT, PipelineError
+from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, PipelineError
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
 
@@ -22,11 +22,15 @@ HELP = (
     "recursively) or a glob. Each joint gets B, C, Ci, omega, t_shift and its holds with "
     "standard errors, the per-cycle consistency, CPM terms and a model comparison; a joint "
     "that does not move is reported as static unless --joints asks for it."
+    " Each moving joint gets a verdict (good, approximate, does not describe) on how well the "
+    "paper's model describes it, with the reason."
     "\n\n"
-    "Exit status: 0 all fitted; 2 bad input or usage. With one session, bad input gets one "
-    "line naming the file, the column and what was expected, and nothing is written. In a "
+    "Exit status: 0 all fitted; 1 a well-formed recording the model cannot be fitted to "
+    "(fewer than two cycles, no repetition); 2 bad input or usage. With one session, the "
+    "error is one line naming the file, the column and why, and nothing is written. In a "
     "batch the good sessions are fitted and written, the failed ones are listed on stderr "
-    "(and under \"failures\" with --json), and the exit status is 2."
+    "(and under \"failures\" with --json, each with its kind), and the exit status is 2 "
+    "when any input was bad, else 1."
 )
 
 
@@ -94,7 +98,10 @@ def table(result: BatchResult) -> str:
         rows, notes = [cols], []
         for name, j in s["joints"].items():
             if j.get("static"):
-                notes.append(f"  {name}: static, mean {_deg(j['mean'])} deg, std {_deg(j['std'])} deg")
+                what = f"not fitted ({j['reason']})" if j.get("moving") else "static"
+                notes.append(f"  {name}: {what}, mean {_deg(j['mean'])} deg, std {_deg(j['std'])} deg")
+                if j.get("verdict"):
+                    notes.append(f"  {name}: verdict {j['verdict']}: {j['verdict_reason']}")
                 continue
             cons, cpm, cmp_ = j["cycles"]["consistency"], j["cpm"], j["comparison"]
             rows.append((
@@ -106,6 +113,11 @@ def table(result: BatchResult) -> str:
                 f"{_fmt(cpm['pause_low_s'], digits=3)}/{_fmt(cpm['pause_high_s'], digits=3)}",
                 f"{cmp_['best']} (dBIC {_fmt(cmp_['delta_bic_best'], digits=3)})",
             ))
+            notes.append(f"  {name}: verdict {j['verdict']}: {j['verdict_reason']}")
+            if j.get("fundamental", {}).get("changed"):
+                f0 = j["fundamental"]
+                notes.append(f"  {name}: the spectrum's peak ({_fmt(f0['spectral_period_s'])} s) is a harmonic; "
+                             f"the recording repeats every {_fmt(f0['period_s'])} s (autocorrelation {f0['acf']:.2f})")
             notes.append(f"  {name}: {cmp_['explanation']}")
         widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
         lines += ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
@@ -137,7 +149,11 @@ def run_fit(
 
     result = fit_many(paths, joints=names, form=form, workers=workers, side=side)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
-        raise PipelineError(result.failures[0].error)  # one bad input: one clear line, nothing written
+        failure = result.failures[0]
+        if failure.kind == "not_fittable":  # a failed check, not bad input: exit 1, nothing written
+            typer.echo(f"elltio: error: {failure.error}", err=True)
+            raise typer.Exit(EXIT_CHECK_FAILED)
+        raise PipelineError(failure.error)  # one bad input: one clear line, nothing written
     if result.sessions and out is not None:
         write_output(out, result)
     for session in result.sessions:  # what was applied to an OpenSim file, on stderr (stdout stays JSON)
@@ -168,4 +184,5 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         result = run_fit(paths, as_json=as_json, out=out, joints=joints, form=form, workers=workers, side=side)
         if result.failures:
-            raise typer.Exit(EXIT_BAD_INPUT)
+            bad = any(f.kind != "not_fittable" for f in result.failures)
+            raise typer.Exit(EXIT_BAD_INPUT if bad else EXIT_CHECK_FAILED)

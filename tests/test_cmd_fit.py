@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -82,8 +83,6 @@ def bad_inputs(tmp):
     cases["inf.csv"] = (f.to_csv(index=False), ["'ankle_rad'", "row 9", "expected a finite number", "inf"])
     f = good.copy(); f.loc[50, "t_s"] = f.loc[49, "t_s"]
     cases["time.csv"] = (f.to_csv(index=False), ["'t_s'", "row 52", "time must increase"])
-    f = frame(duration=60.0, exercise="exercise1")
-    cases["short.csv"] = (f.to_csv(index=False), ["_rad'", "found 1.", "cycles", "need at least 2"])
     f = good.copy(); f["knee_rad"] = np.degrees(f["knee_rad"])
     cases["degrees.csv"] = (f.to_csv(index=False), ["'knee_rad'", "look like degrees", "expected radians"])
     cases["no_time.csv"] = (good.drop(columns="t_s").to_csv(index=False), ["missing column 't_s'", "seconds"])
@@ -113,6 +112,31 @@ def test_every_bad_input_is_one_clear_line_exit_2_nothing_written(tmp_path):
         assert "Traceback" not in res.output
         assert not out.exists(), path.name  # nothing written
         assert res.stdout == ""
+
+
+def test_a_recording_too_short_to_fit_is_a_failed_check_exit_1(tmp_path):
+    path = _write(tmp_path / "short.csv", frame(duration=60.0, exercise="exercise1").to_csv(index=False))
+    out = tmp_path / "short.json"
+    res = invoke(path, "--out", out)
+    assert res.exit_code == 1, res.output  # well-formed: not bad input (2), a check that failed
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(path) in lines[0], res.stderr
+    for word in ("_rad'", "found 1.", "cycles", "need at least 2"):
+        assert word in lines[0], (word, lines[0])
+    assert not out.exists() and res.stdout == ""
+
+
+def test_a_real_recording_through_the_cli(tmp_path):
+    real = Path(__file__).resolve().parent.parent / "data" / "real"
+    res = invoke(real / "gait2392_walk.mot", "--json", "--side", "l", "--out", tmp_path / "fit.json")
+    assert res.exit_code == 0, res.output
+    knee = json.loads(res.stdout)["sessions"][0]["joints"]["knee"]
+    assert 2 * math.pi / knee["omega"] == pytest.approx(1.22, rel=0.05)  # the stride, not half of it
+    assert knee["verdict"] == "does not describe" and "two bumps" in knee["verdict_reason"]
+    assert knee["model_fit"]["shape_variance_lost"] > 0.05
+    assert "knee q1 = 90 deg + knee_angle_l" in res.stderr and "flexion negative" in res.stderr
+    res = invoke(real / "opencap_walk.mot")  # one stride: says why, exit 1 (not bad input)
+    assert res.exit_code == 1 and "need at least 2" in res.stderr and "hip_flexion_r" in res.stderr
 
 
 def test_usage_errors_exit_2(session, tmp_path):

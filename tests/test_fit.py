@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from elltio.fitting.clipmodel import ClippedModel
-from elltio.fitting.errors import InputError
+from elltio.fitting.errors import InputError, NotFittable
 from elltio.fitting.fit import JointFit, fit_joint
 from elltio.fitting.model import EXERCISE_DURATION_S, PAPER_EXERCISES, TrajectoryParams, clipped, paper_trajectory
 
@@ -178,7 +178,7 @@ def test_bad_input_messages() -> None:
         fit_joint(t, noisy_static)
     ts = np.arange(0.0, 30.0, 0.01)
     short = clipped(ts, TrajectoryParams(B=0.5, C=0.4, Ci=0.5, omega=2 * np.pi * 1.4 / 30.0))
-    with pytest.raises(InputError, match=r"found 1\.[3-5] cycles over 30\.0 s, need at least 2"):
+    with pytest.raises(NotFittable, match=r"found 1\.[3-5] cycles over 30\.0 s, need at least 2"):
         fit_joint(ts, short)
     with pytest.raises(InputError, match="form"):
         fit_joint(t, q, form="printed")
@@ -195,9 +195,11 @@ def test_converges_on_a_simulated_human_demonstration(exercise: str) -> None:
         assert fit.converged, fit.message
         assert abs(fit.params.omega / nominal.omega - 1) < 0.05  # the therapist drifts by +-5 %
         assert fit.r2 > 0.6
-        # the paper's single sine cannot follow the drift: above the noise floor, correlated residuals
-        assert fit.rmse > 1.5 * np.sqrt(SIGMA**2 + LSB**2 / 12)
-        assert fit.residual_acf["lag1"] > 0.5
+        # the tempo drift is measured and taken out: the average cycle keeps its amplitude
+        assert fit.drift["applied"] is True and fit.drift["phase_wander_rad"] > 0.15
+        assert fit.params.C == pytest.approx(PAPER_EXERCISES[exercise][joint].C, abs=0.08)
+        # on the recording's own clock a steady sine cannot follow the drift: above the noise floor
+        assert fit.drift["rmse_recording_clock"] > 1.5 * np.sqrt(SIGMA**2 + LSB**2 / 12)
         assert all(v is None or (np.isfinite(v) and v > 0) for v in fit.stderr.values())
 
 

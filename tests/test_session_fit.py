@@ -8,7 +8,7 @@ import pytest
 
 from elltio.capture.demonstration import generate
 from elltio.capture.session import Recording, read_recording, write_session
-from elltio.fitting.errors import InputError
+from elltio.fitting.errors import InputError, NotFittable
 from elltio.fitting.session_fit import calibration_end_s, fit_recording, flat_rows, joint_lsb
 
 META = {"session_id": "S1", "patient_id": "P0042", "exercise": "exercise2", "synthetic": True,
@@ -33,9 +33,11 @@ def test_recovery_of_exercise2_from_a_session_directory(steady_session):
     assert (d["session_id"], d["patient_id"], d["exercise"], d["synthetic"]) == ("S1", "P0042", "exercise2", True)
     assert d["time_origin_s"] == 2.0  # fitted from the end of the calibration window
     assert d["joints"]["hip"] == {"static": True, "mean": pytest.approx(0.0, abs=0.002),
-                                  "std": pytest.approx(0.0106, rel=0.1), "reason": d["joints"]["hip"]["reason"]}
+                                  "std": pytest.approx(0.0106, rel=0.1), "reason": d["joints"]["hip"]["reason"],
+                                  "moving": False, "verdict": None, "verdict_reason": None}
     knee = d["joints"]["knee"]
     assert CONTRACT <= set(knee) and knee["static"] is False
+    assert knee["verdict"] == "good" and "describes this knee" in knee["verdict_reason"]  # no human drift
     assert knee["omega"] == pytest.approx(2 * math.pi / 6.155, rel=2e-3)
     assert knee["B"] == pytest.approx(0.65, abs=0.02)
     assert knee["C"] == pytest.approx(0.45, abs=0.02)
@@ -83,7 +85,7 @@ def test_a_missing_joint_asked_for_names_the_column():
 def test_fewer_than_two_cycles_says_how_many():
     t, angles = generate("exercise1", duration_s=60.0, seed=33)
     rec = Recording("short.csv", t, angles)
-    with pytest.raises(InputError) as err:
+    with pytest.raises(NotFittable) as err:
         fit_recording(rec)
     msg = str(err.value)
     assert "short.csv" in msg and "'knee_rad'" in msg or "'ankle_rad'" in msg
