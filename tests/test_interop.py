@@ -24,23 +24,53 @@ def test_sto_header_and_columns_follow_the_storage_format(session, tmp_path):
     lines = out.read_text().splitlines()
     end = lines.index("endheader")
     assert lines[0] == "S1"
-    assert lines[1:end] == ["version=1", "nRows=2000", "nColumns=4", "inDegrees=yes"]
+    assert lines[1:end - 1] == ["version=1", "nRows=2000", "nColumns=4", "inDegrees=yes",
+                                "knee_flexion=positive", "ankle_dorsiflexion=positive"]
+    assert "Rajagopal 2016" in lines[end - 1] and "knee flexion" in lines[end - 1]
     assert lines[end + 1].split("\t") == ["time", "knee_angle_r", "ankle_angle_r", "hip_flexion_r"]
     header, columns, data = read_sto(out)
     rec = read_recording(session)
     assert data.shape == (2000, 4)
     np.testing.assert_allclose(data[:, 0], rec.t, atol=1e-8)
-    np.testing.assert_allclose(data[:, 1], np.degrees(rec.angles["knee"]), atol=1e-7)
+    # OpenSim's convention: knee flexion = 90 deg - q1 (a straight knee, q1 = 90 deg, is 0)
+    np.testing.assert_allclose(data[:, 1], 90.0 - np.degrees(rec.angles["knee"]), atol=1e-7)
     np.testing.assert_allclose(data[:, 2], np.degrees(rec.angles["ankle"]), atol=1e-7)
-    assert math.isclose(data[:, 1].max(), np.degrees(rec.angles["knee"]).max(), abs_tol=1e-6)
+    assert math.isclose(data[:, 1].min(), 90.0 - np.degrees(rec.angles["knee"]).max(), abs_tol=1e-6)
+
+
+@pytest.mark.parametrize("model, units", [("rajagopal", "deg"), ("gait2392", "deg"), ("rajagopal", "rad")])
+def test_elltio_reads_its_own_sto_back(session, tmp_path, model, units):
+    out = tmp_path / "s1.sto"
+    out.write_text(to_sto(read_recording(session), units=units, model=model, side="l"))
+    back, rec = read_recording(out, side="l"), read_recording(session)
+    for joint in ("knee", "ankle", "hip"):
+        np.testing.assert_allclose(back.angles[joint], rec.angles[joint], atol=1e-7)
+    knee = back.meta["opensim"]["conventions"]["knee"]
+    assert knee["sign"] == (1.0 if model == "rajagopal" else -1.0) and "header knee_flexion" in knee["rule"]
+
+
+def test_a_real_recording_converts_and_comes_back(tmp_path):
+    from pathlib import Path
+
+    real = Path(__file__).resolve().parent.parent / "data" / "real" / "gait2392_walk.mot"
+    out = convert_session(real, tmp_path / "walk.sto", to="sto", model="gait2392")
+    _, columns, data = read_sto(out)
+    source = read_recording(real)
+    lines = real.read_text().splitlines()
+    raw = np.loadtxt(lines[lines.index("endheader") + 2:])
+    assert columns[1] == "knee_angle_r"
+    np.testing.assert_allclose(data[:, 1], raw[:, 2], atol=1e-6)  # gait2392's own knee_angle_r again
+    np.testing.assert_allclose(read_recording(out).angles["knee"], source.angles["knee"], atol=1e-7)
 
 
 def test_sto_in_radians_and_left_side(session):
     text = to_sto(read_recording(session), units="rad", side="l", name="my trial")
     assert text.splitlines()[0] == "my trial"
     assert "inDegrees=no" in text
-    assert "knee_angle_l" in text.splitlines()[6]
-    knee = np.array([float(line.split("\t")[1]) for line in text.splitlines()[7:]])
+    lines = text.splitlines()
+    end = lines.index("endheader")
+    assert "knee_angle_l" in lines[end + 1]
+    knee = np.array([float(line.split("\t")[1]) for line in lines[end + 2:]])
     assert np.abs(knee).max() < math.pi  # radians, not degrees
 
 
