@@ -28,13 +28,22 @@ Then a batch of ``--batch`` sessions on ``--workers`` processes
 (ProcessPoolExecutor over fit_joint, BLAS limited to one thread per worker via
 elltio.fitting.batch.limit_blas_threads when that module exists), in sessions/s.
 
-Run: ``python benchmarks/bench_fit_speed.py [--sessions 10] [--batch 500] [--workers 2]``
+First and foremost, the whole command: ``elltio fit --json --workers 1`` on 8 and on 24
+session files (bare CSVs of the sessions above, written once), each run in a fresh process;
+the cost per session is the slope ``(T(24) - T(8)) / 16`` (start-up and imports cancel),
+wall clock and CPU time (the children's rusage), best of ``--repeats`` runs. It includes
+reading the CSVs, the fundamental check, the fit, the cycles, the model comparison, the
+verdict and the JSON. Beside it, in the same run, the plain lmfit fit of the same model from
+the FFT start on the moving joints of the same sessions (per session, median).
+
+Run: ``python benchmarks/bench_fit_speed.py [--repeats 3] [--sessions 10] [--batch 500] [--workers 2] [--command-only]``
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -212,12 +221,79 @@ def cold(n_runs: int = 2) -> None:
         print(f"  {'on disk (cache=True)':26s} {imp:7.2f}s {1e3 * first:10.1f}ms {1e3 * second:10.1f}ms")
 
 
+def _write_sessions(folder: Path, n: int) -> list[str]:
+    import pandas as pd
+
+    paths = []
+    for s in range(n):
+        angles = session(200_000 + s)
+        path = folder / f"session{s:02d}.csv"
+        frame = pd.DataFrame({"t_s": T, **{f"{j}_rad": angles[j] for j in ("hip", "knee", "ankle")}})
+        path.write_text(frame.to_csv(index=False, float_format="%.9g"))
+        paths.append(str(path))
+    return paths
+
+
+def _run_command(paths: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds of one ``elltio fit --json --workers 1`` process on ``paths``."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    w0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "elltio", "fit", "--json", "--workers", "1", *paths],
+                         capture_output=True, text=True, cwd=ROOT)
+    wall = time.perf_counter() - w0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if out.returncode != 0:
+        raise SystemExit(f"elltio fit failed (exit {out.returncode}): {out.stderr[-400:]}")
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def command(repeats: int) -> None:
+    """The whole command's cost per session (slope 8 -> 24 sessions) beside plain lmfit."""
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = _write_sessions(Path(tmp), 24)
+        _run_command(paths[:2])  # warm the numba cache and the file cache
+        runs = {8: [], 24: []}
+        for _ in range(repeats):
+            for n in (8, 24):
+                runs[n].append(_run_command(paths[:n]))
+    best = {n: np.min(np.array(r), axis=0) for n, r in runs.items()}
+    slope_wall, slope_cpu = (best[24] - best[8]) / 16.0
+    plain_wall, plain_cpu = [], []
+    for s in range(8):
+        angles = session(200_000 + s)
+        fits = fit_session_ours(angles)
+        w = c = 0.0
+        for j in MOVING:
+            f = fits[j]
+            _, w1, c1 = _timed(fit_plain, T, angles[j], f.params.sat_high, f.params.sat_low)
+            w, c = w + w1, c + c1
+        plain_wall.append(w)
+        plain_cpu.append(c)
+    pw, pc = float(np.median(plain_wall)), float(np.median(plain_cpu))
+    print("whole command: elltio fit --json --workers 1, exercise 1 sessions (500 s at 100 Hz, 3 joints), "
+          f"slope between 8 and 24 sessions, best of {repeats}")
+    hdr = f"{'':34s} {'wall / session':>15s} {'CPU / session':>14s}"
+    print(hdr)
+    print("-" * len(hdr))
+    print(f"{'ours: the whole command':34s} {1e3 * slope_wall:13.1f}ms {1e3 * slope_cpu:12.1f}ms")
+    print(f"{'plain lmfit: the fit alone':34s} {1e3 * pw:13.1f}ms {1e3 * pc:12.1f}ms")
+    print(f"{'ratio plain / ours':34s} {pw / slope_wall:13.1f}x  {pc / slope_cpu:12.1f}x")
+    print(f"  runs (wall s, CPU s): 8 sessions {[tuple(round(x, 2) for x in r) for r in runs[8]]}, "
+          f"24 sessions {[tuple(round(x, 2) for x in r) for r in runs[24]]}")
+    print("targets: ours <= 25 ms per session for the whole command, >= 4x faster than plain lmfit\n")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--sessions", type=int, default=10)
     ap.add_argument("--batch", type=int, default=500)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--command-only", action="store_true", help="only the whole-command table")
     args = ap.parse_args()
+    command(args.repeats)
+    if args.command_only:
+        return
     per_session(args.sessions)
     cold()
     batch(args.batch, args.workers)

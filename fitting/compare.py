@@ -16,8 +16,8 @@ Fourier and template also get the paper's offset ramp ``exp(-ramp_a tau^2)``
 as a free regressor when the ramp is still visible in the window, so that the
 start transient is not counted against them.
 
-All are scored on the same samples: those inside the complete cycles after
-the warm-up (the template is not defined outside complete cycles, and the
+All are scored on the same samples (at most :data:`SCORED_TARGET_LEN`, evenly
+spread): those inside the complete cycles after the warm-up (the template is not defined outside complete cycles, and the
 cycles the paper's ramps shape are not repetitions of one shape). BIC = n ln(RSS/n) + k ln n, with k
 the number of fitted parameters (for the template, the M nodes and the cycle
 boundaries). The noise floor (:func:`elltio.fitting.cycles.noise_floor`) is reported
@@ -36,11 +36,15 @@ from typing import Any
 import numpy as np
 
 from elltio.fitting.cpm import warm_up_s
-from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, noise_floor
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, analysis_copy, noise_floor
 from elltio.fitting.model import TrajectoryParams, clipped, model_time
 from elltio.fitting.template import ModelScore, scaled_template_score, score_normal, score_residual, template_score
 
 MAX_HARMONICS = 10
+#: The models are scored on about this many samples of the window, evenly spread (every
+#: k-th): the RMSEs are estimates within about 1.5 % (1 / sqrt(2 n)); the BICs are put back on
+#: the window's size; the noise floor and the variance use every sample.
+SCORED_TARGET_LEN = 2500
 DEFAULT_MODEL = "paper"
 
 
@@ -58,6 +62,7 @@ class Comparison:
     noise_floor_rad: float
     scores: dict[str, ModelScore]
     variance_rad2: float = 0.0
+    n_scored: int = 0
 
     @property
     def best(self) -> str:
@@ -105,6 +110,7 @@ class Comparison:
             "n": self.n,
             "noise_floor_rad": self.noise_floor_rad,
             "variance_rad2": self.variance_rad2,
+            "n_scored": self.n_scored,
             "models": {name: s.to_dict(paper.bic) for name, s in self.scores.items()},
             "best": self.best,
             "delta_bic_best": best.bic - paper.bic,
@@ -156,6 +162,7 @@ def fitted_cycles(
     """The cycles of a fitted joint: the fitted period for the running centre line, holds at
     the fitted levels (the centre does not use the fitted ramp: a poor start-up fit would
     misplace the first cycles)."""
+    t, q = analysis_copy(t, q, 2 * math.pi / abs(p.omega))
     return analyse_cycles(
         t, q, period_hint_s=2 * math.pi / abs(p.omega),
         sat_low=p.sat_low, sat_high=p.sat_high, lsb_rad=lsb_rad,
@@ -206,17 +213,23 @@ def compare_models(
     else:
         sel = np.ones(t.size, dtype=bool)
     tw, qw = t[sel], q[sel]
+    stride = max(1, tw.size // SCORED_TARGET_LEN)
+    ts, qs = tw[::stride], qw[::stride]  # every model on the same evenly spread samples
     paper_k = 5 + (params.sat_low is not None) + (params.sat_high is not None)
     scores = {
-        "paper": score_residual("paper", qw - clipped(tw, params), paper_k),
-        "fourier": fourier_score(tw, qw, params),
+        "paper": score_residual("paper", qs - clipped(ts, params), paper_k),
+        "fourier": fourier_score(ts, qs, params),
     }
     if crossings.size >= 3:
-        trans = _transient(tw, params)
-        template = template_score(tw, qw, crossings, trans)
+        trans = _transient(ts, params)
+        template = template_score(ts, qs, crossings, trans)
         if template is not None:
             scores["template"] = template
-            scaled = scaled_template_score(tw, qw, crossings, template.detail["nodes"], trans)
+            scaled = scaled_template_score(ts, qs, crossings, template.detail["nodes"], trans)
             if scaled is not None:
                 scores["template_scaled"] = scaled
-    return Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise_floor(tw, qw), scores, float(np.var(qw)))
+    for score in scores.values():  # BIC on the window's size: n ln(RSS/n) + k ln n, RSS/n estimated
+        score.bic = tw.size * math.log(max(score.rmse, 1e-150) ** 2) + score.k * math.log(tw.size)
+    out = Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise_floor(tw, qw), scores, float(np.var(qw)))
+    out.n_scored = int(ts.size)
+    return out

@@ -31,8 +31,24 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 
 DEFAULT_LSB_RAD = 2 * math.pi / 512
+#: The cycle analysis of a fit runs on every k-th sample: at most this many samples, and
+#: never fewer than :data:`ANALYSIS_PER_PERIOD` per period (holds are timed to one step).
+ANALYSIS_TARGET_LEN = 5000
+ANALYSIS_PER_PERIOD = 200
 #: Smoothing window for amplitudes and holds, as a fraction of the period.
 SMOOTH_FRACTION = 1.0 / 25.0
+
+
+def analysis_copy(t: np.ndarray, q: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every k-th sample, k chosen by :data:`ANALYSIS_TARGET_LEN` and :data:`ANALYSIS_PER_PERIOD`.
+
+    A long, densely sampled recording (500 s at 100 Hz: 44 s cycles of 4400 samples)
+    has far more samples than its cycles need to be cut and timed.
+    """
+    n = len(t)
+    per_period = period_s * (n - 1) / float(t[-1] - t[0]) if n > 1 else 1.0
+    k = int(max(1, min(n // ANALYSIS_TARGET_LEN, per_period // ANALYSIS_PER_PERIOD)))
+    return (t, q) if k == 1 else (np.ascontiguousarray(t[::k]), np.ascontiguousarray(q[::k]))
 
 
 def noise_floor(t: np.ndarray, q: np.ndarray) -> float:
@@ -187,15 +203,17 @@ def _upward_crossings(t: np.ndarray, x: np.ndarray, h: float) -> list[float]:
     return out
 
 
-def _dwell(t: np.ndarray, mask: np.ndarray) -> float:
-    """Total time covered by the samples in ``mask`` (each sample counts its step)."""
-    if not mask.any():
-        return 0.0
+def _steps(t: np.ndarray) -> np.ndarray:
+    """The time each sample covers (its step to the next), gaps cut to 1.5 median steps."""
     dt = np.diff(t)
     step = np.append(dt, dt[-1] if dt.size else 0.0)
     med = float(np.median(dt)) if dt.size else 0.0
-    step = np.minimum(step, 1.5 * med) if med > 0 else step  # gaps do not count as holding
-    return float(step[mask].sum())
+    return np.minimum(step, 1.5 * med) if med > 0 else step  # gaps do not count as holding
+
+
+def _dwell(steps: np.ndarray, mask: np.ndarray) -> float:
+    """Total time covered by the samples in ``mask`` (each sample counts its step)."""
+    return float(steps[mask].sum()) if mask.any() else 0.0
 
 
 def analyse_cycles(
@@ -260,17 +278,27 @@ def analyse_cycles(
     width = max(1, int(round((period or 1.0) * SMOOTH_FRACTION / dt)))
     smooth = uniform_filter1d(q, size=width, mode="nearest")
     tol = hold_tol_rad if hold_tol_rad is not None else max(lsb_rad, 4 * sigma / math.sqrt(width))
+    steps = _steps(t)
+    bounds = np.searchsorted(t, crossings, side="left")  # sample i is in a cycle when start <= t[i] < end
     cycles = [
-        _measure(i, t, smooth, a, b, sat_low, sat_high, tol)
-        for i, (a, b) in enumerate(zip(crossings[:-1], crossings[1:]))
+        _measure(i, steps[i0:i1], smooth[i0:i1], a, b, sat_low, sat_high, tol)
+        for i, (a, b, i0, i1) in enumerate(zip(crossings[:-1], crossings[1:], bounds[:-1], bounds[1:]))
     ]
-    if settled_from_s is not None:
-        for c in cycles:
-            c.settled = c.start_s >= settled_from_s
+    return settle(CycleAnalysis(cycles, crossings, float(h), float(tol), sigma), settled_from_s)
+
+
+def settle(analysis: CycleAnalysis, settled_from_s: float | None) -> CycleAnalysis:
+    """Mark the cycles that start before ``settled_from_s`` unsettled and compute the consistency.
+
+    Returns the same analysis (changed in place), so that one cut into cycles serves
+    several warm-up ends.
+    """
+    cycles = analysis.cycles
+    for c in cycles:
+        c.settled = settled_from_s is None or c.start_s >= settled_from_s
     steady = [c for c in cycles if c.settled]
     if len(steady) < 2:
         steady = cycles
-    analysis = CycleAnalysis(cycles, crossings, float(h), float(tol), sigma)
     analysis.consistency = {
         name: _stats([getattr(c, name) for c in steady])
         for name in ("period_s", "amplitude_rad", "hold_low_s", "hold_high_s")
@@ -280,16 +308,15 @@ def analyse_cycles(
 
 def _measure(
     index: int,
-    t: np.ndarray,
-    smooth: np.ndarray,
+    tt: np.ndarray,
+    ss: np.ndarray,
     start: float,
     end: float,
     sat_low: float | None,
     sat_high: float | None,
     tol: float,
 ) -> Cycle:
-    sel = (t >= start) & (t < end)
-    tt, ss = t[sel], smooth[sel]
+    """One cycle from its samples' steps ``tt`` (:func:`_steps`) and smoothed angles ``ss``."""
     period = end - start
     lo, hi = float(ss.min()), float(ss.max())
     amp = 0.5 * (hi - lo)

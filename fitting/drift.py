@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from elltio.fitting.cycles import DEFAULT_LSB_RAD, analyse_cycles
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, analysis_copy
 
 #: Largest phase wander (rad) of the cycles' starts that still counts as steady.
 DRIFT_MIN_PHASE_RAD = 0.15
@@ -89,16 +89,18 @@ class Drift:
 def measure_drift(
     t: np.ndarray, q: np.ndarray, omega: float, sat_low: float | None, sat_high: float | None,
     lsb_rad: float = DEFAULT_LSB_RAD,
-) -> Drift | None:
-    """The tempo drift from the cycles at a fitted frequency; None with fewer than 5 crossings."""
-    cycles = analyse_cycles(t, q, period_hint_s=2.0 * np.pi / omega, sat_low=sat_low,
-                            sat_high=sat_high, lsb_rad=lsb_rad)
+) -> tuple[Drift | None, CycleAnalysis]:
+    """The tempo drift from the cycles at a fitted frequency (None with fewer than 5 crossings),
+    and the cycle analysis it came from (on :func:`elltio.fitting.cycles.analysis_copy`)."""
+    period = 2.0 * np.pi / omega
+    ta, qa = analysis_copy(t, q, period)
+    cycles = analyse_cycles(ta, qa, period_hint_s=period, sat_low=sat_low, sat_high=sat_high, lsb_rad=lsb_rad)
     c = np.asarray(cycles.crossings_s, dtype=float)
     if c.size < MIN_CROSSINGS:
-        return None
+        return None, cycles
     k = np.arange(c.size, dtype=float)
     slope, icpt = np.polyfit(k, c, 1)
     if not slope > 0:
-        return None
+        return None, cycles
     amp = np.array([cy.amplitude_rad for cy in cycles.cycles], dtype=float)
-    return Drift(c, c - (icpt + slope * k), float(slope), amp)
+    return Drift(c, c - (icpt + slope * k), float(slope), amp), cycles

@@ -42,6 +42,7 @@ from elltio.fitting.fundamental import fundamental_omega
 from elltio.fitting.holds import drop_empty_holds, recheck_hold
 from elltio.fitting.lsq import least_squares, values_of
 from elltio.fitting.lsq_kernels import check_stats
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
 from elltio.fitting.drift import Drift, measure_drift
 from elltio.fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams, clipped
 from elltio.fitting.start import start_values
@@ -72,6 +73,7 @@ class JointFit:
     fundamental: dict[str, Any] = field(default_factory=dict)
     drift: dict[str, Any] = field(default_factory=dict)
     clock: Drift | None = field(default=None, repr=False)  # the phase clock the fit ran on, if not t
+    cycles: CycleAnalysis | None = field(default=None, repr=False)  # the cycles at these parameters
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (radians, rad/s, seconds)."""
@@ -153,6 +155,7 @@ def fit_joint(
     form: Form = "intended",
     comfort: tuple[float, float] | None = None,
     omega_hint: float | None = None,
+    lsb_rad: float = DEFAULT_LSB_RAD,
 ) -> JointFit:
     """Fit the hard-clipped paper trajectory to one joint.
 
@@ -175,6 +178,8 @@ def fit_joint(
     omega_hint
         A frequency (rad/s) to start from instead of the spectrum's peak (the rhythm
         another joint of the same recording shows).
+    lsb_rad
+        The encoder's quantisation step (rad), for the cycle analysis.
 
     Returns
     -------
@@ -193,7 +198,7 @@ def fit_joint(
     omega, fundamental = fundamental_omega(t, q, RAMP_A, MIN_CYCLES, omega_hint)
     out = fit_at(t, q, omega, joint=joint, form=form, comfort=comfort)
     out.fundamental = fundamental.to_dict()
-    drift = measure_drift(t, q, out.params.omega, out.params.sat_low, out.params.sat_high)
+    drift, out.cycles = measure_drift(t, q, out.params.omega, out.params.sat_low, out.params.sat_high, lsb_rad)
     if drift is None or not drift.material:
         out.drift = drift.to_dict(False) if drift is not None else {}
         return out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import lmfit
 import numpy as np
 
@@ -10,6 +12,47 @@ from elltio.fitting.model import Form
 from elltio.fitting.start import Start
 
 GN_DECIMATED_LEN = 8000  # samples of the coarse Gauss-Newton stage (skipped when n < 2x this)
+
+
+@dataclass
+class Param:
+    """One parameter of a converged fit (what the callers read of an lmfit parameter)."""
+
+    value: float
+    stderr: float | None
+    vary: bool = True
+    init_value: float | None = None
+
+
+@dataclass
+class Result:
+    """A converged fit, read as an lmfit ``MinimizerResult`` is: params, nvarys, success, errorbars."""
+
+    params: dict[str, Param]
+    nvarys: int
+    covar: np.ndarray | None
+    success: bool = True
+    message: str = "Gauss-Newton optimum: the gradient test passed (lmfit not needed)"
+
+    @property
+    def errorbars(self) -> bool:
+        """True when every varied parameter has a finite standard error."""
+        return all(p.stderr is not None for p in self.params.values() if p.vary)
+
+
+def _converged(params: lmfit.Parameters, names: list[str], v: dict[str, float | None],
+               H: np.ndarray, s2: float) -> Result:
+    """The result at a Gauss-Newton optimum: covariance ``inv(J^T J)`` scaled by the reduced chi-square."""
+    try:
+        cov = np.linalg.inv(H) * s2
+        se = np.sqrt(np.diag(cov))
+    except np.linalg.LinAlgError:
+        cov, se = None, np.full(len(names), np.nan)
+    out = {k: Param(float(params[k].value), None, False) for k in params if not params[k].vary}
+    for k, name in enumerate(names):
+        ok = bool(np.isfinite(se[k]) and se[k] > 0)
+        out[name] = Param(float(v[name]), float(se[k]) if ok else None, True, float(v[name]))  # type: ignore[arg-type]
+    return Result({k: out[k] for k in params}, len(names), cov if cov is not None and np.all(np.isfinite(cov)) else None)
 
 
 def params_of(s: Start, form: Form) -> lmfit.Parameters:
@@ -32,6 +75,11 @@ def values_of(p: lmfit.Parameters) -> dict[str, float | None]:
 
 def least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer.MinimizerResult:
     """Gauss-Newton on a decimated copy, then on all samples, then lmfit for the last word.
+
+    When the Gauss-Newton optimum already passes the gradient test lmfit would apply
+    (below), lmfit would stop after its first evaluation and report the covariance of
+    that point: it is computed here from the same normal equations instead
+    (:func:`_converged`), and lmfit runs only when the test fails.
 
     The final pass is lmfit's ``least_squares`` (scipy's trust-region
     reflective solver, the analytic Jacobian of :mod:`elltio.fitting.kernels`) on every
@@ -61,11 +109,14 @@ def least_squares(model: ClippedModel, s: Start, form: Form) -> lmfit.minimizer.
         coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
         v, _ = coarse.gauss_newton(v, names)
         model.nfev += coarse.nfev
-    v, _ = model.gauss_newton(v, names, max_iter=6)
-    v = model.polish(v, names, 0.01 / np.sqrt(n))
-    sse, H, _ = model.normal_equations(v)
+    if stride < 2:  # no coarse stage: Gauss-Newton from the start on all samples
+        v, _ = model.gauss_newton(v, names, max_iter=6)
+    v = model.polish(v, names, 0.01 / np.sqrt(n), max_iter=6)
+    sse, H, g = model.normal_equations(v)
     s2 = sse / max(n - len(names), 1)
     idx = [NAMES.index(k) for k in names]
+    if np.all(np.abs(g[idx]) <= 0.01 / np.sqrt(n) * np.sqrt(np.diag(H)[idx] * sse)):
+        return _converged(params, names, v, H[np.ix_(idx, idx)], s2)  # lmfit would stop at once
     se0 = np.sqrt(s2 / np.maximum(np.diag(H)[idx], 1e-300))
     p0 = np.array([float(v[k]) for k in names])  # type: ignore[arg-type]
     for name in names:

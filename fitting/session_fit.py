@@ -22,9 +22,9 @@ from scipy.ndimage import uniform_filter1d
 
 from elltio.capture.config import comfort_limits
 from elltio.capture.session import JOINTS, Recording
-from elltio.fitting.compare import Comparison, compare_models, fitted_cycles
+from elltio.fitting.compare import Comparison, compare_models, fitted_cycles, warm_up_end_s
 from elltio.fitting.cpm import cpm_summary
-from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, settle
 from elltio.fitting.errors import FittingError, InputError, NotFittable
 from elltio.fitting.fit import JointFit, fit_joint
 from elltio.fitting.model import Form
@@ -203,7 +203,10 @@ def analyse_joint(
 ) -> JointResult:
     """Cycles, CPM terms and model comparison of one fitted joint."""
     p = fit.params
-    cycles = fitted_cycles(t, q, p, lsb_rad)
+    if fit.cycles is not None and fit.clock is None:  # the fit's own cut into cycles, same parameters
+        cycles = settle(fit.cycles, warm_up_end_s(p, lsb_rad))
+    else:
+        cycles = fitted_cycles(t, q, p, lsb_rad)
     if fit.clock is None:
         comparison = compare_models(t, q, p, cycles=cycles)
     else:  # the shape on the phase clock the fit ran on (the tempo drift is reported apart)
@@ -228,7 +231,7 @@ def _fit_one(rec: Recording, joint: str, t: np.ndarray, q: np.ndarray, form: For
         static.reason = f"does not move: smoothed peak-to-peak {ptp:.4g} rad < {STATIC_LSB_STEPS} LSB"
         return static
     try:
-        fit = fit_joint(t, q, joint=joint, form=form, comfort=comfort, omega_hint=omega_hint)
+        fit = fit_joint(t, q, joint=joint, form=form, comfort=comfort, omega_hint=omega_hint, lsb_rad=lsb)
     except FittingError as exc:  # InputError, NotFittable or a ConvergenceError: same class, located
         error = _located(rec, joint, exc)
         if asked:
