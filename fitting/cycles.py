@@ -76,10 +76,11 @@ def noise_floor(t: np.ndarray, q: np.ndarray) -> float:
     if q.size < 3:
         return 0.0
     dt = np.diff(t)
-    regular = dt <= 1.5 * float(np.median(dt))
-    ok = regular[1:] & regular[:-1]
     d2 = q[2:] - 2 * q[1:-1] + q[:-2]
-    d2 = d2[ok] if ok.any() else d2
+    if float(dt.max()) > 1.5 * float(dt.min()):  # some steps differ: leave out the gaps
+        regular = dt <= 1.5 * float(np.median(dt))
+        ok = regular[1:] & regular[:-1]
+        d2 = d2[ok] if ok.any() else d2
     return float(np.std(d2) / math.sqrt(6.0))
 
 
@@ -207,7 +208,9 @@ def _steps(t: np.ndarray) -> np.ndarray:
     """The time each sample covers (its step to the next), gaps cut to 1.5 median steps."""
     dt = np.diff(t)
     step = np.append(dt, dt[-1] if dt.size else 0.0)
-    med = float(np.median(dt)) if dt.size else 0.0
+    if not dt.size or float(dt.max()) <= 1.5 * float(dt.min()):
+        return step  # no gap
+    med = float(np.median(dt))
     return np.minimum(step, 1.5 * med) if med > 0 else step  # gaps do not count as holding
 
 

@@ -13,6 +13,7 @@ names the file, the column and what was expected.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -192,8 +193,14 @@ def _where(rec: Recording, joint: str) -> str:
     return f"{rec.source}: column {_column_name(rec, joint)!r}"
 
 
+@functools.lru_cache(maxsize=1)
+def _default_comfort() -> dict[str, tuple[float, float] | None]:
+    """The configuration's comfort ranges, read once per process (five TOML files)."""
+    return comfort_limits()
+
+
 def _smoothed_ptp(t: np.ndarray, q: np.ndarray) -> float:
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    dt = float(t[-1] - t[0]) / (t.size - 1) if t.size > 1 else 1.0
     s = uniform_filter1d(q, size=max(1, int(round(0.5 / dt))), mode="nearest")
     return float(np.ptp(s)) if s.size else 0.0
 
@@ -301,7 +308,7 @@ def fit_recording(
                 f"{rec.source}: missing column {joint + '_rad'!r} (asked for joint {joint!r}); "
                 f"found {[j + '_rad' for j in rec.joints]}"
             )
-    comfort = comfort_limits() if comfort is None else comfort
+    comfort = _default_comfort() if comfort is None else comfort
     t0 = calibration_end_s(rec.meta, float(rec.t[0]) if rec.t.size else 0.0)
     keep = rec.t >= t0 if t0 is not None else np.ones(rec.t.size, dtype=bool)
     if keep.sum() < 16:
