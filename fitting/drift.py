@@ -88,19 +88,26 @@ class Drift:
 
 def measure_drift(
     t: np.ndarray, q: np.ndarray, omega: float, sat_low: float | None, sat_high: float | None,
-    lsb_rad: float = DEFAULT_LSB_RAD,
+    lsb_rad: float = DEFAULT_LSB_RAD, settled_from_s: float | None = None,
 ) -> tuple[Drift | None, CycleAnalysis]:
     """The tempo drift from the cycles at a fitted frequency (None with fewer than 5 crossings),
-    and the cycle analysis it came from (on :func:`elltio.fitting.cycles.analysis_copy`)."""
+    and the cycle analysis it came from (on :func:`elltio.fitting.cycles.analysis_copy`).
+
+    Only the cycles that start after ``settled_from_s`` (the end of the warm-up the
+    paper's ramps shape) count: the warm-up's first cycles are shaped by the offset
+    ramp, not by the therapist's tempo.
+    """
     period = 2.0 * np.pi / omega
     ta, qa = analysis_copy(t, q, period)
     cycles = analyse_cycles(ta, qa, period_hint_s=period, sat_low=sat_low, sat_high=sat_high, lsb_rad=lsb_rad)
     c = np.asarray(cycles.crossings_s, dtype=float)
+    if settled_from_s is not None and np.sum(c >= settled_from_s) >= MIN_CROSSINGS:
+        c = c[c >= settled_from_s]
     if c.size < MIN_CROSSINGS:
         return None, cycles
     k = np.arange(c.size, dtype=float)
     slope, icpt = np.polyfit(k, c, 1)
     if not slope > 0:
         return None, cycles
-    amp = np.array([cy.amplitude_rad for cy in cycles.cycles], dtype=float)
+    amp = np.array([cy.amplitude_rad for cy in cycles.cycles if cy.start_s >= c[0] - 1e-9], dtype=float)
     return Drift(c, c - (icpt + slope * k), float(slope), amp), cycles

@@ -42,6 +42,7 @@ from elltio.fitting.fundamental import fundamental_omega
 from elltio.fitting.holds import drop_empty_holds, recheck_hold
 from elltio.fitting.lsq import least_squares, values_of
 from elltio.fitting.lsq_kernels import check_stats
+from elltio.fitting.compare import warm_up_end_s
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
 from elltio.fitting.drift import Drift, measure_drift
 from elltio.fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams, clipped
@@ -198,7 +199,8 @@ def fit_joint(
     omega, fundamental = fundamental_omega(t, q, RAMP_A, MIN_CYCLES, omega_hint)
     out = fit_at(t, q, omega, joint=joint, form=form, comfort=comfort)
     out.fundamental = fundamental.to_dict()
-    drift, out.cycles = measure_drift(t, q, out.params.omega, out.params.sat_low, out.params.sat_high, lsb_rad)
+    p = out.params
+    drift, out.cycles = measure_drift(t, q, p.omega, p.sat_low, p.sat_high, lsb_rad, warm_up_end_s(p, lsb_rad))
     if drift is None or not drift.material:
         out.drift = drift.to_dict(False) if drift is not None else {}
         return out
