@@ -61,10 +61,18 @@ class Drift:
         """Largest phase deviation of a cycle's start from the mean tempo (rad)."""
         return float(2.0 * np.pi * np.max(np.abs(self.deviation_s)) / self.period_s)
 
+    decision_wander_rad: float | None = None
+
     @property
     def material(self) -> bool:
-        """True when the wander is larger than :data:`DRIFT_MIN_PHASE_RAD`."""
-        return self.phase_wander_rad > DRIFT_MIN_PHASE_RAD
+        """True when the settled cycles' wander is larger than :data:`DRIFT_MIN_PHASE_RAD`.
+
+        The settled cycles (after the warm-up) decide: the paper's offset ramp shifts
+        the first crossings of a steady recording too. The re-timing, when made, uses
+        every cycle's start.
+        """
+        wander = self.phase_wander_rad if self.decision_wander_rad is None else self.decision_wander_rad
+        return wander > DRIFT_MIN_PHASE_RAD
 
     def warp(self, t: np.ndarray) -> np.ndarray:
         """The recording's times on the mean tempo's clock."""
@@ -81,6 +89,8 @@ class Drift:
             "period_range_s": [float(periods.min()), float(periods.max())],
             "tempo_range_rel": [float(self.period_s / periods.max() - 1.0), float(self.period_s / periods.min() - 1.0)],
             "phase_wander_rad": self.phase_wander_rad,
+            "phase_wander_settled_rad": self.decision_wander_rad if self.decision_wander_rad is not None
+            else self.phase_wander_rad,
             "amplitude_cv": float(np.std(amp, ddof=1) / np.mean(amp)) if amp.size > 1 and np.mean(amp) > 0 else None,
             "n_cycles": int(periods.size),
         }
@@ -93,21 +103,25 @@ def measure_drift(
     """The tempo drift from the cycles at a fitted frequency (None with fewer than 5 crossings),
     and the cycle analysis it came from (on :func:`elltio.fitting.cycles.analysis_copy`).
 
-    Only the cycles that start after ``settled_from_s`` (the end of the warm-up the
-    paper's ramps shape) count: the warm-up's first cycles are shaped by the offset
-    ramp, not by the therapist's tempo.
+    Whether the drift is material is decided on the cycles that start after
+    ``settled_from_s`` (the end of the warm-up the paper's ramps shape): the warm-up's
+    first cycles are shaped by the offset ramp, not by the therapist's tempo.
     """
     period = 2.0 * np.pi / omega
     ta, qa = analysis_copy(t, q, period)
     cycles = analyse_cycles(ta, qa, period_hint_s=period, sat_low=sat_low, sat_high=sat_high, lsb_rad=lsb_rad)
     c = np.asarray(cycles.crossings_s, dtype=float)
-    if settled_from_s is not None and np.sum(c >= settled_from_s) >= MIN_CROSSINGS:
-        c = c[c >= settled_from_s]
     if c.size < MIN_CROSSINGS:
         return None, cycles
     k = np.arange(c.size, dtype=float)
     slope, icpt = np.polyfit(k, c, 1)
     if not slope > 0:
         return None, cycles
-    amp = np.array([cy.amplitude_rad for cy in cycles.cycles if cy.start_s >= c[0] - 1e-9], dtype=float)
-    return Drift(c, c - (icpt + slope * k), float(slope), amp), cycles
+    amp = np.array([cy.amplitude_rad for cy in cycles.cycles], dtype=float)
+    drift = Drift(c, c - (icpt + slope * k), float(slope), amp)
+    settled = c >= settled_from_s if settled_from_s is not None else np.ones(c.size, dtype=bool)
+    if MIN_CROSSINGS <= int(settled.sum()) < c.size:  # decide on the settled cycles' own line
+        s_slope, s_icpt = np.polyfit(k[settled], c[settled], 1)
+        dev = c[settled] - (s_icpt + s_slope * k[settled])
+        drift.decision_wander_rad = float(2.0 * np.pi * np.max(np.abs(dev)) / s_slope)
+    return drift, cycles
