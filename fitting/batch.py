@@ -20,7 +20,7 @@ from typing import Any, Iterable, TextIO
 
 from elltio.capture.errors import CaptureError
 from elltio.capture.session import read_recording
-from elltio.fitting.errors import FittingError
+from elltio.fitting.errors import FittingError, NotFittable
 from elltio.fitting.model import Form
 from elltio.fitting.session_fit import fit_recording
 
@@ -31,16 +31,25 @@ SAMPLE_SUFFIXES = (".csv", ".mot", ".sto")
 
 @dataclass
 class Failure:
-    """A session that could not be fitted."""
+    """A session that could not be fitted.
+
+    ``kind`` is ``"bad_input"`` (the input is malformed or unreadable), ``"not_fittable"``
+    (a well-formed recording the paper's model cannot be fitted to, e.g. one stride) or
+    ``"internal"`` (a bug met while fitting it: exit 70).
+    """
 
     source: str
     error: str
-    #: True for a bug (an error that is not one of the stages' own), not bad input.
-    internal: bool = False
+    kind: str = "bad_input"
 
-    def to_dict(self) -> dict[str, Any]:
-        """``{"source": ..., "error": ...}``, with ``"internal": true`` for a bug."""
-        return {"source": self.source, "error": self.error, **({"internal": True} if self.internal else {})}
+    @property
+    def internal(self) -> bool:
+        """A bug (an error that is not one of the stages' own), not bad input."""
+        return self.kind == "internal"
+
+    def to_dict(self) -> dict[str, str]:
+        """``{"source": ..., "error": ..., "kind": ...}``."""
+        return {"source": self.source, "error": self.error, "kind": self.kind}
 
 
 @dataclass
@@ -125,6 +134,8 @@ def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form,
     for path in paths:
         try:
             out.append((path, fit_path(path, joints, form, side), None))
+        except NotFittable as exc:
+            out.append((path, None, Failure(path, str(exc), "not_fittable")))
         except Exception as exc:  # a bug must not stop the batch either; say what it was
             if is_input_error(exc):
                 message = str(exc) or type(exc).__name__
@@ -132,7 +143,7 @@ def _fit_chunk(paths: list[str], joints: list[str] | None, form: Form,
                     message = f"{exc.filename}: {exc.strerror or exc}"
                 out.append((path, None, Failure(path, message)))
             else:
-                out.append((path, None, Failure(path, f"{path}: internal error {type(exc).__name__}: {exc}", True)))
+                out.append((path, None, Failure(path, f"{path}: internal error {type(exc).__name__}: {exc}", "internal")))
     return out
 
 
@@ -291,7 +302,7 @@ def fit_many(
                 try:
                     items = future.result()
                 except Exception as exc:  # a worker died (out of memory, killed): those sessions fail
-                    items = [(p, None, Failure(p, f"{p}: worker process failed: {type(exc).__name__}: {exc}", True))
+                    items = [(p, None, Failure(p, f"{p}: worker process failed: {type(exc).__name__}: {exc}", "internal"))
                              for p in futures[future]]
                 for path, value, error in items:
                     done[path] = (value, error)
