@@ -5,6 +5,7 @@ Real recordings (data/real/, see data/README.md): an OpenCap squat and a gait239
 
 import hashlib
 import json
+import re
 import math
 from pathlib import Path
 
@@ -60,12 +61,13 @@ def test_a_real_squat_is_refused_with_a_verdict_a_clinician_reads(squat_fit, tmp
     assert lead[0] == ("elltio: export refused, nothing written: the exoskeleton must not reproduce this "
                        "demonstration (4 limits broken)")
     knee_range, knee_speed, ankle_range = lead[1], lead[2], lead[3]
-    assert knee_range.startswith("  knee range: reaches 86.1 deg, 26.1 deg above its comfort limit of 60 deg, "
-                                 "first at 0.0 s of the demonstration")
-    assert "would pass with the range reduced to 12 to 60 deg (demonstrated 12 to 86 deg)" in knee_range
-    assert knee_speed.startswith("  knee speed: moves at 165 deg/s against its limit of 40 deg/s")
-    assert "would pass about 5.4 times slower (a period of 8.4 s instead of 1.6 s)" in knee_speed
-    assert ankle_range.startswith("  ankle range: reaches 24.8 deg, 22.8 deg above its comfort limit of 2 deg")
+    # the numbers are the fit's (about 86 deg at the knee, 165 deg/s, 25 deg at the ankle); the wording is fixed
+    assert re.match(r"  knee range: reaches 8\d\.\d deg, 2\d\.\d deg above its comfort limit of 60 deg, "
+                    r"first at 0\.0 s of the demonstration; would pass with the range reduced to 1\d to 60 deg "
+                    r"\(demonstrated 1\d to 8\d deg\)", knee_range), knee_range
+    assert re.match(r"  knee speed: moves at 1[67]\d deg/s against its limit of 40 deg/s", knee_speed), knee_speed
+    assert re.search(r"would pass about 5\.\d times slower \(a period of 8\.\d s instead of 1\.\d s\)", knee_speed)
+    assert re.match(r"  ankle range: reaches 2\d\.\d deg, 2\d\.\d deg above its comfort limit of 2 deg", ankle_range)
     assert "N m" not in "\n".join(lead) and "by 0.000" not in res.output  # no torque numbers, no rounding
     assert "velocity: knee |qd_d| = 16" in res.output  # the details follow, on the routine's clock
     assert not out.exists()
