@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from elltio.capture.errors import CalibrationError
+from elltio.capture.errors import CalibrationError, SessionError
+from elltio.capture.files import read_json
 from elltio.capture.receiver import JOINTS, JointConfig
 from elltio.capture.session import atomic_write_text
 
@@ -189,11 +190,11 @@ def load_calibration(path: str | Path) -> Calibration:
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = read_json(path, "calibration file")
     except FileNotFoundError as exc:
         raise CalibrationError(f"{path}: calibration file not found") from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{path}: not valid JSON ({exc})") from exc
+    except SessionError as exc:
+        raise CalibrationError(str(exc)) from None
     cal = calibration_from_dict(data, str(path))
     cal.source = str(path.name)
     return cal

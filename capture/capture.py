@@ -24,7 +24,7 @@ from elltio.capture.link import PortReader, open_port
 from elltio.capture.live import LiveView
 from elltio.capture.recorder import SessionRecorder, check_body, prepare_session_dir
 from elltio.capture.receiver import joint_configs
-from elltio.capture.session import validate_patient_id
+from elltio.capture.names import validate_exercise, validate_patient_id
 from elltio.capture.stream import SampleStream
 
 REFRESH_S = 0.25
@@ -203,7 +203,9 @@ def capture_session(
     if isinstance(calibration, (str, Path)):
         calibration = load_calibration(calibration)
     if patient_id is not None:
-        validate_patient_id(patient_id)
+        validate_patient_id(patient_id, "--patient")
+    if exercise is not None:
+        validate_exercise(exercise, "--exercise")
     body = check_body(body)
     directory, recovered = prepare_session_dir(out_dir, patient_id, exercise)
     meta = {

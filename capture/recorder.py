@@ -38,7 +38,9 @@ from pathlib import Path
 from typing import Any
 
 from elltio.capture.errors import SessionError
-from elltio.capture.session import SCHEMA_VERSION, atomic_write_text, validate_patient_id
+from elltio.capture.files import open_private, private_mkdir, read_json
+from elltio.capture.names import check_names
+from elltio.capture.session import SCHEMA_VERSION, atomic_write_text
 from elltio.capture.stream import CSV_HEADER, Row, format_rows
 
 BODY_KEYS = ("height_m", "mass_kg", "knee_height_m", "hip_height_m", "foot_length_m", "foot_width_m", "waist_diameter_m")
@@ -148,9 +150,11 @@ def recover_session(directory: str | Path) -> dict[str, Any] | None:
     if not meta_path.exists():
         return None
     try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SessionError(f"{meta_path}: not valid JSON ({exc}); left untouched") from exc
+        meta = read_json(meta_path, "session.json")
+    except SessionError as exc:
+        raise SessionError(f"{exc}; left untouched") from exc
+    if not isinstance(meta, dict):
+        raise SessionError(f"{meta_path}: expected a JSON object, got {type(meta).__name__}; left untouched")
     if not meta.get("partial") or meta.get("recovered"):
         return None
     if _locked(directory):
@@ -220,6 +224,7 @@ def prepare_session_dir(
                 recovered.append(child)
         except SessionError:
             continue  # live or unreadable: not ours to touch
+    check_names({"patient_id": patient_id, "exercise": exercise}, str(out))  # they become a folder name
     name = "-".join(x for x in (patient_id or "session", exercise) if x)
     return _fresh_name(out / name), recovered
 
@@ -243,8 +248,7 @@ class SessionRecorder:
         self.directory = Path(directory)
         if self.directory.exists() and _holds_session(self.directory):
             raise SessionError(f"{self.directory}: already holds a session; recorded data is never overwritten")
-        if meta.get("patient_id") is not None:
-            validate_patient_id(str(meta["patient_id"]))
+        check_names(meta, str(self.directory / "session.json"))
         self.meta = {"schema_version": SCHEMA_VERSION, "format": "elltio-session", **copy.deepcopy(meta)}
         self.meta.setdefault("start_utc", utc_now())
         self.meta.update(partial=True, samples_written=0, raw_bytes_written=0)
@@ -258,13 +262,13 @@ class SessionRecorder:
 
     def open(self) -> "SessionRecorder":
         """Create the directory and files, take the lock, start the writer thread."""
-        self.directory.mkdir(parents=True, exist_ok=True)
-        self._lock_fh = open(self.directory / LOCK_NAME, "a")
+        private_mkdir(self.directory)
+        self._lock_fh = open_private(self.directory / LOCK_NAME, "a")
         fcntl.flock(self._lock_fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        self._raw = open(self.directory / "raw.bin", "ab", buffering=0)
-        self._csv = open(self.directory / "samples.csv", "ab", buffering=0)
+        self._raw = open_private(self.directory / "raw.bin", "ab", buffering=0)
+        self._csv = open_private(self.directory / "samples.csv", "ab", buffering=0)
         self._csv.write(CSV_HEADER.encode())
-        self._arrivals = open(self.directory / ARRIVALS_NAME, "ab", buffering=0)
+        self._arrivals = open_private(self.directory / ARRIVALS_NAME, "ab", buffering=0)
         self._arrivals.write(ARRIVALS_HEADER.encode())
         self._write_meta()
         self._thread = threading.Thread(target=self._run, name="elltio-writer", daemon=True)

@@ -17,7 +17,8 @@ from elltio.capture.config import load_config
 from elltio.capture.errors import SessionError
 from elltio.capture.receiver import JointConfig, joint_configs
 from elltio.capture.recorder import prepare_session_dir
-from elltio.capture.session import SCHEMA_VERSION, atomic_write_text
+from elltio.capture.files import private_mkdir
+from elltio.capture.session import SCHEMA_VERSION, atomic_write_text, read_meta
 from elltio.capture.stream import CSV_HEADER, SampleStream, format_rows
 
 CHUNK = 4096
@@ -74,10 +75,7 @@ def decode_session_raw(
     meta_path = raw_bin.parent / "session.json"
     meta: dict[str, Any] = {}
     if meta_path.exists():
-        try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise SessionError(f"{meta_path}: not valid JSON ({exc})") from exc
+        meta = read_meta(raw_bin.parent)  # bounded, names checked: they may become a folder name
         opts = _session_settings(meta, str(meta_path))
         recorded_cal = meta.get("calibration") or None
         if calibration is None and recorded_cal and recorded_cal.get("source") != "capture":
@@ -150,7 +148,7 @@ def replay(
         "gaps": stream.gaps(),
         "calibration": None if stream.calibration is None else stream.calibration.to_dict(),
     }
-    directory.mkdir(parents=True, exist_ok=True)
+    private_mkdir(directory)
     atomic_write_text(directory / "samples.csv", csv)
     atomic_write_text(directory / "session.json", json.dumps(out_meta, indent=2) + "\n")
     return directory

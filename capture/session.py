@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,8 @@ import numpy as np
 import pandas as pd
 
 from elltio.capture.errors import SessionError
+from elltio.capture.files import PRIVATE_FILE_MODE, private_mkdir, read_json
+from elltio.capture.names import check_names, validate_patient_id  # noqa: F401  (the one name rule)
 
 SCHEMA_VERSION = 1
 JOINTS = ("hip", "knee", "ankle")
@@ -37,6 +38,11 @@ TIME_COLUMN = "t_s"
 #: A human joint angle never exceeds this in magnitude (rad); larger values in a
 #: ``_rad`` column are degrees written under the wrong name.
 MAX_PLAUSIBLE_RAD = math.pi
+#: Most samples a session may hold (rows of samples.csv): 2.8 h at the brace's 100 Hz. A
+#: therapist's demonstration lasts minutes (the paper's longest is 500 s, 50 000 samples) and
+#: the exoskeleton's tables hold one fitted period of it; a larger file is refused before it is
+#: parsed (a 10-million-row file would take gigabytes and many minutes to fit).
+MAX_SESSION_SAMPLES = 1_000_000
 #: The paper's Table 1: the volunteer's body parameters (SI units), the session's ``body``
 #: field names, and the default patient wherever a session gives none.
 TABLE1_BODY: dict[str, float] = {
@@ -48,9 +54,6 @@ TABLE1_BODY: dict[str, float] = {
     "foot_length_m": 0.262,
     "foot_width_m": 0.098,
 }
-#: A pseudonym is a token fit for a file name. A name written as one token ("JohnSmith")
-#: cannot be told from a pseudonym by its form: the clinic's pseudonymisation is trusted.
-_PATIENT_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 
 
 @dataclass
@@ -89,24 +92,23 @@ class Recording:
         return pd.DataFrame(data)
 
 
-def validate_patient_id(patient_id: str) -> str:
-    """Check that a patient ID is a pseudonymous token fit for a file name.
-
-    Raises
-    ------
-    SessionError
-        When the ID has spaces or characters other than letters, digits, ``_`` and ``-``.
-    """
-    if not _PATIENT_ID.match(patient_id or ""):
-        raise SessionError(
-            f"patient ID {patient_id!r}: expected a pseudonymous ID of letters, digits, "
-            "'_' or '-' (1 to 64 characters, no spaces, e.g. P0042), never a name"
-        )
-    return patient_id
+def _count_rows(path: Path) -> int:
+    """Lines in a file (cheap: newlines counted in 1 MiB blocks, nothing parsed)."""
+    rows = 0
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            rows += block.count(b"\n")
+    return rows
 
 
 def _read_csv(path: Path) -> pd.DataFrame:
     try:
+        rows = _count_rows(path) - 1  # the header
+        if rows > MAX_SESSION_SAMPLES:
+            raise SessionError(
+                f"{path}: {rows} samples, more than a session holds (at most {MAX_SESSION_SAMPLES}: "
+                f"{MAX_SESSION_SAMPLES / 100 / 3600:.1f} h at the brace's 100 Hz; a demonstration lasts minutes, "
+                "and the exoskeleton plays one fitted period of it)")
         frame = pd.read_csv(path)
     except FileNotFoundError as exc:
         raise SessionError(f"{path}: file not found") from exc
@@ -220,13 +222,12 @@ def read_meta(session_dir: str | Path) -> dict[str, Any]:
     """
     path = Path(session_dir) / "session.json"
     try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
+        meta = read_json(path, "session.json")
     except FileNotFoundError as exc:
         raise SessionError(f"{path}: file not found (is {session_dir} a session directory?)") from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SessionError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(meta, dict):
         raise SessionError(f"{path}: expected a JSON object, got {type(meta).__name__}")
+    check_names(meta, str(path))
     return meta
 
 
@@ -253,28 +254,22 @@ def read_recording(path: str | Path) -> Recording:
     return frame_to_recording(_read_csv(path), path)
 
 
-def _read_umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-#: Read once at import (changing the umask is process-wide, so never while threads write).
-_UMASK = _read_umask()
-
-
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write a text file atomically: a temporary file in the same folder, then rename."""
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write a file atomically: a temporary file in the same folder, fsync, then rename."""
+    """Write a file atomically: a temporary file in the same folder, fsync, then rename.
+
+    The file is private (``0600``) and so are the directories made for it
+    (:mod:`elltio.capture.files`).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    private_mkdir(path.parent)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # as open() would create it (mkstemp makes 0600)
+        os.fchmod(fd, PRIVATE_FILE_MODE)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -314,8 +309,7 @@ def write_session(
     directory = Path(directory)
     if (directory / "samples.csv").exists():
         raise SessionError(f"{directory}: already holds a session; recorded data is never overwritten")
-    if "patient_id" in meta and meta["patient_id"] is not None:
-        validate_patient_id(str(meta["patient_id"]))
+    check_names(meta, str(directory / "session.json"))
     frame = recording.to_frame()
     atomic_write_text(directory / "samples.csv", frame.to_csv(index=False, float_format=float_format))
     body = {"schema_version": SCHEMA_VERSION, **meta}

@@ -17,3 +17,12 @@ class SafetyError(ExportError):
 
 class TableFormatError(ExportError):
     """A damaged or unknown firmware table file (bad magic, version or CRC)."""
+
+
+class IntegrityError(ExportError):
+    """An exported table directory whose files disagree with one another or with their
+    recorded hashes: ``elltio verify`` fails it (exit status 1), it is never played."""
+
+    def __init__(self, reasons: list[str]) -> None:
+        super().__init__("; ".join(reasons))
+        self.reasons = list(reasons)

@@ -26,10 +26,12 @@ from typing import Any
 import numpy as np
 
 from elltio.capture.config import load_config
-from elltio.export.firmware.binfmt import tables_to_json, to_bytes
+from elltio.capture.files import open_private, private_mkdir
+from elltio.export.firmware.binfmt import read_bin, tables_to_json, to_bytes
+from elltio.export.firmware.integrity import check_document_tables, check_header, check_source
 from elltio.export.firmware.cgen import header_text, source_text
 from elltio.export.envelope import check_envelope
-from elltio.export.errors import InputError, SafetyError
+from elltio.export.errors import InputError, IntegrityError, SafetyError, TableFormatError
 from elltio.export.routine.fitinput import load_fit, load_params, read_json
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
@@ -142,40 +144,96 @@ def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenan
         "files": {n: {"bytes": len(b), "sha256": hashlib.sha256(b).hexdigest()} for n, b in files.items()},
         "tables": tables_to_json(tables),
     }
-    files["trajectory.json"] = (json.dumps(doc, indent=1, default=_summary) + "\n").encode("utf-8")
+    text = json.dumps(doc, indent=1, default=_summary)
+    doc = json.loads(text)  # the digest is of the document as any reader parses it back
+    doc["document_sha256"] = document_digest(doc)
+    files["trajectory.json"] = (json.dumps(doc, indent=1) + "\n").encode("utf-8")
     return files, doc
 
 
-def check_table_dir(table_dir: str | Path) -> dict[str, Any]:
-    """Check an exported directory against its ``trajectory.json``; return that document.
+def document_digest(doc: dict[str, Any]) -> str:
+    """SHA-256 of a table document without its ``document_sha256`` field (canonical JSON).
 
-    Every file the export wrote must be there with the SHA-256 it was written with: a
-    table edited or swapped after the export is refused.
+    Any edit of ``trajectory.json`` (a table digit, a limit, the file list) changes it.
+    It detects accidents and careless edits, not a forger, who can recompute it.
+    """
+    body = {k: v for k, v in doc.items() if k != "document_sha256"}
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(canonical.encode("ascii")).hexdigest()
+
+
+def check_table_dir(table_dir: str | Path) -> dict[str, Any]:
+    """Check that every file of an exported directory agrees with every other and with
+    the recorded hashes; return its ``trajectory.json`` document.
+
+    The directory passes only when ``trajectory.json`` hashes to its own
+    ``document_sha256`` (no field edited), lists exactly the three other files with the
+    SHA-256 they were written with, ``trajectory.bin`` reads back (magic, CRC), and the
+    ``.h`` constants, the ``.c`` tables and program and the document's ``tables`` hold the
+    ``.bin``'s numbers exactly.
 
     Raises
     ------
     InputError
-        A missing or unreadable ``trajectory.json``, a missing file, or a file that differs.
+        No readable ``trajectory.json``: not an export directory (bad input).
+    IntegrityError
+        Every disagreement found, each a reason (a failed check).
     """
     table_dir = Path(table_dir)
     path = table_dir / "trajectory.json"
     doc = read_json(path, f"missing (is {table_dir} an elltio export directory?)", "export document")
-    if not isinstance(doc, dict) or not isinstance(doc.get("files"), dict):
-        raise InputError(f"{path}: field 'files' missing (expected the hashes of the exported files)")
-    for name, entry in doc["files"].items():
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object (an elltio export document)")
+    reasons = _hash_reasons(table_dir, doc)
+    try:
+        tables = read_bin(table_dir / "trajectory.bin")
+    except TableFormatError as exc:
+        raise IntegrityError(reasons + [str(exc)]) from None
+    for name, check in (("trajectory.h", check_header), ("trajectory.c", check_source)):
         try:
-            data = (table_dir / name).read_bytes()
-        except OSError:
-            raise InputError(f"{table_dir / name}: missing, expected the file exported with it") from None
-        digest = hashlib.sha256(data).hexdigest()
-        if digest != entry.get("sha256"):
-            raise InputError(f"{table_dir / name}: differs from the exported file "
-                             f"(sha256 {digest[:12]}..., expected {str(entry.get('sha256'))[:12]}...)")
+            reasons += check((table_dir / name).read_text(encoding="ascii"), tables, str(table_dir / name))
+        except (OSError, UnicodeDecodeError) as exc:
+            reasons.append(f"{table_dir / name}: cannot be read ({exc})")
+    reasons += check_document_tables(doc, tables, str(path))
+    if reasons:
+        raise IntegrityError(list(dict.fromkeys(reasons)))
     return doc
 
 
+def _hash_reasons(table_dir: Path, doc: dict[str, Any]) -> list[str]:
+    """The recorded hashes: the document's own, and each file's; reasons they disagree."""
+    path = table_dir / "trajectory.json"
+    reasons = []
+    recorded = doc.get("document_sha256")
+    if not isinstance(recorded, str):
+        reasons.append(f"{path}: field 'document_sha256' missing (an edited document, or one older elltio wrote: "
+                       "export again)")
+    elif recorded != document_digest(doc):
+        reasons.append(f"{path}: its content differs from the exported document (document_sha256 "
+                       f"{document_digest(doc)[:12]}..., recorded {recorded[:12]}...): edited after the export")
+    files = doc.get("files") if isinstance(doc.get("files"), dict) else {}
+    listed = set(files)
+    expected = set(FILES) - {"trajectory.json"}
+    if listed != expected:
+        missing, extra = sorted(expected - listed), sorted(listed - expected)
+        reasons.append(f"{path}: field 'files' lists {sorted(listed)}, expected {sorted(expected)}"
+                       + (f" (missing {missing})" if missing else "") + (f" (unknown {extra})" if extra else ""))
+    for name in sorted(expected):
+        entry = files.get(name) if isinstance(files.get(name), dict) else {}
+        try:
+            data = (table_dir / name).read_bytes()
+        except OSError:
+            reasons.append(f"{table_dir / name}: missing, expected the file exported with it")
+            continue
+        digest = hashlib.sha256(data).hexdigest()
+        if entry and digest != entry.get("sha256"):
+            reasons.append(f"{table_dir / name}: differs from the exported file "
+                           f"(sha256 {digest[:12]}..., expected {str(entry.get('sha256'))[:12]}...)")
+    return reasons
+
+
 def _write_file(path: Path, data: bytes) -> None:
-    with open(path, "wb") as fh:
+    with open_private(path, "wb") as fh:  # 0600: the tables are a patient's exercise
         fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
@@ -222,7 +280,7 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     out_dir = Path(out_dir)
     parent = check_out_dir(out_dir)
     try:
-        parent.mkdir(parents=True, exist_ok=True)
+        private_mkdir(parent)
     except OSError as exc:
         raise InputError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))

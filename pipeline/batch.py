@@ -21,6 +21,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from elltio.capture.config import load_config
+from elltio.capture.names import csv_text, validate_patient_id
 from elltio.capture.session import atomic_write_bytes, atomic_write_text, read_meta
 from elltio.pipeline.errors import PipelineError
 from elltio.pipeline.figures import new_figure, png_bytes
@@ -154,7 +155,8 @@ def write_summary(out: Path, frame: pd.DataFrame, failures: list[tuple[str, str]
     for patient, part in groups:
         part = part.sort_values(["start", "joint"], na_position="last")
         png = png_bytes(patient_figure(part, str(patient)))
-        atomic_write_bytes(out / "figures" / f"patient_{patient}.png", png)
+        # a file name from a validated name only (read_meta checked it; checked again here)
+        atomic_write_bytes(out / "figures" / f"patient_{validate_patient_id(patient, 'sessions table')}.png", png)
         parts.append(f"<h2>patient {esc(patient)}</h2>" + table(shown, part[shown].values.tolist()))
         parts.append(f"<img alt='patient {esc(patient)}' src='data:image/png;base64,"
                      f"{base64.b64encode(png).decode('ascii')}'>")
@@ -176,7 +178,7 @@ def write_table(path: Path, frame: pd.DataFrame) -> Path:
         frame.to_parquet(buf, index=False)
         atomic_write_bytes(path, buf.getvalue())
     elif path.suffix == ".csv":
-        atomic_write_text(path, frame.to_csv(index=False, float_format="%.6g"))
+        atomic_write_text(path, csv_text(frame, float_format="%.6g"))  # text cells guarded against formulas
     else:
         raise PipelineError(f"{path}: table format by extension: expected .csv or .parquet, got {path.suffix!r}")
     return path

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 
+from elltio.capture.names import csv_text
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
 from elltio.pipeline.cliutil import handle_errors, json_safe
 from elltio.pipeline.errors import EXIT_BAD_INPUT, PipelineError
@@ -65,7 +66,7 @@ def write_output(path: Path, result: BatchResult) -> None:
     rows = [row for session in result.sessions for row in flat_rows(session)]
     frame = pd.DataFrame(rows)
     if suffix == ".csv":
-        atomic_write_text(path, frame.to_csv(index=False))
+        atomic_write_text(path, csv_text(frame))  # text cells guarded against formula injection
     else:
         buffer = io.BytesIO()
         frame.to_parquet(buffer, index=False)

@@ -9,6 +9,8 @@ from typing import Any, Optional
 import typer
 
 from elltio.capture.config import load_config
+from elltio.capture.files import read_json
+from elltio.capture.names import check_names
 from elltio.pipeline.cliutil import handle_errors, json_safe
 from elltio.pipeline.errors import PipelineError
 
@@ -37,10 +39,10 @@ def run_verify(path: Path, config: dict[str, Any], session: int) -> Any:
         return verify_reference(t, q_d, qd_d, qdd_d, config=config, **extra)
     if not path.is_file():
         raise PipelineError(f"{path}: no such file or directory (expected a fit JSON or a table directory)")
-    try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PipelineError(f"{path}: not a JSON fit document ({exc})") from None
+    document = read_json(path, "JSON fit document")  # bounded in size and depth
+    sessions = document.get("sessions") if isinstance(document, dict) else None
+    if isinstance(sessions, list) and 0 <= session < len(sessions) and isinstance(sessions[session], dict):
+        check_names(sessions[session], f"{path}: sessions[{session}]")
     return verify_fit(document, session_index=session, config=config)
 
 
@@ -94,8 +96,19 @@ def register(app: typer.Typer) -> None:
         session: int = typer.Option(0, "--session", help="Session index in the fit document."),
         figures: Optional[Path] = typer.Option(None, "--figures", help="Write PNG figures into DIR."),
     ) -> None:
+        from elltio.export.errors import IntegrityError
+
         config = load_config(config_file)
-        result = run_verify(path, config, session)
+        try:
+            result = run_verify(path, config, session)
+        except IntegrityError as exc:
+            if as_json:
+                typer.echo(json.dumps({"pass": False, "reasons": exc.reasons}, indent=2))
+            else:
+                typer.echo(f"FAIL: {path} is not the directory elltio exported; it is never to be played:")
+                for reason in exc.reasons:
+                    typer.echo(f"  - {reason}")
+            raise typer.Exit(1) from None
         if figures is not None:
             from elltio.export.control.figures import write_figures
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -166,7 +167,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     timings["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     plan = prescription_for(fit.get("exercise"), prescription)
-    checked = export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan)
+    checked = _drop_refused_tables(export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan))
     verification = checked.verification.to_json()
     verification["verified_on"] = checked.verified_on
     verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
@@ -206,9 +207,36 @@ def _link_summary(rec: Recording) -> dict[str, Any]:
             "samples_lost": int(sum(int(g.get("samples_missing") or 0) for g in gaps))}
 
 
+def check_new_out(out_dir: str | Path) -> Path:
+    """Check that a run's ``--out`` is new: missing or an empty directory (nothing is created).
+
+    A run never writes into a used directory: earlier tables there would stay beside a
+    refusal and still pass ``elltio verify``. Raises :class:`PipelineError` (exit status 2).
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        what = "a directory that is not empty" if out.is_dir() else "not a directory"
+        raise PipelineError(f"{out}: --out is {what}; a run writes into a new directory "
+                            "(nothing is overwritten): choose another --out")
+    return out
+
+
+def _drop_refused_tables(checked: Any) -> Any:
+    """A failed session keeps no table: tables written before a later check failed are removed."""
+    if checked.reasons and checked.export_dir is not None and Path(checked.export_dir).is_dir():
+        shutil.rmtree(checked.export_dir)
+        checked.reasons.append(f"the tables written to {checked.export_dir} were removed: a failed session keeps none")
+        checked.export_dir = None
+    return checked
+
+
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
                 form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
-    """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`."""
+    """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`.
+
+    ``out_dir`` must be new (:func:`check_new_out`).
+    """
+    check_new_out(out_dir)
     return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription)
 
 
@@ -225,7 +253,7 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     """
     from elltio.capture.capture import capture_session
 
-    out = Path(out_dir)
+    out = check_new_out(out_dir)
     cfg = load_config(config_file)
     link = cfg["brace"].get("link", {})
     options = {"baud": int(link.get("baud", 115200)), "api_mode": int(link.get("api_mode", 2)),

@@ -111,11 +111,16 @@ def test_messages_show_plain_numbers(tmp_path):
     assert "np.float64" not in str(info.value) and "got inf" in str(info.value)
 
 
-def test_written_files_are_readable_as_open_would_make_them(tmp_path):
+def test_written_session_files_are_private_whatever_the_umask(tmp_path):
+    """Patient data: 0600 files in 0700 directories, even under a permissive umask."""
     import os
 
     rec = Recording("x", np.arange(3.0), {"knee": np.zeros(3)})
-    write_session(tmp_path / "s", rec, {})
-    mask = os.umask(0)
-    os.umask(mask)
-    assert (tmp_path / "s" / "samples.csv").stat().st_mode & 0o777 == 0o666 & ~mask
+    old = os.umask(0)
+    try:
+        write_session(tmp_path / "new" / "s", rec, {})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "new" / "s" / "samples.csv").stat().st_mode & 0o777 == 0o600
+    assert (tmp_path / "new" / "s").stat().st_mode & 0o777 == 0o700
+    assert (tmp_path / "new").stat().st_mode & 0o777 == 0o700

@@ -199,7 +199,9 @@ def test_cli_verify_exported_table_directory(tmp_path):
     source = out / "trajectory.c"
     source.write_text(source.read_text().replace("elltio", "elltlo", 1))
     result = runner.invoke(app, ["verify", str(out), "--config", str(clinic)])
-    assert result.exit_code == 2 and "trajectory.c: differs from the exported file" in result.output
+    # a table directory whose files disagree is a failed check (exit 1), not bad input
+    assert result.exit_code == 1 and "trajectory.c: differs from the exported file" in result.output
+    assert "FAIL" in result.output
 
 
 def test_verify_fit_checks_the_routine_export_would_run():

@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from elltio.capture.files import private_mkdir
 from elltio.capture.session import atomic_write_bytes
 from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 
@@ -97,7 +98,7 @@ def lyapunov_figure(signals: Mapping[str, np.ndarray]) -> Figure:
 def write_figures(result: Any, directory: str | Path) -> list[Path]:
     """Write the verification's PNG figures into ``directory``; returns their paths."""
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
+    private_mkdir(out)
     s = result.signals
     sim = result.details.get("simulation", {})
     kind = sim.get("regressor", "base")

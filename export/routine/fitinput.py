@@ -16,12 +16,14 @@ degrees where a person types them::
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import tomllib
 from pathlib import Path
 from typing import Any
 
+from elltio.capture.errors import SessionError
+from elltio.capture.files import read_json as bounded_json
+from elltio.capture.names import check_names
 from elltio.export.errors import InputError
 from elltio.export.routine.motion import EXPORT_JOINTS
 from elltio.fitting.model import TrajectoryParams
@@ -104,10 +106,12 @@ def _samples_hash(source: Any, base: Path) -> dict[str, Any]:
 def read_json(path: Path, missing: str, what: str) -> Any:
     """A JSON document; :class:`InputError` naming the file when it is missing or unreadable."""
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return bounded_json(path, what)  # size and nesting bounded
     except FileNotFoundError:
         raise InputError(f"{path}: {missing}") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except SessionError as exc:
+        raise InputError(str(exc)) from None
+    except OSError as exc:
         raise InputError(f"{path}: not a readable {what} ({exc})") from None
 
 
@@ -127,6 +131,10 @@ def load_fit(path: str | Path, session: str | int | None = None) -> tuple[dict[s
         raise InputError(f"{path}: expected a JSON object with a 'sessions' list (elltio fit --json)")
     index, chosen = _select(sessions, session, path)
     where = f"{path}: sessions[{index}]"
+    try:
+        check_names(chosen if isinstance(chosen, dict) else {}, where)
+    except SessionError as exc:
+        raise InputError(str(exc)) from None
     joints = chosen.get("joints") if isinstance(chosen, dict) else None
     if not isinstance(joints, dict):
         raise InputError(f"{where}.joints: missing (expected knee and ankle parameters)")
@@ -150,12 +158,20 @@ def load_params(path: str | Path) -> tuple[dict[str, TrajectoryParams], dict[str
     """Read a therapist's parameter file (TOML or JSON, degrees): ``(params, provenance)``."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-        doc = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+        if path.suffix.lower() == ".json":
+            doc = bounded_json(path, "parameter file")
+        else:
+            doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"{path}: parameter file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+    except SessionError as exc:
+        raise InputError(str(exc)) from None
+    except RecursionError:
+        raise InputError(f"{path}: nested too deep for a parameter file (expected [knee] and [ankle] tables)") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"{path}: not a readable TOML/JSON parameter file ({exc})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a table of [knee] and [ankle] parameters, got {type(doc).__name__}")
     fit = {}
     for joint in EXPORT_JOINTS:
         table = doc.get(joint)
