@@ -351,9 +351,11 @@ def capture_simulated(
         Passed to :func:`capture_session` (``duration_s`` there is wall time:
         here the capture ends when the simulator has sent everything).
     """
+    from elltio.capture.simoptions import check_speed
     from elltio.capture.simulator import BraceSimulator, Faults
 
     if simulator is None:
+        check_speed(speed)  # before the line rate is derived from it
         if isinstance(faults, dict):
             faults = Faults(**faults)
         opts = dict(sim_options or {}, speed=speed, api_mode=api_mode, seed=seed)

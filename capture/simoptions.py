@@ -18,6 +18,20 @@ from elltio.capture.payload import MAX_SAMPLES
 JOINTS = ("hip", "knee", "ankle")
 
 
+def check_speed(speed: object) -> float:
+    """The simulator's speed factor, checked: finite and above 0 (1: real time).
+
+    Raises
+    ------
+    ConfigError
+        For NaN, infinity, zero or a negative factor (which would stream nothing, or hang).
+    """
+    if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not (math.isfinite(speed) and speed > 0):
+        raise ConfigError(f"--speed: expected a finite factor above 0 (1: real time, 20: twenty times faster), "
+                          f"got {speed!r}")
+    return float(speed)
+
+
 @dataclass
 class Faults:
     """Fault probabilities per packet (0..1) and the brace time after which the port vanishes."""
@@ -96,7 +110,8 @@ class SimulatorOptions:
             raise ConfigError(f"frame_type: expected 0x90, 0x80 or 0x81, got {self.frame_type!r}")
         if self.api_mode not in (1, 2):
             raise ConfigError(f"api_mode: expected 1 or 2, got {self.api_mode!r}")
-        if self.baud < 0 or self.speed <= 0 or self.preroll_s < 0:
+        check_speed(self.speed)
+        if self.baud < 0 or self.preroll_s < 0:
             raise ConfigError(
                 f"baud >= 0 (0: unpaced), speed > 0 and preroll_s >= 0 expected, got "
                 f"baud={self.baud!r}, speed={self.speed!r}, preroll_s={self.preroll_s!r}"

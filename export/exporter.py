@@ -21,7 +21,7 @@ import uuid
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -39,6 +39,8 @@ from elltio.export.routine.build import Routine, build_routine
 from elltio.export.firmware.tables import Tables, quantisation_bound
 
 FILES = ("trajectory.h", "trajectory.c", "trajectory.bin", "trajectory.json")
+#: ``progress(text)``: told what step starts.
+Progress = Callable[[str], None]
 
 
 @dataclass
@@ -75,8 +77,14 @@ def plan(
     fit: dict, limits: MotionLimits, *, repetitions: int, sets: int, rest_s: float,
     config: dict[str, Any] | None = None,
     body: dict[str, Any] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[Routine | None, GateReport, Tables | None]:
-    """Build the routine at the highest table rate within the memory budget, then gate it."""
+    """Build the routine at the highest table rate within the memory budget, then gate it.
+
+    ``progress(text)`` is told each step as it starts (the command line draws it).
+    """
+    say = progress or (lambda _text: None)
+    say(f"building the routine ({sets} set(s) of {repetitions} repetition(s))")
     rates = candidate_rates(limits)
     try:
         for rate in rates:
@@ -85,6 +93,8 @@ def plan(
                 break
     except SafetyError as exc:  # a blend that cannot be made safe
         return None, GateReport(passed=False, failures=[str(exc), *model_diagnostics(fit, limits)]), None
+    say(f"safety gate: checks and closed-loop simulation of the {routine.duration_s:.0f} s routine "
+        f"at {limits.control_rate_hz} Hz")
     report, tables = run_gate(routine, limits, config=config, body=body)
     return routine, report, tables
 
@@ -315,6 +325,7 @@ def export_routine(
     session: str | int | None = None,
     config_file: str | Path | None = None,
     params_file: str | Path | None = None,
+    progress: Progress | None = None,
 ) -> ExportResult:
     """Export a fit (or typed parameters) as firmware tables, if and only if the gate passes.
 
@@ -332,6 +343,8 @@ def export_routine(
         Clinic configuration overriding ``data/*.toml``.
     params_file
         A therapist's parameter file (degrees) instead of a fit.
+    progress
+        Told each step as it starts (``progress(text)``), for a status line.
 
     Raises
     ------
@@ -349,10 +362,12 @@ def export_routine(
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
-                                   config=config, body=provenance.get("body"))
+                                   config=config, body=provenance.get("body"), progress=progress)
     if not report.passed or tables is None or routine is None:
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)
     files, doc = build_files((routine, tables, bound, report), provenance, limits)
+    if progress is not None and out_dir is not None:
+        progress(f"writing {out_dir}")
     written = write_table_dir(out_dir, files) if out_dir is not None else None
     return ExportResult(written, routine, tables, bound, report, doc)

@@ -49,14 +49,16 @@ class Checked:
 
 def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
                       config_file: str | Path | None,
-                      prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION) -> Checked:
+                      prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION,
+                      progress: Any = None) -> Checked:
     """Export the fit through the safety gate, keeping the gate's closed-loop verification.
 
     The gate verifies the table itself, evaluated as the firmware will; that result
     (with its signals, for the paper's Figures 8 and 9) is the session's verification.
     When an earlier check of the gate fails, the verification is not reached there, so
     the fit's smooth reference is verified instead (:func:`elltio.export.control.verify.verify_fit`),
-    for the report. ``prescription`` is (repetitions per set, sets, rest between sets in s).
+    for the report. ``prescription`` is (repetitions per set, sets, rest between sets in s);
+    ``progress(text)`` is told each step of the export as it starts.
     """
     from elltio.export.errors import SafetyError
     from elltio.export.exporter import export_routine
@@ -65,7 +67,7 @@ def export_and_verify(fit_file: Path, export_dir: Path, config: dict[str, Any],
     try:
         reps, sets, rest = prescription
         result = export_routine(fit_file, export_dir, repetitions=reps, sets=sets, rest_s=rest,
-                                config_file=config_file)
+                                config_file=config_file, progress=progress)
         report, reasons, exported = result.report, [], Path(result.out_dir)
     except SafetyError as exc:
         report = getattr(exc, "report", None)

@@ -11,6 +11,7 @@ import typer
 from elltio.export.errors import SafetyError
 from elltio.pipeline.cliutil import handle_errors
 from elltio.pipeline.errors import EXIT_CHECK_FAILED
+from elltio.pipeline.progress import Ticker
 
 
 def _report_failure(exc: SafetyError) -> typer.Exit:
@@ -46,10 +47,11 @@ def register(app: typer.Typer) -> None:
         from elltio.export.exporter import export_routine  # the stage loads when the command runs
 
         try:
-            result = export_routine(
-                fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
-                session=session, config_file=config, params_file=params,
-            )
+            with Ticker("export") as ticker:  # a status line on a terminal: the gate may take a while
+                result = export_routine(
+                    fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
+                    session=session, config_file=config, params_file=params, progress=ticker.step,
+                )
         except SafetyError as exc:
             raise _report_failure(exc) from None
         doc = result.document

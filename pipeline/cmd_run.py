@@ -16,6 +16,7 @@ import typer
 
 from elltio.pipeline.cliutil import fail, handle_errors, is_terminal
 from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED
+from elltio.pipeline.progress import Ticker
 
 CONFIG_HELP = "Clinic configuration (TOML, sections brace, exoskeleton, limits, controller, verification)."
 
@@ -92,8 +93,10 @@ def demo(
     """Simulated brace -> capture over a pseudo-terminal -> fit -> export -> verify -> report."""
     from elltio.pipeline.run import run_demo
 
-    say = typer.echo if is_terminal() else None
-    result = run_demo(out or _stamp("demo"), fast=fast, config_file=config, progress=say)
+    with Ticker("demo") as ticker:  # on a terminal: what runs, from the first second of the capture
+        ticker.step("capturing the simulated sessions through pseudo-terminals")
+        say = ticker.note if ticker.active else (typer.echo if is_terminal() else None)
+        result = run_demo(out or _stamp("demo"), fast=fast, config_file=config, progress=say)
     for res in result.sessions:
         _say_session(res)
     typer.echo(f"wall time {result.wall_s:.1f} s (capture {result.capture_s:.1f} s)")
@@ -124,11 +127,12 @@ def run(
         raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
     plan = None if repetitions is None else (repetitions, sets, rest)
     target = out or _stamp("run")
-    if session is not None:
-        res = run_session(session, target, config_file=config, prescription=plan)
-    else:
-        res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise, config_file=config,
-                       prescription=plan)
+    with Ticker("run") as ticker:  # a status line on a terminal
+        if session is not None:
+            res = run_session(session, target, config_file=config, prescription=plan, progress=ticker.step)
+        else:
+            res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise,
+                           config_file=config, prescription=plan, progress=ticker.step)
     _say_session(res)
     typer.echo(f"report: {res.report}")
     if not res.passed:

@@ -133,7 +133,8 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
 
 
 def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
-                    form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
+                    form: str = "intended", prescription: tuple[int, int, float] | None = None,
+                    progress: Callable[[str], None] | None = None) -> SessionResult:
     """Fit, export (through the safety gate), verify and report one recorded session.
 
     Parameters
@@ -151,6 +152,8 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
         (repetitions per set, sets, rest between sets in s) of the exported routine;
         default: the paper's for its exercises (:data:`elltio.pipeline.checks.PRESCRIPTIONS`),
         else the exporter's.
+    progress
+        Told each step as it starts (``progress(text)``), for a status line.
 
     Raises
     ------
@@ -160,20 +163,25 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     cfg = load_config(config_file)
     out = Path(out_dir)
     timings: dict[str, float] = {}
+    say = progress or (lambda _text: None)
     t0 = time.perf_counter()
+    say(f"fitting {session}")
     rec = read_recording(session)
     fit = fit_session(rec, form=form)
     write_json(out / "fit.json", {"sessions": [fit]})
     timings["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     plan = prescription_for(fit.get("exercise"), prescription)
-    checked = _drop_refused_tables(export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan))
+    say(f"export: routine, safety gate and closed-loop verification ({plan[1]} x {plan[0]} repetitions)")
+    checked = _drop_refused_tables(export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan,
+                                                     progress=progress))
     verification = checked.verification.to_json()
     verification["verified_on"] = checked.verified_on
     verification["gate"] = {k: v for k, v in (checked.gate or {}).items() if k != "verification"} or None
     write_json(out / "verification.json", verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    say("writing the report")
     export_info = _export_info(checked, cfg, out / "fit.json", config_file, plan)
     report = write_session_report(out, SessionReport(rec, fit, verification, dict(checked.verification.signals or {}),
                                                      export_info, checked.passed, checked.reasons))
@@ -231,19 +239,22 @@ def _drop_refused_tables(checked: Any) -> Any:
 
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
-                form: str = "intended", prescription: tuple[int, int, float] | None = None) -> SessionResult:
+                form: str = "intended", prescription: tuple[int, int, float] | None = None,
+                progress: Callable[[str], None] | None = None) -> SessionResult:
     """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`.
 
     ``out_dir`` must be new (:func:`check_new_out`).
     """
     check_new_out(out_dir)
-    return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription)
+    return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription,
+                           progress=progress)
 
 
 def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None, patient_id: str | None = None,
              exercise: str | None = None, config_file: str | Path | None = None,
              prescription: tuple[int, int, float] | None = None,
-             capture_options: Mapping[str, Any] | None = None) -> SessionResult:
+             capture_options: Mapping[str, Any] | None = None,
+             progress: Callable[[str], None] | None = None) -> SessionResult:
     """Record a session from a real brace on ``port``, then the whole flow (``elltio run --port``).
 
     Raises
@@ -265,7 +276,8 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     if exercise is not None:
         options["exercise"] = exercise
     summary = capture_session(port, out / "session", config=cfg, **options)
-    return process_session(summary.directory, out, config_file=config_file, prescription=prescription)
+    return process_session(summary.directory, out, config_file=config_file, prescription=prescription,
+                           progress=progress)
 
 
 def _capture_one(out: Path, exercise: str, speed: float, duration: float | None, seed: int,

@@ -126,6 +126,34 @@ def test_run_session_passes_then_fails_with_an_absurd_rms_threshold(session, tmp
     assert result.exit_code == 1, result.output
     assert "FAIL" in result.output and "rms" in result.output.lower()
     assert (tmp_path / "tight" / "report.html").exists()
+    assert not (tmp_path / "tight" / "export").exists()  # no table beside a FAIL report
+
+
+def test_run_refuses_a_used_out_so_no_earlier_table_stays_beside_a_refusal(session, tmp_path):
+    """The issue's case: a passing run into D, then a refused run into the same D."""
+    fast = tmp_path / "fast.toml"
+    fast.write_text(FAST_CLINIC)
+    used = tmp_path / "D"
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(used), "--config", str(fast),
+                                 "--repetitions", "2"])
+    assert result.exit_code == 0, result.output
+    before = {p: p.read_bytes() for p in used.rglob("*") if p.is_file()}
+    clinic = tmp_path / "knee45.toml"
+    clinic.write_text(FAST_CLINIC + "[limits.comfort.knee]\nmax_deg = 45.0\n")
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(used), "--config", str(clinic),
+                                 "--repetitions", "2"])
+    assert result.exit_code == 2, result.output
+    assert "not empty" in result.output and "choose another --out" in result.output
+    assert {p: p.read_bytes() for p in used.rglob("*") if p.is_file()} == before
+    (tmp_path / "file").write_text("x")
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "file")])
+    assert result.exit_code == 2 and "not a directory" in result.output
+    (tmp_path / "empty").mkdir()
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "empty"),
+                                 "--config", str(clinic), "--repetitions", "2"])
+    assert result.exit_code in (0, 1), result.output  # an empty directory is new
+    if result.exit_code == 1:
+        assert not (tmp_path / "empty" / "export").exists()
 
 
 class _Images(HTMLParser):

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from elltio.export.errors import InputError
+from elltio.export.routine.length import check_prescription
 from elltio.export.routine.fades import fade, fade_duration, model_peaks
 from elltio.export.routine.motion import EXPORT_JOINTS, MotionLimits, Piece
 from elltio.export.routine.holds import SETTLED_AT_S, hold_levels
@@ -279,6 +280,7 @@ def build_routine(
         raise InputError(f"routine: repetitions and sets must be >= 1, got {repetitions} and {sets}")
     if sets > 1 and not (math.isfinite(rest_s) and rest_s >= 0):
         raise InputError(f"routine: rest must be a non-negative number of seconds, got {rest_s}")
+    check_prescription(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s)  # before any array
     if not any(thresholds):
         thresholds = SETTLE_THRESHOLDS
     h = 1.0 / rate
