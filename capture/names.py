@@ -106,9 +106,11 @@ def csv_text(frame: Any, **kwargs: Any) -> str:
 
     ``frame`` is a :class:`pandas.DataFrame`; column names are guarded as well.
     """
+    from pandas.api.types import is_object_dtype, is_string_dtype
+
     safe = frame.copy()
     for column in safe.columns:
-        if safe[column].dtype == object:
+        if is_object_dtype(safe[column].dtype) or is_string_dtype(safe[column].dtype):
             safe[column] = safe[column].map(csv_cell)
     safe.columns = [csv_cell(str(c)) for c in safe.columns]
     return safe.to_csv(index=False, **kwargs)
