@@ -14,6 +14,7 @@ from elltio.capture.names import csv_text
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
 from elltio.pipeline.cliutil import handle_errors, json_safe
 from elltio.pipeline.errors import EXIT_BAD_INPUT, PipelineError
+from elltio.pipeline.progress import Ticker
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
 
@@ -114,6 +115,14 @@ def table(result: BatchResult) -> str:
     return "\n".join(lines)
 
 
+def _one_session(paths: list[str]) -> bool:
+    """Whether the paths name exactly one session (a CSV file or a session directory, no glob)."""
+    if len(paths) != 1 or any(ch in paths[0] for ch in "*?["):
+        return False
+    path = Path(paths[0])
+    return path.is_file() or (path / "session.json").is_file()
+
+
 def run_fit(
     paths: list[str],
     *,
@@ -133,7 +142,12 @@ def run_fit(
         raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
     from elltio.fitting.batch import fit_many
 
-    result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
+    if _one_session(paths):  # no session count to show: a status line with the elapsed time instead
+        with Ticker("fit") as ticker:
+            ticker.step(f"fitting {paths[0]}")
+            result = fit_many(paths, joints=names, form=form, workers=workers, progress=False)  # type: ignore[arg-type]
+    else:
+        result = fit_many(paths, joints=names, form=form, workers=workers)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
         raise PipelineError(result.failures[0].error)  # one bad input: one clear line, nothing written
     if result.sessions and out is not None:

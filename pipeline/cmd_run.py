@@ -95,7 +95,13 @@ def demo(
 
     with Ticker("demo") as ticker:  # on a terminal: what runs, from the first second of the capture
         ticker.step("capturing the simulated sessions through pseudo-terminals")
-        say = ticker.note if ticker.active else (typer.echo if is_terminal() else None)
+
+        def note(message: str) -> None:
+            ticker.note(message)
+            if message.startswith("captured"):
+                ticker.step("fitting, exporting (safety gate) and verifying the sessions")
+
+        say = note if ticker.active else (typer.echo if is_terminal() else None)
         result = run_demo(out or _stamp("demo"), fast=fast, config_file=config, progress=say)
     for res in result.sessions:
         _say_session(res)
@@ -109,7 +115,7 @@ def demo(
 def run(
     port: Optional[str] = typer.Option(None, "--port", help="Serial port of the brace's coordinator."),
     session: Optional[Path] = typer.Option(None, "--session", help="A recorded session directory (or CSV)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: out/run-<time>)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="A new output folder, missing or empty (default: out/run-<time>); a used one is refused."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record (with --port)."),
     patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (with --port)."),
     exercise: Optional[str] = typer.Option(None, "--exercise", help="Exercise name (with --port)."),
