@@ -128,3 +128,28 @@ def read_json(path: str | Path, what: str = "JSON document") -> Any:
         raise SessionError(f"{path}: {size} bytes, larger than any {what} elltio reads "
                            f"(at most {MAX_DOCUMENT_BYTES // 2**20} MiB)")
     return parse_json(path.read_bytes(), str(path), what)
+
+
+def read_toml(path: str | Path, what: str = "TOML file") -> dict[str, Any]:
+    """Read a TOML file within the size bound, refusing nesting too deep to parse.
+
+    Raises
+    ------
+    FileNotFoundError
+        When the file is missing (callers word their own message).
+    SessionError
+        Larger than :data:`MAX_DOCUMENT_BYTES`, not UTF-8, not TOML, or nested too deep.
+    """
+    import tomllib
+
+    path = Path(path)
+    size = path.stat().st_size
+    if size > MAX_DOCUMENT_BYTES:
+        raise SessionError(f"{path}: {size} bytes, larger than any {what} elltio reads "
+                           f"(at most {MAX_DOCUMENT_BYTES // 2**20} MiB)")
+    try:
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except RecursionError:
+        raise SessionError(f"{path}: nested too deep for a {what}") from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SessionError(f"{path}: not valid TOML, expected a {what} ({exc})") from None

@@ -229,6 +229,14 @@ def check_new_out(out_dir: str | Path) -> Path:
     return out
 
 
+def _check_prescription(prescription: tuple[int, int, float] | None) -> None:
+    """Refuse counts the firmware cannot hold before anything is recorded or fitted."""
+    if prescription is not None:
+        from elltio.export.routine.length import check_counts
+
+        check_counts(*prescription)
+
+
 def _drop_refused_tables(checked: Any) -> Any:
     """A failed session keeps no table: tables written before a later check failed are removed."""
     if checked.reasons and checked.export_dir is not None and Path(checked.export_dir).is_dir():
@@ -246,6 +254,7 @@ def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: st
     ``out_dir`` must be new (:func:`check_new_out`).
     """
     check_new_out(out_dir)
+    _check_prescription(prescription)
     return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription,
                            progress=progress)
 
@@ -265,6 +274,7 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     from elltio.capture.capture import capture_session
 
     out = check_new_out(out_dir)
+    _check_prescription(prescription)
     cfg = load_config(config_file)
     link = cfg["brace"].get("link", {})
     options = {"baud": int(link.get("baud", 115200)), "api_mode": int(link.get("api_mode", 2)),

@@ -55,6 +55,10 @@ def test_json_nested_200000_levels_is_refused_everywhere_it_is_read(tmp_path):
     (session / "session.json").write_text('{"a": ' + DEEP + "}")
     result = runner.invoke(app, ["fit", str(session)])
     assert result.exit_code == 2 and "session.json: nested more than 64" in result.output, result.output
+    toml = tmp_path / "deep.toml"
+    toml.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    result = runner.invoke(app, ["export", "--params", str(toml), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "nested too deep" in result.output, result.output
     with pytest.raises(SessionError, match="nested more than 64"):
         parse_json('{"a":' * 65 + "1" + "}" * 65, "x.json")
     assert parse_json('{"a":' * 63 + "1" + "}" * 63, "x.json")
@@ -76,6 +80,12 @@ def test_a_routine_beyond_a_clinic_session_is_refused_before_it_is_built(fit_fil
     result = runner.invoke(app, ["export", str(fit_file), "--out", str(tmp_path / "o"), "--sets", "70000"])
     assert result.exit_code == 2 and "sets" in result.output
     assert not (tmp_path / "o").exists()
+    session = tmp_path / "s"
+    write_session(session, Recording("x", np.arange(3.0) * 0.01, {"knee": np.zeros(3)}), {})
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "r"),
+                                 "--repetitions", "100000000"])
+    assert result.exit_code == 2 and "16-bit" in result.output, result.output
+    assert not (tmp_path / "r").exists()  # refused before the fit: nothing written
 
 
 def test_one_period_longer_than_the_table_memory_is_refused():

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from elltio.capture.errors import SessionError
 from elltio.capture.files import read_json as bounded_json
+from elltio.capture.files import read_toml as bounded_toml
 from elltio.capture.names import check_names
 from elltio.export.errors import InputError
 from elltio.export.routine.motion import EXPORT_JOINTS
@@ -158,17 +158,13 @@ def load_params(path: str | Path) -> tuple[dict[str, TrajectoryParams], dict[str
     """Read a therapist's parameter file (TOML or JSON, degrees): ``(params, provenance)``."""
     path = Path(path)
     try:
-        if path.suffix.lower() == ".json":
-            doc = bounded_json(path, "parameter file")
-        else:
-            doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        read = bounded_json if path.suffix.lower() == ".json" else bounded_toml
+        doc = read(path, "parameter file")
     except FileNotFoundError:
         raise InputError(f"{path}: parameter file not found") from None
     except SessionError as exc:
         raise InputError(str(exc)) from None
-    except RecursionError:
-        raise InputError(f"{path}: nested too deep for a parameter file (expected [knee] and [ankle] tables)") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+    except OSError as exc:
         raise InputError(f"{path}: not a readable TOML/JSON parameter file ({exc})") from None
     if not isinstance(doc, dict):
         raise InputError(f"{path}: expected a table of [knee] and [ankle] parameters, got {type(doc).__name__}")

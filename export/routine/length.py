@@ -37,6 +37,20 @@ def _count(value: Any, name: str) -> int:
     return value
 
 
+def check_counts(repetitions: int, sets: int, rest_s: float) -> None:
+    """The prescription's own bounds, before any fit: 16-bit counts, a rest of 0 to 2 h.
+
+    Raises
+    ------
+    InputError
+        Naming the field, the bound and what was given.
+    """
+    _count(repetitions, "repetitions per set")
+    _count(sets, "sets")
+    if not (isinstance(rest_s, (int, float)) and math.isfinite(rest_s) and 0 <= rest_s <= MAX_ROUTINE_S):
+        raise InputError(f"routine: rest: expected seconds from 0 to {MAX_ROUTINE_S:.0f}, got {rest_s!r}")
+
+
 def check_prescription(fit: Mapping[str, Any], limits: MotionLimits, *, repetitions: int, sets: int,
                        rest_s: float) -> float:
     """Refuse a prescription the exoskeleton cannot hold; return the seconds of repetitions and rests.
@@ -56,10 +70,7 @@ def check_prescription(fit: Mapping[str, Any], limits: MotionLimits, *, repetiti
     InputError
         Naming the count, the period or the length, the limit and its reason.
     """
-    _count(repetitions, "repetitions per set")
-    _count(sets, "sets")
-    if not (isinstance(rest_s, (int, float)) and math.isfinite(rest_s) and 0 <= rest_s <= MAX_ROUTINE_S):
-        raise InputError(f"routine: rest: expected seconds from 0 to {MAX_ROUTINE_S:.0f}, got {rest_s!r}")
+    check_counts(repetitions, sets, rest_s)
     omega = getattr(fit.get("knee"), "omega", None)
     if not (isinstance(omega, float) and math.isfinite(omega) and omega > 0):
         return 0.0  # the builder refuses it with its own message
