@@ -7,6 +7,7 @@ Used by :mod:`elltio.pipeline.run`; the stages are imported inside the functions
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from elltio.capture.config import load_config
+from elltio.pipeline.errors import PipelineError
 
 
 #: The paper's prescriptions (repetitions per set, sets, rest between sets in s). Exercise 1:
@@ -29,6 +31,37 @@ def prescription_for(exercise: str | None, given: tuple[int, int, float] | None 
     if given is not None:
         return given
     return PRESCRIPTIONS.get(str(exercise), DEFAULT_PRESCRIPTION)
+
+
+def check_new_out(out_dir: str | Path) -> Path:
+    """Check that a run's ``--out`` is new: missing or an empty directory (nothing is created).
+
+    A run never writes into a used directory: earlier tables there would stay beside a
+    refusal and still pass ``elltio verify``. Raises :class:`PipelineError` (exit status 2).
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        what = "a directory that is not empty" if out.is_dir() else "not a directory"
+        raise PipelineError(f"{out}: --out is {what}; a run writes into a new directory "
+                            "(nothing is overwritten): choose another --out")
+    return out
+
+
+def check_prescription_counts(prescription: tuple[int, int, float] | None) -> None:
+    """Refuse counts the firmware cannot hold before anything is recorded or fitted."""
+    if prescription is not None:
+        from elltio.export.routine.length import check_counts
+
+        check_counts(*prescription)
+
+
+def drop_refused_tables(checked: Checked) -> Checked:
+    """A failed session keeps no table: tables written before a later check failed are removed."""
+    if checked.reasons and checked.export_dir is not None and Path(checked.export_dir).is_dir():
+        shutil.rmtree(checked.export_dir)
+        checked.reasons.append(f"the tables written to {checked.export_dir} were removed: a failed session keeps none")
+        checked.export_dir = None
+    return checked
 
 
 @dataclass

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -27,7 +26,8 @@ import numpy as np
 from elltio.capture.config import comfort_limits, load_config
 from elltio.capture.session import Recording, atomic_write_text, read_recording
 from elltio.pipeline.batch import run_batch  # noqa: F401  (re-exported: the batch flow lives in elltio.pipeline.batch)
-from elltio.pipeline.checks import control_rate, export_and_verify, prescription_for, refused_routine, routine_of
+from elltio.pipeline.checks import (check_new_out, check_prescription_counts, control_rate, drop_refused_tables,
+                                    export_and_verify, prescription_for, refused_routine, routine_of)
 from elltio.pipeline.errors import PipelineError
 from elltio.pipeline.report import SessionReport, write_index, write_session_report
 
@@ -173,7 +173,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     t0 = time.perf_counter()
     plan = prescription_for(fit.get("exercise"), prescription)
     say(f"export: routine, safety gate and closed-loop verification ({plan[1]} x {plan[0]} repetitions)")
-    checked = _drop_refused_tables(export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan,
+    checked = drop_refused_tables(export_and_verify(out / "fit.json", out / "export", cfg, config_file, plan,
                                                      progress=progress))
     verification = checked.verification.to_json()
     verification["verified_on"] = checked.verified_on
@@ -215,37 +215,6 @@ def _link_summary(rec: Recording) -> dict[str, Any]:
             "samples_lost": int(sum(int(g.get("samples_missing") or 0) for g in gaps))}
 
 
-def check_new_out(out_dir: str | Path) -> Path:
-    """Check that a run's ``--out`` is new: missing or an empty directory (nothing is created).
-
-    A run never writes into a used directory: earlier tables there would stay beside a
-    refusal and still pass ``elltio verify``. Raises :class:`PipelineError` (exit status 2).
-    """
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        what = "a directory that is not empty" if out.is_dir() else "not a directory"
-        raise PipelineError(f"{out}: --out is {what}; a run writes into a new directory "
-                            "(nothing is overwritten): choose another --out")
-    return out
-
-
-def _check_prescription(prescription: tuple[int, int, float] | None) -> None:
-    """Refuse counts the firmware cannot hold before anything is recorded or fitted."""
-    if prescription is not None:
-        from elltio.export.routine.length import check_counts
-
-        check_counts(*prescription)
-
-
-def _drop_refused_tables(checked: Any) -> Any:
-    """A failed session keeps no table: tables written before a later check failed are removed."""
-    if checked.reasons and checked.export_dir is not None and Path(checked.export_dir).is_dir():
-        shutil.rmtree(checked.export_dir)
-        checked.reasons.append(f"the tables written to {checked.export_dir} were removed: a failed session keeps none")
-        checked.export_dir = None
-    return checked
-
-
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
                 form: str = "intended", prescription: tuple[int, int, float] | None = None,
                 progress: Callable[[str], None] | None = None) -> SessionResult:
@@ -254,7 +223,7 @@ def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: st
     ``out_dir`` must be new (:func:`check_new_out`).
     """
     check_new_out(out_dir)
-    _check_prescription(prescription)
+    check_prescription_counts(prescription)
     return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription,
                            progress=progress)
 
@@ -274,7 +243,7 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     from elltio.capture.capture import capture_session
 
     out = check_new_out(out_dir)
-    _check_prescription(prescription)
+    check_prescription_counts(prescription)
     cfg = load_config(config_file)
     link = cfg["brace"].get("link", {})
     options = {"baud": int(link.get("baud", 115200)), "api_mode": int(link.get("api_mode", 2)),
