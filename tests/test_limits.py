@@ -2,11 +2,13 @@
 longer than a clinic session, a session larger than any demonstration, a simulator speed that
 is not a number. Progress is drawn on a terminal."""
 
+import io
 import json
 import os
 import pty
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -23,6 +25,7 @@ from elltio.export.routine.motion import motion_limits
 from elltio.capture.config import load_config
 from elltio.fitting.model import PAPER_EXERCISES
 from elltio.pipeline.cli import app
+from elltio.pipeline.progress import Ticker
 
 runner = CliRunner()
 DEEP = "[" * 200_000 + "]" * 200_000
@@ -141,3 +144,25 @@ def test_export_draws_its_progress_on_a_terminal_only(fit_file, tmp_path):
     piped = subprocess.run(cmd[:4] + [str(fit_file), "--out", str(tmp_path / "u"), "--repetitions", "1"],
                            capture_output=True, timeout=300)
     assert piped.returncode == 0 and piped.stderr == b""
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_the_status_line_names_each_step_and_keeps_notes_above_it():
+    screen = _Terminal()
+    with Ticker("run", stream=screen, every_s=0.01) as ticker:
+        ticker.step("fitting S1")
+        time.sleep(0.05)
+        ticker.note("captured 2 sessions")
+        ticker.step("writing the report")
+    text = screen.getvalue()
+    assert "run: fitting S1 ... 0 s (total 0 s)" in text and "captured 2 sessions\n" in text
+    assert "run: writing the report" in text and text.endswith("\r")  # the line is cleared at the end
+    quiet = io.StringIO()  # not a terminal: nothing at all
+    with Ticker("run", stream=quiet) as ticker:
+        ticker.step("fitting")
+        ticker.note("note")
+    assert quiet.getvalue() == ""

@@ -59,12 +59,15 @@ def test_write_session_refuses_a_bad_name_and_writes_nothing(tmp_path):
     assert not (tmp_path / "s" / "samples.csv").exists()
 
 
-def test_fit_refuses_a_script_or_integer_patient_id_exit_2(tmp_path):
+def test_fit_and_run_refuse_a_script_or_integer_patient_id_exit_2(tmp_path):
     for i, value in enumerate(["<script>alert(1)</script>", 7]):
         folder = _session(tmp_path / f"s{i}", patient_id=value)
         result = runner.invoke(app, ["fit", str(folder), "--json"])
         assert result.exit_code == 2, result.output
         assert "patient_id" in result.output and "pseudonymous" in result.output
+        result = runner.invoke(app, ["run", "--session", str(folder), "--out", str(tmp_path / f"r{i}")])
+        assert result.exit_code == 2 and "patient_id" in result.output, result.output
+        assert not (tmp_path / f"r{i}").exists()
 
 
 def test_capture_exercise_and_patient_never_become_a_path(tmp_path):

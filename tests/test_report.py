@@ -72,7 +72,7 @@ def clinic_files(tmp_path_factory):
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     t, angles = generate("exercise1", duration_s=140.0, seed=1, preroll_s=3.0)
-    meta = {"patient_id": "P-042", "session_id": "S<1>&", "exercise": "exercise1", "synthetic": True,
+    meta = {"patient_id": "P-042", "session_id": "S-1", "exercise": "exercise1", "synthetic": True,
             "start_utc": "2026-01-05T10:00:00Z",
             "gaps": [{"t_s": 12.5, "samples_missing": 5, "note": "<script>alert(1)</script>"}]}
     return write_session(tmp_path_factory.mktemp("rep") / "s", Recording("x", t, angles), meta)
@@ -108,7 +108,7 @@ def test_report_escapes_every_text_from_the_data(processed):
     raw = processed.report.read_text(encoding="utf-8")
     assert "<script>" not in raw
     assert "&lt;script&gt;" in raw
-    assert "S&lt;1&gt;&amp;" in raw
+    assert "S-1" in raw  # names cannot hold markup (the one name rule); free text is escaped
 
 
 def test_outputs_beside_the_report(processed):
