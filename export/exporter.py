@@ -281,6 +281,26 @@ def check_out_dir(out_dir: str | Path) -> Path:
     return parent
 
 
+def retire_tables(out_dir: str | Path) -> bool:
+    """Remove an earlier export from ``out_dir`` (a directory holding only table files).
+
+    Called when the gate refuses the export meant to replace it: the old tables are not
+    the new fit's and would still pass ``elltio verify``. Anything else is left alone.
+    Returns True when tables were removed.
+    """
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir() or out_dir.is_symlink():
+        return False
+    names = set(os.listdir(out_dir))
+    if not names or not names <= set(FILES):
+        return False
+    old = out_dir.parent / f".{out_dir.name}.{uuid.uuid4().hex}.old"
+    os.rename(out_dir, old)  # gone at once; the files are deleted after
+    shutil.rmtree(old, ignore_errors=True)
+    _fsync_dir(out_dir.parent)
+    return True
+
+
 def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     """Write all files into a temporary sibling directory, then rename it to ``out_dir``.
 
@@ -364,6 +384,9 @@ def export_routine(
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
                                    config=config, body=provenance.get("body"), progress=progress)
     if not report.passed or tables is None or routine is None:
+        if out_dir is not None and retire_tables(out_dir):
+            report.failures.append(f"{out_dir}: the tables of an earlier export there were removed: they are not "
+                                   "this fit's, and a refusal leaves no table that would pass")
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)
     files, doc = build_files((routine, tables, bound, report), provenance, limits)

@@ -87,6 +87,22 @@ def test_a_fit_leaving_the_comfort_range_is_refused_and_nothing_written(fit_file
     assert not out.exists() and _leftovers(tmp_path) == []
 
 
+def test_a_refused_export_leaves_no_earlier_table_in_out(fit_file, tmp_path):
+    """--out held the tables of an earlier export: after a refusal nothing there would pass verify."""
+    out = tmp_path / "tables"
+    res = RUNNER.invoke(app, ["export", str(fit_file), "--out", str(out), *PRESCRIPTION])
+    assert res.exit_code == 0, res.output
+    wide = _joint(PAPER_EXERCISES["exercise2"]["knee"], B=0.9, C=0.6, sat_high=None)
+    fit = tmp_path / "wide.json"
+    fit.write_text(json.dumps({"sessions": [_fit_doc(tmp_path, knee=wide)]}))
+    res = RUNNER.invoke(app, ["export", str(fit), "--out", str(out), *PRESCRIPTION])
+    assert res.exit_code == 1
+    assert "the tables of an earlier export there were removed" in res.output
+    assert not out.exists() and _leftovers(tmp_path) == []
+    res = RUNNER.invoke(app, ["verify", str(out)])
+    assert res.exit_code == 2
+
+
 def test_a_too_fast_fit_is_refused_naming_the_limit(tmp_path):
     ex = PAPER_EXERCISES["exercise2"]
     fast = {j: _joint(ex[j], omega=2 * ex[j].omega) for j in ("knee", "ankle")}
