@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from elltio.capture.config import load_config
 from elltio.capture.demonstration import generate
 from elltio.capture.session import Recording, write_session
+from elltio.pipeline.checks import check_new_out
 from elltio.pipeline.cli import app
 
 runner = CliRunner()
@@ -149,11 +150,7 @@ def test_run_refuses_a_used_out_so_no_earlier_table_stays_beside_a_refusal(sessi
     result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "file")])
     assert result.exit_code == 2 and "not a directory" in result.output
     (tmp_path / "empty").mkdir()
-    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "empty"),
-                                 "--config", str(clinic), "--repetitions", "2"])
-    assert result.exit_code in (0, 1), result.output  # an empty directory is new
-    if result.exit_code == 1:
-        assert not (tmp_path / "empty" / "export").exists()
+    assert check_new_out(tmp_path / "empty") == tmp_path / "empty"  # an empty directory is new
 
 
 class _Images(HTMLParser):

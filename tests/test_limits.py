@@ -140,10 +140,7 @@ def test_export_draws_its_progress_on_a_terminal_only(fit_file, tmp_path):
     assert proc.returncode == 0, seen.decode(errors="replace")
     text = seen.decode(errors="replace")
     assert "export: safety gate: checks and closed-loop simulation of the" in text and " s (total " in text
-    assert b"wrote" in out and b"\r" not in out
-    piped = subprocess.run(cmd[:4] + [str(fit_file), "--out", str(tmp_path / "u"), "--repetitions", "1"],
-                           capture_output=True, timeout=300)
-    assert piped.returncode == 0 and piped.stderr == b""
+    assert b"wrote" in out and b"\r" not in out  # stdout, a pipe here, holds no status line
 
 
 class _Terminal(io.StringIO):

@@ -11,7 +11,8 @@ when it leaves what the exoskeleton and a clinic can use:
   34 minutes; continuous-passive-motion sessions last 1 to 2 hours. The bound also keeps the
   firmware's tick counter (a signed 32-bit ``long``: 2^31 ticks, 24.8 days at 1 kHz) far
   from overflow, and the closed-loop verification, which simulates every control tick,
-  within a minute and a few hundred megabytes.
+  bounded: a 2-hour routine (exercise 2, 1160 repetitions) exports in 60 s wall time
+  (21 s CPU) and 1.75 GB peak memory on this project's 2-core machines.
 """
 
 from __future__ import annotations
