@@ -127,3 +127,18 @@ def test_csv_tables_hold_no_formula(tmp_path):
     back = pd.read_csv(path)
     assert back["source"][0] == "'=HYPERLINK(\"http://x\")" and back["rom_deg"][0] == -3.5
     assert csv_text(pd.DataFrame({"@x": ["-1"]})).splitlines() == ["'@x", "'-1"]
+
+
+def test_export_and_verify_check_the_names_of_a_fit_document(tmp_path):
+    from elltio.fitting.model import PAPER_EXERCISES
+
+    ex = PAPER_EXERCISES["exercise2"]
+    joints = {j: {"B": p.B, "C": p.C, "Ci": p.Ci, "omega": p.omega, "sat_low": p.sat_low, "sat_high": p.sat_high}
+              for j, p in ex.items() if j in ("knee", "ankle")}
+    fit = tmp_path / "fit.json"
+    fit.write_text(json.dumps({"sessions": [{"session_id": "S1", "patient_id": "@cmd", "joints": joints}]}))
+    for args in (["export", str(fit), "--out", str(tmp_path / "o")], ["verify", str(fit)]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        assert "sessions[0]: field 'patient_id': patient ID '@cmd'" in result.output
+    assert not (tmp_path / "o").exists()
