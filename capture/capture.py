@@ -26,7 +26,7 @@ from elltio.capture.live import LiveView
 from elltio.capture.monitor import LinkMonitor
 from elltio.capture.recorder import SessionRecorder, check_body, prepare_session_dir
 from elltio.capture.receiver import joint_configs
-from elltio.capture.session import validate_patient_id
+from elltio.capture.names import validate_exercise, validate_patient_id
 from elltio.capture.sources import parse_address
 from elltio.capture.stopsignals import StopSignal, raise_stop, set_stop_signals
 from elltio.capture.stream import SampleStream, stream_meta
@@ -193,7 +193,9 @@ def capture_session(
     if isinstance(calibration, (str, Path)):
         calibration = load_calibration(calibration)
     if patient_id is not None:
-        validate_patient_id(patient_id)
+        validate_patient_id(patient_id, "--patient")
+    if exercise is not None:
+        validate_exercise(exercise, "--exercise")
     body = check_body(body)
     bound = None if brace is None else parse_address(brace)
     directory, recovered = prepare_session_dir(out_dir, patient_id, exercise)
@@ -331,10 +333,12 @@ def capture_simulated(
         Passed to :func:`capture_session` (``duration_s`` there is wall time:
         here the capture ends when the simulator has sent everything).
     """
+    from elltio.capture.simoptions import check_speed
     from elltio.capture.simulator import BraceSimulator, Faults
 
     check_duration(duration_s)
     if simulator is None:
+        check_speed(speed)  # before the line rate is derived from it
         if isinstance(faults, dict):
             faults = Faults(**faults)
         opts = dict(sim_options or {}, speed=speed, api_mode=api_mode, seed=seed)

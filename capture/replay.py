@@ -19,8 +19,9 @@ from elltio.capture.calibration import Calibration, CalibrationSettings, calibra
 from elltio.capture.config import load_config
 from elltio.capture.errors import SessionError
 from elltio.capture.receiver import JointConfig, joint_configs
+from elltio.capture.files import private_mkdir
 from elltio.capture.recorder import ARRIVALS_NAME, prepare_session_dir
-from elltio.capture.session import SCHEMA_VERSION, atomic_write_text
+from elltio.capture.session import SCHEMA_VERSION, atomic_write_text, read_meta
 from elltio.capture.sources import parse_address
 from elltio.capture.stream import CSV_HEADER, SampleStream, format_rows, stream_meta
 
@@ -123,10 +124,7 @@ def decode_session_raw(
     meta_path = raw_bin.parent / "session.json"
     meta: dict[str, Any] = {}
     if meta_path.exists():
-        try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise SessionError(f"{meta_path}: not valid JSON ({exc})") from exc
+        meta = read_meta(raw_bin.parent)  # bounded, names checked: they may become a folder name
         opts = _session_settings(meta, str(meta_path))
         recorded_cal = meta.get("calibration") or None
         recorded_brace = meta.get("brace_address")
@@ -206,7 +204,7 @@ def replay(
         "samples_written": stream.rows_out,
         **stream_meta(stream),
     }
-    directory.mkdir(parents=True, exist_ok=True)
+    private_mkdir(directory)
     atomic_write_text(directory / "samples.csv", csv)
     atomic_write_text(directory / "session.json", json.dumps(out_meta, indent=2) + "\n")
     return directory

@@ -33,11 +33,13 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from elltio.capture.errors import WriteError
-from elltio.export.firmware.binfmt import tables_to_json, to_bytes
+from elltio.capture.files import open_private, private_mkdir
+from elltio.export.firmware.binfmt import read_bin, tables_to_json, to_bytes
 from elltio.export.firmware.cgen import C_FILES, DEFAULT_PREFIX, c_files
+from elltio.export.firmware.integrity import check_document_tables
 from elltio.export.firmware.targets import Target, check_prefix, get_target
 from elltio.export.envelope import check_envelope, load_checked_config
-from elltio.export.errors import InputError, ModelMismatch, SafetyError
+from elltio.export.errors import InputError, IntegrityError, ModelMismatch, SafetyError, TableFormatError
 from elltio.export.routine.exercise import Demonstration
 from elltio.export.routine.fitinput import body_for, fit_from_session, load_fit, load_params, read_json
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
@@ -46,6 +48,8 @@ from elltio.export.routine.build import Routine, build_routine, check_prescripti
 from elltio.export.firmware.tables import Tables, quantisation_bound
 
 FILES = (*C_FILES, "trajectory.bin", "trajectory.json")
+#: ``progress(text)``: told what step starts.
+Progress = Callable[[str], None]
 
 
 @dataclass
@@ -117,6 +121,7 @@ def plan(
     config: dict[str, Any] | None = None,
     body: dict[str, Any] | None = None,
     target: Target | None = None,
+    progress: Progress | None = None,
 ) -> tuple[Routine | None, GateReport, Tables | None]:
     """Build the routine at the highest table rate within the memory budget, then gate it.
 
@@ -124,8 +129,11 @@ def plan(
     safe, is a refused report (no routine), not an error; so is a prescription the routine
     cannot hold (a rest too short for its blends) when the exercise itself breaks a limit:
     that is what the user must hear first. ``limits`` should carry the target's budget
-    already (:func:`for_target`).
+    already (:func:`for_target`). ``progress(text)`` is told each step as it starts (the
+    command line draws it).
     """
+    say = progress or (lambda _text: None)
+    say(f"building the routine ({sets} set(s) of {repetitions} repetition(s))")
     target = get_target(None) if target is None else target
     rates = candidate_rates(limits)
     try:
@@ -140,6 +148,8 @@ def plan(
         if isinstance(exc, InputError) and not report.breaches:
             raise
         return None, _conclude_without_routine(report, fit, limits, rates[-1]), None
+    say(f"safety gate: checks and closed-loop simulation of the {routine.duration_s:.0f} s routine "
+        f"at {limits.control_rate_hz} Hz")
     report, tables = run_gate(routine, limits, config=config, body=body)
     if tables is not None:
         extra = target_failures(tables, target)
@@ -227,40 +237,114 @@ def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenan
         "files": {n: {"bytes": len(b), "sha256": hashlib.sha256(b).hexdigest()} for n, b in files.items()},
         "tables": tables_to_json(tables),
     }
-    files["trajectory.json"] = (json.dumps(doc, indent=1, default=_summary) + "\n").encode("utf-8")
+    text = json.dumps(doc, indent=1, default=_summary)
+    doc = json.loads(text)  # the digest is of the document as any reader parses it back
+    doc["document_sha256"] = document_digest(doc)
+    files["trajectory.json"] = (json.dumps(doc, indent=1) + "\n").encode("utf-8")
     return files, doc
 
 
-def check_table_dir(table_dir: str | Path) -> dict[str, Any]:
-    """Check an exported directory against its ``trajectory.json``; return that document.
+def document_digest(doc: dict[str, Any]) -> str:
+    """SHA-256 of a table document without its ``document_sha256`` field (canonical JSON).
 
-    Every file the export wrote must be there with the SHA-256 it was written with: a
-    table edited or swapped after the export is refused.
+    Any edit of ``trajectory.json`` (a table digit, a limit, the file list) changes it.
+    It detects accidents and careless edits, not a forger, who can recompute it.
+    """
+    body = {k: v for k, v in doc.items() if k != "document_sha256"}
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(canonical.encode("ascii")).hexdigest()
+
+
+def check_table_dir(table_dir: str | Path) -> dict[str, Any]:
+    """Check that every file of an exported directory agrees with every other and with
+    the recorded hashes; return its ``trajectory.json`` document.
+
+    The directory passes only when ``trajectory.json`` hashes to its own
+    ``document_sha256`` (no field edited), lists exactly the other files with the SHA-256
+    they were written with, ``trajectory.bin`` reads back (magic, CRC), the C files are
+    byte for byte the C that the ``.bin``'s tables give with the recorded ``c_options``
+    (:func:`regenerate_c`), and the document's ``tables`` hold the ``.bin``'s numbers.
 
     Raises
     ------
     InputError
-        A missing or unreadable ``trajectory.json``, a missing file, or a file that differs.
+        No readable ``trajectory.json``: not an export directory (bad input).
+    IntegrityError
+        Every disagreement found, each a reason (a failed check).
     """
     table_dir = Path(table_dir)
     path = table_dir / "trajectory.json"
     doc = read_json(path, f"missing (is {table_dir} an elltio export directory?)", "export document")
-    if not isinstance(doc, dict) or not isinstance(doc.get("files"), dict):
-        raise InputError(f"{path}: field 'files' missing (expected the hashes of the exported files)")
-    for name, entry in doc["files"].items():
-        try:
-            data = (table_dir / name).read_bytes()
-        except OSError:
-            raise InputError(f"{table_dir / name}: missing, expected the file exported with it") from None
-        digest = hashlib.sha256(data).hexdigest()
-        if digest != entry.get("sha256"):
-            raise InputError(f"{table_dir / name}: differs from the exported file "
-                             f"(sha256 {digest[:12]}..., expected {str(entry.get('sha256'))[:12]}...)")
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object (an elltio export document)")
+    reasons = _hash_reasons(table_dir, doc)
+    try:
+        tables = read_bin(table_dir / "trajectory.bin")
+    except TableFormatError as exc:
+        raise IntegrityError(reasons + [str(exc)]) from None
+    reasons += _c_reasons(table_dir, tables, doc)
+    reasons += check_document_tables(doc, tables, str(path))
+    if reasons:
+        raise IntegrityError(list(dict.fromkeys(reasons)))
     return doc
 
 
+def _c_reasons(table_dir: Path, tables: Tables, doc: dict[str, Any]) -> list[str]:
+    """The C files against the C that ``trajectory.bin``'s tables give with the recorded
+    options (:func:`regenerate_c`): the first line that differs, for each file that does."""
+    try:
+        expected = regenerate_c(tables, doc)
+    except (InputError, SafetyError) as exc:  # options edited into something the generator refuses
+        return [f"{table_dir / 'trajectory.json'}: c_options cannot be used ({exc})"]
+    reasons = []
+    for name, want in expected.items():
+        try:
+            got = (table_dir / name).read_bytes()
+        except OSError:
+            continue  # said by the hash check
+        if got != want:
+            lines = list(zip(got.decode("ascii", "replace").splitlines(), want.decode("ascii").splitlines()))
+            line = next((i for i, (g, w) in enumerate(lines, 1) if g != w), len(lines) + 1)
+            reasons.append(f"{table_dir / name}: differs from the C that trajectory.bin's tables give "
+                           f"(line {line}; target {doc.get('c_options', {}).get('target')}, "
+                           f"prefix {doc.get('c_options', {}).get('prefix')})")
+    return reasons
+
+
+def _hash_reasons(table_dir: Path, doc: dict[str, Any]) -> list[str]:
+    """The recorded hashes: the document's own, and each file's; reasons they disagree."""
+    path = table_dir / "trajectory.json"
+    reasons = []
+    recorded = doc.get("document_sha256")
+    if not isinstance(recorded, str):
+        reasons.append(f"{path}: field 'document_sha256' missing (an edited document, or one older elltio wrote: "
+                       "export again)")
+    elif recorded != document_digest(doc):
+        reasons.append(f"{path}: its content differs from the exported document (document_sha256 "
+                       f"{document_digest(doc)[:12]}..., recorded {recorded[:12]}...): edited after the export")
+    files = doc.get("files") if isinstance(doc.get("files"), dict) else {}
+    listed = set(files)
+    expected = set(FILES) - {"trajectory.json"}
+    if listed != expected:
+        missing, extra = sorted(expected - listed), sorted(listed - expected)
+        reasons.append(f"{path}: field 'files' lists {sorted(listed)}, expected {sorted(expected)}"
+                       + (f" (missing {missing})" if missing else "") + (f" (unknown {extra})" if extra else ""))
+    for name in sorted(expected):
+        entry = files.get(name) if isinstance(files.get(name), dict) else {}
+        try:
+            data = (table_dir / name).read_bytes()
+        except OSError:
+            reasons.append(f"{table_dir / name}: missing, expected the file exported with it")
+            continue
+        digest = hashlib.sha256(data).hexdigest()
+        if entry and digest != entry.get("sha256"):
+            reasons.append(f"{table_dir / name}: differs from the exported file "
+                           f"(sha256 {digest[:12]}..., expected {str(entry.get('sha256'))[:12]}...)")
+    return reasons
+
+
 def _write_file(path: Path, data: bytes) -> None:
-    with open(path, "wb") as fh:
+    with open_private(path, "wb") as fh:  # 0600: the tables are a patient's exercise
         fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
@@ -298,6 +382,26 @@ def check_out_dir(out_dir: str | Path) -> Path:
     return parent
 
 
+def retire_tables(out_dir: str | Path) -> bool:
+    """Remove an earlier export from ``out_dir`` (a directory holding only table files).
+
+    Called when the gate refuses the export meant to replace it: the old tables are not
+    the new fit's and would still pass ``elltio verify``. Anything else is left alone.
+    Returns True when tables were removed.
+    """
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir() or out_dir.is_symlink():
+        return False
+    names = set(os.listdir(out_dir))
+    if not names or not names <= set(FILES):
+        return False
+    old = out_dir.parent / f".{out_dir.name}.{uuid.uuid4().hex}.old"
+    os.rename(out_dir, old)  # gone at once; the files are deleted after
+    shutil.rmtree(old, ignore_errors=True)
+    _fsync_dir(out_dir.parent)
+    return True
+
+
 def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     """Write all files into a temporary sibling directory, then rename it to ``out_dir``.
 
@@ -307,7 +411,7 @@ def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
     out_dir = Path(out_dir)
     parent = check_out_dir(out_dir)
     try:
-        parent.mkdir(parents=True, exist_ok=True)
+        private_mkdir(parent)
     except OSError as exc:
         raise WriteError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
     try:
@@ -351,6 +455,7 @@ def export_routine(
     say: Callable[[str], None] | None = None,
     target: str | None = None,
     c_prefix: str = DEFAULT_PREFIX,
+    progress: Progress | None = None,
 ) -> ExportResult:
     """Export a fit file (or typed parameters) as firmware tables, if and only if the gate passes.
 
@@ -379,6 +484,8 @@ def export_routine(
         The C target profile (default ``portable``, :mod:`elltio.export.firmware.targets`).
     c_prefix
         Prefix of every external C symbol, macro and header guard.
+    progress
+        Told each step as it starts (``progress(text)``), for a status line.
 
     Raises
     ------
@@ -396,7 +503,8 @@ def export_routine(
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
     check_prescription(repetitions, sets, rest_s)
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
-    return _export(fit, provenance, out_dir, config, (repetitions, sets, rest_s), body, say, (profile, c_prefix))
+    return _export(fit, provenance, out_dir, config, (repetitions, sets, rest_s), body, say, (profile, c_prefix),
+                   progress)
 
 
 def export_fit(
@@ -410,6 +518,7 @@ def export_fit(
     fit_file: str | Path | None = None,
     body: dict[str, Any] | None = None,
     say: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> ExportResult:
     """Export one session's fit, handed over as the fitting stage made it, if the gate passes.
 
@@ -426,7 +535,7 @@ def export_fit(
         Repetitions per set, sets, rest between sets (s).
     fit_file
         Where the fit is also saved for the user, recorded in the provenance (never read).
-    body, say
+    body, say, progress
         As for :func:`export_routine`.
 
     Raises
@@ -443,15 +552,16 @@ def export_fit(
     fit, provenance = fit_from_session(session_fit)
     provenance["fit_file"] = None if fit_file is None else str(fit_file)
     return _export(fit, provenance, out_dir, dict(config), (repetitions, sets, rest_s), body, say,
-                   (get_target(None), DEFAULT_PREFIX))
+                   (get_target(None), DEFAULT_PREFIX), progress)
 
 
 def _export(fit: Demonstration, provenance: dict[str, Any], out_dir: str | Path | None, config: dict[str, Any],
             prescription: tuple[int, int, float], body: dict[str, Any] | None,
-            say: Callable[[str], None] | None, c_options: tuple[Target, str]) -> ExportResult:
+            say: Callable[[str], None] | None, c_options: tuple[Target, str],
+            progress: Progress | None = None) -> ExportResult:
     """Choose the body, plan, gate, build and (when ``out_dir``) write: the export's one flow.
 
-    ``c_options`` are the C target profile and the C prefix.
+    ``c_options`` are the C target profile and the C prefix; ``progress`` is told each step.
     """
     profile, c_prefix = c_options
     limits = for_target(motion_limits(config), profile)
@@ -461,11 +571,16 @@ def _export(fit: Demonstration, provenance: dict[str, Any], out_dir: str | Path 
     if say is not None:
         say(chosen.describe())
     routine, report, tables = plan(fit, limits, repetitions=repetitions, sets=sets, rest_s=rest_s,
-                                   config=config, body=chosen.values, target=profile)
+                                   config=config, body=chosen.values, target=profile, progress=progress)
     if not report.passed or tables is None or routine is None:
+        if out_dir is not None and retire_tables(out_dir):
+            report.failures.append(f"{out_dir}: the tables of an earlier export there were removed: they are not "
+                                   "this fit's, and a refusal leaves no table that would pass")
         raise GateFailure(report)
     bound = quantisation_bound(routine, tables)
     files, doc = build_files((routine, tables, bound, report), provenance, limits,
                              {"target": profile.name, "prefix": c_prefix})
+    if progress is not None and out_dir is not None:
+        progress(f"writing {out_dir}")
     written = write_table_dir(out_dir, files) if out_dir is not None else None
     return ExportResult(written, routine, tables, bound, report, doc)

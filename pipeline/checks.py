@@ -6,11 +6,14 @@ Used by :mod:`elltio.pipeline.run`; the stages are imported inside the functions
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+
+from elltio.pipeline.errors import PipelineError
 
 
 #: The paper's prescriptions (repetitions per set, sets, rest between sets in s). Exercise 1:
@@ -26,6 +29,37 @@ def prescription_for(exercise: str | None, given: tuple[int, int, float] | None 
     if given is not None:
         return given
     return PRESCRIPTIONS.get(str(exercise), DEFAULT_PRESCRIPTION)
+
+
+def check_new_out(out_dir: str | Path) -> Path:
+    """Check that a run's ``--out`` is new: missing or an empty directory (nothing is created).
+
+    A run never writes into a used directory: earlier tables there would stay beside a
+    refusal and still pass ``elltio verify``. Raises :class:`PipelineError` (exit status 2).
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        what = "a directory that is not empty" if out.is_dir() else "not a directory"
+        raise PipelineError(f"{out}: --out is {what}; a run writes into a new directory "
+                            "(nothing is overwritten): choose another --out")
+    return out
+
+
+def check_prescription_counts(prescription: tuple[int, int, float] | None) -> None:
+    """Refuse counts the firmware cannot hold before anything is recorded or fitted."""
+    if prescription is not None:
+        from elltio.export.routine.length import check_counts
+
+        check_counts(*prescription)
+
+
+def drop_refused_tables(checked: Checked) -> Checked:
+    """A failed session keeps no table: tables written before a later check failed are removed."""
+    if checked.reasons and checked.export_dir is not None and Path(checked.export_dir).is_dir():
+        shutil.rmtree(checked.export_dir)
+        checked.reasons.append(f"the tables written to {checked.export_dir} were removed: a failed session keeps none")
+        checked.export_dir = None
+    return checked
 
 
 @dataclass
@@ -76,7 +110,7 @@ def _fitted_verification(fit: Mapping[str, Any], config: Mapping[str, Any]) -> t
 
 def export_and_verify(fit: Mapping[str, Any], export_dir: Path, config: Mapping[str, Any],
                       prescription: tuple[int, int, float] = DEFAULT_PRESCRIPTION,
-                      fit_file: Path | None = None) -> Checked:
+                      fit_file: Path | None = None, progress: Any = None) -> Checked:
     """Export a session's fit through the safety gate, keeping the gate's closed-loop verification.
 
     ``fit`` is the fitting stage's result for the session (``SessionFit.to_dict()``) and
@@ -88,7 +122,8 @@ def export_and_verify(fit: Mapping[str, Any], export_dir: Path, config: Mapping[
     the routine built from the fit is verified instead (:func:`elltio.export.control.verify.verify_fit`),
     for the report; a loop that diverges there says "the controller cannot track this
     routine". A demonstration the paper's model does not describe is not simulated.
-    ``prescription`` is (repetitions per set, sets, rest between sets in s).
+    ``prescription`` is (repetitions per set, sets, rest between sets in s);
+    ``progress(text)`` is told each step of the export as it starts.
     """
     from elltio.export.errors import CheckFailure
     from elltio.export.exporter import export_fit
@@ -96,7 +131,7 @@ def export_and_verify(fit: Mapping[str, Any], export_dir: Path, config: Mapping[
     try:
         reps, sets, rest = prescription
         result = export_fit(fit, export_dir, config=config, repetitions=reps, sets=sets, rest_s=rest,
-                            fit_file=fit_file)
+                            fit_file=fit_file, progress=progress)
         report, exported = result.report, Path(result.out_dir)
         checked = Checked(exported, report.to_json(), None, [], "the exported table", report.headline,
                           exported=result)

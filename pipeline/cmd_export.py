@@ -12,6 +12,7 @@ from elltio.export.errors import CheckFailure
 from elltio.pipeline.bodyopt import SIMULATED_BODY_HELP, parse_body
 from elltio.pipeline.cliutil import handle_errors
 from elltio.pipeline.errors import EXIT_CHECK_FAILED
+from elltio.pipeline.progress import Ticker
 
 
 def refusal_lines(exc: CheckFailure) -> list[str]:
@@ -63,11 +64,13 @@ def register(app: typer.Typer) -> None:
         from elltio.export.exporter import export_routine  # the stage loads when the command runs
 
         try:
-            result = export_routine(
-                fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
-                session=session, config_file=config, params_file=params, body=parse_body(body),
-                say=lambda line: typer.echo(line, err=as_json), target=target, c_prefix=c_prefix,
-            )
+            with Ticker("export") as ticker:  # a status line on a terminal: the gate may take a while
+                result = export_routine(
+                    fit_json, out, repetitions=repetitions, sets=sets, rest_s=rest,
+                    session=session, config_file=config, params_file=params, body=parse_body(body),
+                    say=lambda line: typer.echo(line, err=as_json), target=target, c_prefix=c_prefix,
+                    progress=ticker.step,
+                )
         except CheckFailure as exc:
             raise _report_failure(exc) from None
         doc = result.document

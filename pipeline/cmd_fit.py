@@ -10,9 +10,11 @@ from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 
+from elltio.capture.names import csv_text
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
 from elltio.pipeline.cliutil import STATE, fail, handle_errors, json_safe
 from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_INTERNAL, PipelineError
+from elltio.pipeline.progress import Ticker
 
 OUT_FORMATS = (".json", ".csv", ".parquet")
 
@@ -69,7 +71,7 @@ def write_output(path: Path, result: BatchResult) -> None:
     rows = [row for session in result.sessions for row in flat_rows(session)]
     frame = pd.DataFrame(rows)
     if suffix == ".csv":
-        atomic_write_text(path, frame.to_csv(index=False))
+        atomic_write_text(path, csv_text(frame))  # text cells guarded against formula injection
     else:
         buffer = io.BytesIO()
         frame.to_parquet(buffer, index=False)
@@ -125,6 +127,14 @@ def table(result: BatchResult) -> str:
     return "\n".join(lines)
 
 
+def _one_session(paths: list[str]) -> bool:
+    """Whether the paths name exactly one session (a CSV file or a session directory, no glob)."""
+    if len(paths) != 1 or any(ch in paths[0] for ch in "*?["):
+        return False
+    path = Path(paths[0])
+    return path.is_file() or (path / "session.json").is_file()
+
+
 def run_fit(
     paths: list[str],
     *,
@@ -147,7 +157,13 @@ def run_fit(
         raise PipelineError(f"--workers: expected a positive number of processes, got {workers}")
     from elltio.fitting.batch import fit_many, fit_path
 
-    result = fit_many(paths, joints=names, form=form, workers=workers, side=side)  # type: ignore[arg-type]
+    if _one_session(paths):  # no session count to show: a status line with the elapsed time instead
+        with Ticker("fit") as ticker:
+            ticker.step(f"fitting {paths[0]}")
+            result = fit_many(paths, joints=names, form=form, workers=workers, side=side,  # type: ignore[arg-type]
+                              progress=False)
+    else:
+        result = fit_many(paths, joints=names, form=form, workers=workers, side=side)  # type: ignore[arg-type]
     if len(result.failures) == 1 and not result.sessions:
         failure = result.failures[0]
         if failure.internal:  # a bug met while fitting: exit 70 with the one "this is a bug" line

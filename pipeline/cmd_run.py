@@ -17,6 +17,7 @@ import typer
 from elltio.pipeline.bodyopt import SIMULATED_BODY_HELP, body_line, parse_body
 from elltio.pipeline.cliutil import fail, handle_errors, is_terminal
 from elltio.pipeline.errors import EXIT_BAD_INPUT, CheckFailed
+from elltio.pipeline.progress import Ticker
 
 CONFIG_HELP = "Clinic configuration (TOML, sections brace, exoskeleton, limits, controller, verification)."
 
@@ -97,8 +98,16 @@ def demo(
     """Simulated brace -> capture over a pseudo-terminal -> fit -> export -> verify -> report."""
     from elltio.pipeline.run import run_demo
 
-    say = typer.echo if is_terminal() else None
-    result = run_demo(out or _stamp("demo"), fast=fast, config_file=config, progress=say)
+    with Ticker("demo") as ticker:  # on a terminal: what runs, from the first second of the capture
+        ticker.step("capturing the simulated sessions through pseudo-terminals")
+
+        def note(message: str) -> None:
+            ticker.note(message)
+            if message.startswith("captured"):
+                ticker.step("fitting, exporting (safety gate) and verifying the sessions")
+
+        say = note if ticker.active else (typer.echo if is_terminal() else None)
+        result = run_demo(out or _stamp("demo"), fast=fast, config_file=config, progress=say)
     for res in result.sessions:
         _say_session(res)
     typer.echo(f"wall time {result.wall_s:.1f} s (capture {result.capture_s:.1f} s)")
@@ -113,7 +122,7 @@ def demo(
 def run(
     port: Optional[str] = typer.Option(None, "--port", help="Serial port of the brace's coordinator."),
     session: Optional[Path] = typer.Option(None, "--session", help="A recorded session directory (or CSV)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output folder (default: out/run-<time>)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="A new output folder, missing or empty (default: out/run-<time>); a used one is refused."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record (with --port)."),
     patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (with --port)."),
     exercise: Optional[str] = typer.Option(None, "--exercise", help="Exercise name (with --port)."),
@@ -138,13 +147,16 @@ def run(
     plan = None if repetitions is None else (repetitions, sets, rest)
     target = out or _stamp("run")
     given = parse_body(body)
-    if session is not None:
-        res = run_session(session, target, config_file=config, prescription=plan, body=given)
-    else:
-        with capture_page(view, config, patient, exercise) as live:
-            res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise,
-                           config_file=config, prescription=plan, capture_options={"body": given} if given else None,
-                           view=live and live.web)
+    with Ticker("run") as ticker:  # a status line on a terminal
+        if session is not None:
+            res = run_session(session, target, config_file=config, prescription=plan, body=given,
+                              progress=ticker.step)
+        else:
+            with capture_page(view, config, patient, exercise) as live:
+                res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise,
+                               config_file=config, prescription=plan,
+                               capture_options={"body": given} if given else None,
+                               view=live and live.web, progress=ticker.step)
     _say_session(res)
     typer.echo(f"report: {res.report}")
     if not res.passed:

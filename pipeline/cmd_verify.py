@@ -8,6 +8,8 @@ from typing import Any, Optional
 
 import typer
 
+from elltio.capture.files import read_json
+from elltio.capture.names import check_names
 from elltio.pipeline.bodyopt import SIMULATED_BODY_HELP, body_line, parse_body
 from elltio.pipeline.cliutil import handle_errors, json_safe
 from elltio.pipeline.errors import CheckFailed, PipelineError
@@ -44,10 +46,10 @@ def run_verify(path: Path, config: dict[str, Any], session: int, body: dict[str,
         return result
     if not path.is_file():
         raise PipelineError(f"{path}: no such file or directory (expected a fit JSON or a table directory)")
-    try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PipelineError(f"{path}: not a JSON fit document ({exc})") from None
+    document = read_json(path, "JSON fit document")  # bounded in size and depth
+    sessions = document.get("sessions") if isinstance(document, dict) else None
+    if isinstance(sessions, list) and 0 <= session < len(sessions) and isinstance(sessions[session], dict):
+        check_names(sessions[session], f"{path}: sessions[{session}]")
     return verify_fit(document, session_index=session, config=config, body=body)
 
 
@@ -103,11 +105,19 @@ def register(app: typer.Typer) -> None:
         body: list[str] = typer.Option([], "--body", help=SIMULATED_BODY_HELP),
     ) -> None:
         from elltio.export.envelope import load_checked_config
-        from elltio.export.errors import CheckFailure
+        from elltio.export.errors import CheckFailure, IntegrityError
 
         config = load_checked_config(config_file)
         try:
             result = run_verify(path, config, session, parse_body(body))
+        except IntegrityError as exc:
+            if as_json:
+                typer.echo(json.dumps({"pass": False, "reasons": exc.reasons}, indent=2))
+            else:
+                typer.echo(f"FAIL: {path} is not the directory elltio exported; it is never to be played:")
+                for reason in exc.reasons:
+                    typer.echo(f"  - {reason}")
+            raise typer.Exit(1) from None
         except CheckFailure as exc:  # no routine can be built from this fit: a failed check
             typer.echo(f"FAIL: {exc}")
             raise typer.Exit(1) from None

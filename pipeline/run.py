@@ -28,7 +28,8 @@ from elltio.capture.body import choose_body, recorded_body
 from elltio.capture.config import comfort_limits
 from elltio.capture.session import Recording, atomic_write_text, read_recording
 from elltio.pipeline.batch import run_batch  # noqa: F401  (re-exported: the batch flow lives in elltio.pipeline.batch)
-from elltio.pipeline.checks import Checked, export_and_verify, prescription_for, refused_routine, routine_of
+from elltio.pipeline.checks import (Checked, check_new_out, check_prescription_counts, drop_refused_tables,
+                                    export_and_verify, prescription_for, refused_routine, routine_of)
 from elltio.pipeline.errors import PipelineError
 from elltio.pipeline.report import SessionReport, write_index, write_session_report
 
@@ -140,7 +141,8 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
 
 def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
                     form: str = "intended", prescription: tuple[int, int, float] | None = None,
-                    body: Mapping[str, Any] | None = None, view: Any = None) -> SessionResult:
+                    body: Mapping[str, Any] | None = None, view: Any = None,
+                    progress: Callable[[str], None] | None = None) -> SessionResult:
     """Fit, export (through the safety gate), verify and report one recorded session.
 
     Parameters
@@ -165,6 +167,8 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
         the report say which (``body``, ``body_source``, ``body_defaults``).
     view
         A :class:`elltio.pipeline.webview.WebView` that shows the fit and the verdict as they come.
+    progress
+        Told each step as it starts (``progress(text)``), for a status line.
 
     Raises
     ------
@@ -175,7 +179,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     out = Path(out_dir)
     before = set(os.listdir(out)) if out.is_dir() else None
     try:
-        return _process(session, out, config_file, form, prescription, body, view)
+        return _process(session, out, config_file, form, prescription, body, view, progress)
     except BaseException:
         _remove_new_outputs(out, before)
         raise
@@ -196,12 +200,14 @@ def _remove_new_outputs(out: Path, before: set[str] | None) -> None:
 
 def _process(session: str | Path, out: Path, config_file: str | Path | None, form: str,
              prescription: tuple[int, int, float] | None, body: Mapping[str, Any] | None,
-             view: Any) -> SessionResult:
+             view: Any, progress: Callable[[str], None] | None) -> SessionResult:
     from elltio.export.envelope import load_checked_config
 
     cfg = load_checked_config(config_file)
     timings: dict[str, float] = {}
+    say = progress or (lambda _text: None)
     t0 = time.perf_counter()
+    say(f"fitting {session}")
     rec = read_recording(session)
     _show(view, "status", text="fitting the trajectory…")
     fit = fit_session(rec, form=form)
@@ -211,8 +217,10 @@ def _process(session: str | Path, out: Path, config_file: str | Path | None, for
     timings["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     plan = prescription_for(fit.get("exercise"), prescription)
+    say(f"export: routine, safety gate and closed-loop verification ({plan[1]} x {plan[0]} repetitions)")
     # the fit and the configuration go on as objects; fit.json is for the user, not the hand-off
-    checked = export_and_verify(fit, out / "export", cfg, plan, fit_file=out / "fit.json")
+    checked = drop_refused_tables(export_and_verify(fit, out / "export", cfg, plan, fit_file=out / "fit.json",
+                                                     progress=progress))
     result = checked.verification
     verification = result.to_json() if result is not None else {"pass": False, "joints": {}, "scenarios": {},
                                                                  "reasons": list(checked.details)}
@@ -223,6 +231,7 @@ def _process(session: str | Path, out: Path, config_file: str | Path | None, for
     _show(view, "verdict", passed=checked.passed, reasons=checked.reasons, verification=verification)
     timings["export_and_verify"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    say("writing the report")
     export_info = _export_info(checked, cfg, fit, plan)
     signals = dict(result.signals or {}) if result is not None else {}
     report = write_session_report(out, SessionReport(rec, fit, verification, signals, export_info, checked.passed,
@@ -268,16 +277,23 @@ def _link_summary(rec: Recording) -> dict[str, Any]:
 
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
                 form: str = "intended", prescription: tuple[int, int, float] | None = None,
-                body: Mapping[str, Any] | None = None) -> SessionResult:
-    """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`."""
+                body: Mapping[str, Any] | None = None,
+                progress: Callable[[str], None] | None = None) -> SessionResult:
+    """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`.
+
+    ``out_dir`` must be new (:func:`check_new_out`).
+    """
+    check_new_out(out_dir)
+    check_prescription_counts(prescription)
     return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription,
-                           body=body)
+                           body=body, progress=progress)
 
 
 def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None, patient_id: str | None = None,
              exercise: str | None = None, config_file: str | Path | None = None,
              prescription: tuple[int, int, float] | None = None,
-             capture_options: Mapping[str, Any] | None = None, view: Any = None) -> SessionResult:
+             capture_options: Mapping[str, Any] | None = None, view: Any = None,
+             progress: Callable[[str], None] | None = None) -> SessionResult:
     """Record a session from a real brace on ``port``, then the whole flow (``elltio run --port``).
 
     ``view``: a :class:`elltio.pipeline.webview.WebView` showing the capture, the fit and the verdict.
@@ -290,7 +306,8 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
     from elltio.capture.capture import capture_session
     from elltio.export.envelope import load_checked_config
 
-    out = Path(out_dir)
+    out = check_new_out(out_dir)
+    check_prescription_counts(prescription)
     cfg = load_checked_config(config_file)
     link = cfg["brace"].get("link", {})
     options = {"baud": int(link.get("baud", 115200)), "api_mode": int(link.get("api_mode", 2)),
@@ -306,7 +323,8 @@ def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None,
 
         options.setdefault("live", TeeView(view))
     summary = capture_session(port, out / "session", config=cfg, **options)
-    return process_session(summary.directory, out, config_file=config_file, prescription=prescription, view=view)
+    return process_session(summary.directory, out, config_file=config_file, prescription=prescription, view=view,
+                           progress=progress)
 
 
 def _capture_one(out: Path, exercise: str, speed: float, duration: float | None, seed: int,

@@ -27,6 +27,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from elltio.capture.files import private_mkdir
 from elltio.capture.session import atomic_write_bytes
 from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
 
@@ -198,6 +199,7 @@ def lyapunov_figure(signals: Mapping[str, Any]) -> Figure | None:
 def write_figures(result: Any, directory: str | Path) -> list[Path]:
     """Write the verification's PNG figures into ``directory``; returns their paths."""
     out = Path(directory)
+    private_mkdir(out)
     s = result.signals
     l1 = result.details.get("simulation", {}).get("patient", {}).get("l1")
     rms = {j: v.get("rms_deg") for j, v in result.joints.items() if isinstance(v, Mapping)}

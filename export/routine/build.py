@@ -46,6 +46,7 @@ import numpy as np
 
 from elltio.export.errors import InputError
 from elltio.export.routine.exercise import Demonstration, RoutineJoint, exercise_joints
+from elltio.export.routine.length import check_length
 from elltio.export.routine.fades import fade, fade_duration, model_peaks
 from elltio.export.routine.motion import EXPORT_JOINTS, MotionLimits, Piece
 from elltio.export.routine.holds import SETTLED_AT_S, hold_levels
@@ -283,6 +284,8 @@ def build_routine(
     """
     rate = limits.table_rate_hz if rate_hz is None else int(rate_hz)
     check_prescription(repetitions, sets, rest_s)
+    check_length(Demonstration.of(fit).moving, limits, repetitions=repetitions, sets=sets,
+                 rest_s=rest_s)  # before any array
     if not any(thresholds):
         thresholds = SETTLE_THRESHOLDS
     h = 1.0 / rate

@@ -18,13 +18,15 @@ degrees where a person types them::
 from __future__ import annotations
 
 import hashlib
-import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from elltio.capture.body import Body, choose_body, recorded_body, volunteer
+from elltio.capture.errors import SessionError
+from elltio.capture.files import read_json as bounded_json
+from elltio.capture.files import read_toml as bounded_toml
+from elltio.capture.names import check_names
 from elltio.export.errors import InputError
 from elltio.export.routine.exercise import Demonstration, StillJoint
 from elltio.export.routine.motion import EXPORT_JOINTS
@@ -108,10 +110,12 @@ def _samples_hash(source: Any, base: Path) -> dict[str, Any]:
 def read_json(path: Path, missing: str, what: str) -> Any:
     """A JSON document; :class:`InputError` naming the file when it is missing or unreadable."""
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return bounded_json(path, what)  # size and nesting bounded
     except FileNotFoundError:
         raise InputError(f"{path}: {missing}") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except SessionError as exc:
+        raise InputError(str(exc)) from None
+    except OSError as exc:
         raise InputError(f"{path}: not a readable {what} ({exc})") from None
 
 
@@ -218,6 +222,10 @@ def fit_from_session(chosen: Any, where: str = "fit", base: Path | None = None,
     InputError
         When a joint or field is missing or malformed (the message names ``where`` and the field).
     """
+    try:
+        check_names(chosen if isinstance(chosen, dict) else {}, where)
+    except SessionError as exc:
+        raise InputError(str(exc)) from None
     fit = demonstration_of(chosen, where)
     joints = chosen["joints"]
     provenance = {
@@ -246,12 +254,16 @@ def load_params(path: str | Path) -> tuple[Demonstration, dict[str, Any]]:
     """Read a therapist's parameter file (TOML or JSON, degrees): ``(params, provenance)``."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-        doc = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+        read = bounded_json if path.suffix.lower() == ".json" else bounded_toml
+        doc = read(path, "parameter file")
     except FileNotFoundError:
         raise InputError(f"{path}: parameter file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+    except SessionError as exc:
+        raise InputError(str(exc)) from None
+    except OSError as exc:
         raise InputError(f"{path}: not a readable TOML/JSON parameter file ({exc})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a table of [knee] and [ankle] parameters, got {type(doc).__name__}")
     fit = {}
     for joint in EXPORT_JOINTS:
         table = doc.get(joint)
