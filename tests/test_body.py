@@ -144,4 +144,5 @@ def test_batch_uses_each_session_body_and_body_for_those_without(tmp_path):
     assert f"body simulated ({FROM_COMMAND_LINE}): 1 session" in result.output
     rows = pd.read_csv(tmp_path / "out" / "sessions.csv").drop_duplicates("session_id").set_index("session_id")
     assert rows.loc["S-a", "body_mass_kg"] == 120.0 and rows.loc["S-a", "body_source"] == FROM_SESSION
-    assert rows.loc["S-b", "body_mass_kg"] == 50.0 and rows.loc["S-b", "body_source"] == FROM_COMMAND_LINE
+    # the CSV guards a cell that a spreadsheet would read as a formula (a leading "-") with a "'"
+    assert rows.loc["S-b", "body_mass_kg"] == 50.0 and rows.loc["S-b", "body_source"] == "'" + FROM_COMMAND_LINE

@@ -64,7 +64,8 @@ def _fails(folder, *expected):
 def test_the_untouched_directory_agrees(exported):
     doc = check_table_dir(exported)
     assert doc["document_sha256"] == document_digest(doc)
-    assert set(doc["files"]) == {"trajectory.h", "trajectory.c", "trajectory.bin"}
+    assert set(doc["files"]) == {"trajectory.h", "trajectory.c", "trajectory_bin.h", "trajectory_bin.c",
+                                 "trajectory.bin"}
 
 
 def test_a_changed_digit_in_the_json_tables(exported, tmp_path):

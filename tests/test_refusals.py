@@ -201,7 +201,7 @@ def test_run_leaves_nothing_behind_when_it_exits_2(tmp_path):
     session = write_session(tmp_path / "s", Recording("x", t, angles), {"patient_id": "P1", "synthetic": True})
     out = tmp_path / "o"
     res = RUNNER.invoke(app, ["run", "--session", str(session), "--out", str(out), "--repetitions", "0"])
-    assert res.exit_code == 2 and "repetitions and sets must be >= 1" in res.output
+    assert res.exit_code == 2 and "repetitions per set: expected a whole number from 1 to 65535" in res.output
     assert not out.exists()
     out.mkdir()
     (out / "mine.txt").write_text("kept")
