@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from elltio.capture.config_check import Origin, validate_config
-from elltio.capture.errors import ConfigError
+from elltio.capture.errors import ConfigError, SessionError
+from elltio.capture.files import read_toml
 
 #: Folder of the default configuration and example sessions.
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
@@ -25,12 +25,13 @@ JOINTS = ("hip", "knee", "ankle")
 
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        return read_toml(path, "configuration file")  # bounded in size and depth
     except FileNotFoundError as exc:
         raise ConfigError(f"{path}: configuration file not found") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    except IsADirectoryError as exc:
+        raise ConfigError(f"{path}: a directory, expected a configuration file (TOML)") from exc
+    except SessionError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -33,7 +33,7 @@ from typer.exceptions import TyperException
 # at start-up (elltio.export's __init__ loads its stage only on first use).
 from elltio.capture.errors import CaptureError, LinkError
 from elltio.export.errors import CheckFailure, ExportError
-from elltio.fitting.errors import FittingError
+from elltio.fitting.errors import FittingError, NotFittable
 from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_DEVICE, EXIT_INTERNAL, CheckFailed, PipelineError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -71,7 +71,9 @@ def file_system_message(exc: OSError) -> str | None:
 
 def exit_status(exc: BaseException) -> tuple[int, str]:
     """The exit status and the one line for an exception raised by a command."""
-    if isinstance(exc, (CheckFailed, CheckFailure)):  # the export stage's refusals are failed checks too
+    # the export stage's refusals, and a well-formed recording the model cannot be fitted to
+    # (fewer than two cycles, no repetition), are failed checks too
+    if isinstance(exc, (CheckFailed, CheckFailure, NotFittable)):
         return EXIT_CHECK_FAILED, str(exc) or "a check failed"
     if isinstance(exc, LinkError):
         return EXIT_DEVICE, str(exc) or type(exc).__name__

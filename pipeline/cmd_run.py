@@ -133,6 +133,8 @@ def run(
     rest: float = typer.Option(30.0, "--rest", help="Rest between sets, seconds (with --repetitions)."),
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
     body: list[str] = typer.Option([], "--body", help=SIMULATED_BODY_HELP + " With --port: recorded in session.json."),
+    brace: Optional[str] = typer.Option(None, "--brace", help="With --port: the brace's source address (16 hex "
+                                        "digits, or 4 for 0x81 frames); default: the first brace heard."),
     view: bool = typer.Option(False, "--view", help="Show the capture, the fit and the verdict live in a web "
                               "page (with --port; `elltio view` replays a recorded session)."),
 ) -> None:
@@ -142,6 +144,8 @@ def run(
 
     if (port is None) == (session is None):
         raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
+    if brace is not None and port is None:
+        raise fail("--brace: only with --port (a recorded session is bound to its brace already)", EXIT_BAD_INPUT)
     if view and port is None:
         raise fail("--view: only with --port (replay a recorded session with `elltio view SESSION`)", EXIT_BAD_INPUT)
     plan = None if repetitions is None else (repetitions, sets, rest)
@@ -155,7 +159,8 @@ def run(
             with capture_page(view, config, patient, exercise) as live:
                 res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise,
                                config_file=config, prescription=plan,
-                               capture_options={"body": given} if given else None,
+                               capture_options={**({"body": given} if given else {}),
+                                                **({"brace": brace} if brace else {})} or None,
                                view=live and live.web, progress=ticker.step)
     _say_session(res)
     typer.echo(f"report: {res.report}")

@@ -158,3 +158,30 @@ def test_a_closed_stdout_ends_run_quietly_with_its_exit_status(session, tmp_path
     assert proc.returncode == 0, proc.stderr
     assert "Broken pipe" not in proc.stderr and "Traceback" not in proc.stderr and "Errno" not in proc.stderr
     assert (tmp_path / "o" / "report.html").exists()
+
+
+def test_a_configuration_nested_too_deep_is_bad_input_not_a_bug(tmp_path):
+    deep = tmp_path / "deep.toml"
+    deep.write_text("[a]\nx = " + "[" * 5000 + "]" * 5000 + "\n")
+    result = runner.invoke(app, ["config", "show", "--config", str(deep)])
+    assert result.exit_code == 2, result.output
+    assert f"{deep}: nested too deep for a configuration file" in result.output
+    result = runner.invoke(app, ["config", "show", "--config", str(tmp_path)])
+    assert result.exit_code == 2 and "a directory, expected a configuration file" in result.output
+
+
+def test_a_recording_with_too_few_cycles_is_a_failed_check_for_run_too(tmp_path):
+    """One real stride (OpenCap walking): `fit` and `run` both say why, exit 1, and write nothing."""
+    stride = Path(__file__).resolve().parent.parent / "data" / "real" / "opencap_walk.mot"
+    out = tmp_path / "o"
+    result = runner.invoke(app, ["run", "--session", str(stride), "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "cycles over" in result.output and "need at least 2" in result.output
+    assert not out.exists()
+
+
+def test_brace_on_run_goes_with_port_only(session, tmp_path):
+    result = runner.invoke(app, ["run", "--session", str(session), "--out", str(tmp_path / "o"),
+                                 "--brace", "0013A20040A1B2C3"])
+    assert result.exit_code == 2 and "--brace: only with --port" in result.output
+    assert not (tmp_path / "o").exists()

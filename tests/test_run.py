@@ -87,11 +87,12 @@ def test_run_port_records_a_brace_on_a_real_pty_then_runs_the_flow(tmp_path, fas
     try:
         res = run_port(sim.port, tmp_path / "out", duration_s=6.0, patient_id="P-PTY", exercise="exercise2",
                        config_file=fast_config, prescription=(2, 1, 30.0),
-                       capture_options={"on_started": sim.start, "live": False,
+                       capture_options={"on_started": sim.start, "live": False, "brace": "0013a200-40a1b2c3",
                                         "stop": lambda: sim.done.is_set()})
     finally:
         sim.stop()
     meta = json.loads((tmp_path / "out" / "session" / "session.json").read_text())
+    assert meta["brace_address"] == "0013A20040A1B2C3"  # bound to the brace given with --brace
     assert meta["patient_id"] == "P-PTY" and (tmp_path / "out" / "session" / "raw.bin").stat().st_size > 0
     assert res.fit["joints"]["knee"]["cycles"]["n_cycles"] >= 2
     assert res.report.exists()
