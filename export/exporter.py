@@ -21,10 +21,6 @@ import datetime as _dt
 import hashlib
 import json
 import math
-import os
-import shutil
-import tempfile
-import uuid
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
@@ -32,22 +28,21 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from elltio.capture.errors import WriteError
-from elltio.capture.files import open_private, private_mkdir
-from elltio.export.firmware.binfmt import read_bin, tables_to_json, to_bytes
-from elltio.export.firmware.cgen import C_FILES, DEFAULT_PREFIX, c_files
-from elltio.export.firmware.integrity import check_document_tables
+from elltio.export.firmware.binfmt import tables_to_json, to_bytes
+from elltio.export.firmware.cgen import DEFAULT_PREFIX
+# the table directory's check and writing live in the firmware room; named here as the export's API
+from elltio.export.firmware.integrity import check_table_dir, document_digest, regenerate_c  # noqa: F401
+from elltio.export.firmware.tabledir import FILES, check_out_dir, retire_tables, write_table_dir  # noqa: F401
 from elltio.export.firmware.targets import Target, check_prefix, get_target
 from elltio.export.envelope import check_envelope, load_checked_config
-from elltio.export.errors import InputError, IntegrityError, ModelMismatch, SafetyError, TableFormatError
+from elltio.export.errors import InputError, ModelMismatch, SafetyError
 from elltio.export.routine.exercise import Demonstration
-from elltio.export.routine.fitinput import body_for, fit_from_session, load_fit, load_params, read_json
+from elltio.export.routine.fitinput import body_for, fit_from_session, load_fit, load_params
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
 from elltio.export.routine.build import Routine, build_routine, check_prescription, routine_joints
 from elltio.export.firmware.tables import Tables, quantisation_bound
 
-FILES = (*C_FILES, "trajectory.bin", "trajectory.json")
 #: ``progress(text)``: told what step starts.
 Progress = Callable[[str], None]
 
@@ -195,20 +190,6 @@ def _params_json(routine: Routine) -> dict[str, Any]:
     return out
 
 
-def regenerate_c(tables: Tables, doc: dict[str, Any]) -> dict[str, bytes]:
-    """The C files' bytes from the tables and a ``trajectory.json`` document's options.
-
-    ``doc`` gives ``software_version``, ``quantisation_bound`` and ``c_options``
-    (``target``, ``prefix``; absent: the defaults). The result equals the exported
-    files when the tables are the exported ones.
-    """
-    options = doc.get("c_options") or {}
-    info = {"software_version": doc.get("software_version", ""), "quantisation_bound": doc.get("quantisation_bound", {})}
-    texts = c_files(tables, info, prefix=str(options.get("prefix", DEFAULT_PREFIX)),
-                    target=options.get("target"))
-    return {name: text.encode("ascii") for name, text in texts.items()}
-
-
 def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenance: dict[str, Any],
                 limits: MotionLimits, c_options: dict[str, str] | None = None) -> tuple[dict[str, bytes], dict[str, Any]]:
     """The files' bytes and the JSON document (``c_options``: ``target``, ``prefix``)."""
@@ -242,203 +223,6 @@ def build_files(result_parts: tuple[Routine, Tables, dict, GateReport], provenan
     doc["document_sha256"] = document_digest(doc)
     files["trajectory.json"] = (json.dumps(doc, indent=1) + "\n").encode("utf-8")
     return files, doc
-
-
-def document_digest(doc: dict[str, Any]) -> str:
-    """SHA-256 of a table document without its ``document_sha256`` field (canonical JSON).
-
-    Any edit of ``trajectory.json`` (a table digit, a limit, the file list) changes it.
-    It detects accidents and careless edits, not a forger, who can recompute it.
-    """
-    body = {k: v for k, v in doc.items() if k != "document_sha256"}
-    canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
-    return hashlib.sha256(canonical.encode("ascii")).hexdigest()
-
-
-def check_table_dir(table_dir: str | Path) -> dict[str, Any]:
-    """Check that every file of an exported directory agrees with every other and with
-    the recorded hashes; return its ``trajectory.json`` document.
-
-    The directory passes only when ``trajectory.json`` hashes to its own
-    ``document_sha256`` (no field edited), lists exactly the other files with the SHA-256
-    they were written with, ``trajectory.bin`` reads back (magic, CRC), the C files are
-    byte for byte the C that the ``.bin``'s tables give with the recorded ``c_options``
-    (:func:`regenerate_c`), and the document's ``tables`` hold the ``.bin``'s numbers.
-
-    Raises
-    ------
-    InputError
-        No readable ``trajectory.json``: not an export directory (bad input).
-    IntegrityError
-        Every disagreement found, each a reason (a failed check).
-    """
-    table_dir = Path(table_dir)
-    path = table_dir / "trajectory.json"
-    doc = read_json(path, f"missing (is {table_dir} an elltio export directory?)", "export document")
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: expected a JSON object (an elltio export document)")
-    reasons = _hash_reasons(table_dir, doc)
-    try:
-        tables = read_bin(table_dir / "trajectory.bin")
-    except TableFormatError as exc:
-        raise IntegrityError(reasons + [str(exc)]) from None
-    reasons += _c_reasons(table_dir, tables, doc)
-    reasons += check_document_tables(doc, tables, str(path))
-    if reasons:
-        raise IntegrityError(list(dict.fromkeys(reasons)))
-    return doc
-
-
-def _c_reasons(table_dir: Path, tables: Tables, doc: dict[str, Any]) -> list[str]:
-    """The C files against the C that ``trajectory.bin``'s tables give with the recorded
-    options (:func:`regenerate_c`): the first line that differs, for each file that does."""
-    try:
-        expected = regenerate_c(tables, doc)
-    except (InputError, SafetyError) as exc:  # options edited into something the generator refuses
-        return [f"{table_dir / 'trajectory.json'}: c_options cannot be used ({exc})"]
-    reasons = []
-    for name, want in expected.items():
-        try:
-            got = (table_dir / name).read_bytes()
-        except OSError:
-            continue  # said by the hash check
-        if got != want:
-            lines = list(zip(got.decode("ascii", "replace").splitlines(), want.decode("ascii").splitlines()))
-            line = next((i for i, (g, w) in enumerate(lines, 1) if g != w), len(lines) + 1)
-            reasons.append(f"{table_dir / name}: differs from the C that trajectory.bin's tables give "
-                           f"(line {line}; target {doc.get('c_options', {}).get('target')}, "
-                           f"prefix {doc.get('c_options', {}).get('prefix')})")
-    return reasons
-
-
-def _hash_reasons(table_dir: Path, doc: dict[str, Any]) -> list[str]:
-    """The recorded hashes: the document's own, and each file's; reasons they disagree."""
-    path = table_dir / "trajectory.json"
-    reasons = []
-    recorded = doc.get("document_sha256")
-    if not isinstance(recorded, str):
-        reasons.append(f"{path}: field 'document_sha256' missing (an edited document, or one older elltio wrote: "
-                       "export again)")
-    elif recorded != document_digest(doc):
-        reasons.append(f"{path}: its content differs from the exported document (document_sha256 "
-                       f"{document_digest(doc)[:12]}..., recorded {recorded[:12]}...): edited after the export")
-    files = doc.get("files") if isinstance(doc.get("files"), dict) else {}
-    listed = set(files)
-    expected = set(FILES) - {"trajectory.json"}
-    if listed != expected:
-        missing, extra = sorted(expected - listed), sorted(listed - expected)
-        reasons.append(f"{path}: field 'files' lists {sorted(listed)}, expected {sorted(expected)}"
-                       + (f" (missing {missing})" if missing else "") + (f" (unknown {extra})" if extra else ""))
-    for name in sorted(expected):
-        entry = files.get(name) if isinstance(files.get(name), dict) else {}
-        try:
-            data = (table_dir / name).read_bytes()
-        except OSError:
-            reasons.append(f"{table_dir / name}: missing, expected the file exported with it")
-            continue
-        digest = hashlib.sha256(data).hexdigest()
-        if entry and digest != entry.get("sha256"):
-            reasons.append(f"{table_dir / name}: differs from the exported file "
-                           f"(sha256 {digest[:12]}..., expected {str(entry.get('sha256'))[:12]}...)")
-    return reasons
-
-
-def _write_file(path: Path, data: bytes) -> None:
-    with open_private(path, "wb") as fh:  # 0600: the tables are a patient's exercise
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # not every file system syncs directories
-    finally:
-        os.close(fd)
-
-
-def check_out_dir(out_dir: str | Path) -> Path:
-    """Check ``--out`` before any work: a new or table-only directory in a writable place.
-
-    Returns the parent directory. Raises :class:`InputError` (exit status 2) otherwise.
-    """
-    out_dir = Path(out_dir)
-    parent = out_dir.resolve().parent
-    existing = next((p for p in (parent, *parent.parents) if p.exists()), None)
-    if existing is None or not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"{out_dir}: --out is not in a writable directory ({existing} cannot be written)")
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise InputError(f"{out_dir}: --out must be a directory, it is a file")
-        extra = sorted(set(os.listdir(out_dir)) - set(FILES))
-        if extra:
-            raise InputError(f"{out_dir}: exists and holds other files {extra}; refusing to replace it")
-    return parent
-
-
-def retire_tables(out_dir: str | Path) -> bool:
-    """Remove an earlier export from ``out_dir`` (a directory holding only table files).
-
-    Called when the gate refuses the export meant to replace it: the old tables are not
-    the new fit's and would still pass ``elltio verify``. Anything else is left alone.
-    Returns True when tables were removed.
-    """
-    out_dir = Path(out_dir)
-    if not out_dir.is_dir() or out_dir.is_symlink():
-        return False
-    names = set(os.listdir(out_dir))
-    if not names or not names <= set(FILES):
-        return False
-    old = out_dir.parent / f".{out_dir.name}.{uuid.uuid4().hex}.old"
-    os.rename(out_dir, old)  # gone at once; the files are deleted after
-    shutil.rmtree(old, ignore_errors=True)
-    _fsync_dir(out_dir.parent)
-    return True
-
-
-def write_table_dir(out_dir: str | Path, files: dict[str, bytes]) -> Path:
-    """Write all files into a temporary sibling directory, then rename it to ``out_dir``.
-
-    An existing ``out_dir`` holding only table files is replaced; one holding anything
-    else is refused (nothing of the user's is deleted). On any error nothing is left.
-    """
-    out_dir = Path(out_dir)
-    parent = check_out_dir(out_dir)
-    try:
-        private_mkdir(parent)
-    except OSError as exc:
-        raise WriteError(f"{out_dir}: --out cannot be created ({exc.strerror}: {exc.filename})") from None
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=parent))
-    except OSError as exc:
-        raise WriteError(f"{out_dir}: --out cannot be written ({exc.strerror or exc})") from exc
-    try:
-        for name in FILES:
-            _write_file(tmp / name, files[name])
-        if out_dir.exists():
-            old = parent / f".{out_dir.name}.{uuid.uuid4().hex}.old"
-            os.rename(out_dir, old)
-            try:
-                os.rename(tmp, out_dir)
-            except BaseException:
-                os.rename(old, out_dir)
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(tmp, out_dir)
-        _fsync_dir(parent)
-    except BaseException as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(exc, OSError):  # read-only, full disk...: name the user's folder, not the temporary one
-            raise WriteError(f"{out_dir}: --out cannot be written ({exc.strerror or exc})") from exc
-        raise
-    return out_dir
 
 
 def export_routine(

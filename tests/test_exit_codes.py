@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 import elltio.capture.session as session_io
 import elltio.export.exporter as exporter
+import elltio.export.firmware.tabledir as tabledir
 import elltio.fitting.batch as fit_batch
 from elltio.capture.demonstration import generate
 from elltio.capture.errors import ConfigError
@@ -113,7 +114,7 @@ def test_permission_denied_on_the_export_folder_is_exit_2(fit_file, tmp_path, mo
     def denied(prefix, suffix, dir):
         raise PermissionError(errno.EACCES, "Permission denied", os.path.join(dir, prefix + "q" + suffix))
 
-    monkeypatch.setattr(exporter.tempfile, "mkdtemp", denied)
+    monkeypatch.setattr(tabledir.tempfile, "mkdtemp", denied)
     out = tmp_path / "tables"
     result = runner.invoke(app, ["export", str(fit_file), "--out", str(out), "--repetitions", "1"])
     assert result.exit_code == 2, result.output

@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 import elltio.export.exporter as exporter
+import elltio.export.firmware.tabledir as tabledir
 from elltio.export.firmware.binfmt import read_bin, tables_from_json
 from elltio.export.errors import InputError
 from elltio.export.gate import GateFailure
@@ -141,21 +142,21 @@ def test_bad_input_exits_2_naming_file_and_field(fit_file, tmp_path):
 
 def test_an_interrupted_write_leaves_no_table_and_keeps_the_previous_one(fit_file, tmp_path, monkeypatch):
     out = tmp_path / "tables"
-    real = exporter._write_file
+    real = tabledir._write_file
 
     def failing(path, data):
         if path.name == "trajectory.json":  # the last file
             raise OSError("disk full (simulated)")
         real(path, data)
 
-    monkeypatch.setattr(exporter, "_write_file", failing)
+    monkeypatch.setattr(tabledir, "_write_file", failing)
     with pytest.raises(OSError, match="simulated"):
         exporter.export_routine(fit_file, out, repetitions=2)
     assert not out.exists() and _leftovers(tmp_path) == []
-    monkeypatch.setattr(exporter, "_write_file", real)
+    monkeypatch.setattr(tabledir, "_write_file", real)
     exporter.export_routine(fit_file, out, repetitions=2)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    monkeypatch.setattr(exporter, "_write_file", failing)
+    monkeypatch.setattr(tabledir, "_write_file", failing)
     with pytest.raises(OSError, match="simulated"):
         exporter.export_routine(fit_file, out, repetitions=3)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
