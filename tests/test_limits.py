@@ -9,6 +9,7 @@ import pty
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,7 +69,10 @@ def test_json_nested_200000_levels_is_refused_everywhere_it_is_read(tmp_path):
 
 
 def test_a_document_larger_than_the_bound_is_refused_before_it_is_read(tmp_path, monkeypatch, fit_file):
-    monkeypatch.setattr(files, "MAX_DOCUMENT_BYTES", 100)
+    # a bound above the configuration files (read through the same bounded reader) and below the fit
+    largest_config = max(p.stat().st_size for p in (Path(__file__).resolve().parent.parent / "data").glob("*.toml"))
+    fit_file.write_text(fit_file.read_text() + " " * (largest_config + 10))  # still the same JSON
+    monkeypatch.setattr(files, "MAX_DOCUMENT_BYTES", largest_config + 1)
     result = runner.invoke(app, ["export", str(fit_file), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2 and "larger than any JSON fit document elltio reads" in result.output
 
