@@ -107,10 +107,11 @@ def _samples_hash(source: Any, base: Path) -> dict[str, Any]:
     return {"samples_sha256": None}
 
 
-def read_json(path: Path, missing: str, what: str) -> Any:
-    """A JSON document; :class:`InputError` naming the file when it is missing or unreadable."""
+def read_json(path: Path, missing: str, what: str, reader: Any = bounded_json) -> Any:
+    """A JSON document (or, with ``reader=bounded_toml``, a TOML one), bounded in size and
+    nesting; :class:`InputError` naming the file when it is missing or unreadable."""
     try:
-        return bounded_json(path, what)  # size and nesting bounded
+        return reader(path, what)
     except FileNotFoundError:
         raise InputError(f"{path}: {missing}") from None
     except SessionError as exc:
@@ -253,15 +254,8 @@ def body_for(provenance: dict[str, Any], given: dict[str, Any] | None) -> Body:
 def load_params(path: str | Path) -> tuple[Demonstration, dict[str, Any]]:
     """Read a therapist's parameter file (TOML or JSON, degrees): ``(params, provenance)``."""
     path = Path(path)
-    try:
-        read = bounded_json if path.suffix.lower() == ".json" else bounded_toml
-        doc = read(path, "parameter file")
-    except FileNotFoundError:
-        raise InputError(f"{path}: parameter file not found") from None
-    except SessionError as exc:
-        raise InputError(str(exc)) from None
-    except OSError as exc:
-        raise InputError(f"{path}: not a readable TOML/JSON parameter file ({exc})") from None
+    reader = bounded_json if path.suffix.lower() == ".json" else bounded_toml
+    doc = read_json(path, "parameter file not found", "TOML/JSON parameter file", reader)
     if not isinstance(doc, dict):
         raise InputError(f"{path}: expected a table of [knee] and [ankle] parameters, got {type(doc).__name__}")
     fit = {}
