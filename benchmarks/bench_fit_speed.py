@@ -6,9 +6,10 @@ A session is the paper's exercise 1 as the brace records it: 500 s at 100 Hz
 sigma = 0.01 rad, quantised to 2 pi / 512 rad.
 
 * ``ours``: ``fit_joint`` on each joint (spectral start, 1-D omega search,
-  start values, Gauss-Newton on numba-fused normal equations, then lmfit's
-  ``least_squares`` on every sample from that optimum for the estimate and its
-  standard errors); the static hip is refused in its first check ("joint does
+  start values, Gauss-Newton on numba-fused normal equations to MINPACK's
+  gradient test or a step below 1 % of each standard error, lmfit's
+  ``least_squares`` only as the last resort; standard errors from the same
+  normal equations); the static hip is refused in its first check ("joint does
   not move") and counted in the session's time. Only the fitter: the session
   fit of the product (elltio.fitting.session_fit) adds cycles, model comparison and
   the CPM terms on top.

@@ -56,7 +56,8 @@ class ClippedModel:
         The ramp constants (fixed).
     """
 
-    def __init__(self, t: np.ndarray, q: np.ndarray, form: Form, ramp_a: float, ramp_b: float) -> None:
+    def __init__(self, t: np.ndarray, q: np.ndarray, form: Form, ramp_a: float, ramp_b: float,
+                 uniform: bool | None = None) -> None:
         self.t = np.ascontiguousarray(t, dtype=float)
         self.q = np.ascontiguousarray(q, dtype=float)
         self.form = form
@@ -70,10 +71,25 @@ class ClippedModel:
         self._raw = self.model = np.empty(0)
         self._levels: tuple[float | None, float | None] = (None, None)
         self.nfev = 0
+        self._decimated: dict[int, ClippedModel] = {}
+        self._ne: tuple[tuple, tuple[float, np.ndarray, np.ndarray]] | None = None
         n = len(self.t)
         self.dt = float(self.t[-1] - self.t[0]) / (n - 1)
-        grid = self.t[0] + self.dt * np.arange(n)
-        self.uniform = bool(np.max(np.abs(self.t - grid)) <= 1e-9 * self.dt)
+        if uniform is None:
+            grid = self.t[0] + self.dt * np.arange(n)
+            uniform = bool(np.max(np.abs(self.t - grid)) <= 1e-9 * self.dt)
+        self.uniform = uniform
+
+    def decimated(self, stride: int) -> ClippedModel:
+        """The same model on every ``stride``-th sample (made once per stride, then reused).
+
+        A copy of its own even for ``stride = 1``, so that its evaluations never
+        replace this model's cached one. An even grid stays even.
+        """
+        if stride not in self._decimated:
+            self._decimated[stride] = ClippedModel(self.t[::stride], self.q[::stride], self.form,
+                                                   self.a, self.b, self.uniform or None)
+        return self._decimated[stride]
 
     def _args(self, v: dict[str, float | None]) -> tuple:
         hi, lo = v.get("sat_high"), v.get("sat_low")
@@ -112,11 +128,21 @@ class ClippedModel:
         return self._r
 
     def normal_equations(self, v: dict[str, float | None]) -> tuple[float, np.ndarray, np.ndarray]:
-        """``(cost, J^T J, J^T r)`` over all of :data:`NAMES` (7 x 7, 7), the Jacobian never stored."""
+        """``(cost, J^T J, J^T r)`` over all of :data:`NAMES` (7 x 7, 7), the Jacobian never stored.
+
+        The last point's are kept: asked again at the same values (the solvers' stages
+        meet at the point where one stopped), they are returned without a pass. The
+        arrays are read-only.
+        """
+        key = tuple(v.get(k) for k in NAMES)
+        if self._ne is not None and self._ne[0] == key:  # the same point asked again (read-only arrays)
+            return self._ne[1]
         H, g = np.empty((7, 7)), np.empty(7)
         sse = kernels.normal_equations(self.t, self.q, *self._args(v), H, g)
         self.nfev += 1
-        return float(sse), H, g
+        H.flags.writeable = g.flags.writeable = False
+        self._ne = (key, (float(sse), H, g))
+        return self._ne[1]
 
     def jacobian(
         self, v: dict[str, float | None], names: list[str], scale: np.ndarray | None = None,

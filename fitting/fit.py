@@ -13,10 +13,12 @@ samples are numba kernels, :mod:`elltio.fitting.kernels` and :mod:`elltio.fittin
    sine, then the onset: t_shift is known from the phase only modulo the period,
    the ramps pick the multiple (or show that the recording holds no onset);
 4. Gauss-Newton on a decimated copy and on all samples (fused normal
-   equations, no Jacobian stored), then lmfit (``least_squares``, analytic
-   Jacobian of :mod:`elltio.fitting.clipmodel`) on every sample of the clipped model,
-   from the Gauss-Newton optimum: the final estimate and the standard errors
-   (covariance scaled by the reduced chi-square); see :func:`_least_squares`.
+   equations, no Jacobian stored) to MINPACK's gradient test, or to a step below
+   1 % of each standard error where a hold's kink keeps the gradient from
+   vanishing; lmfit (``least_squares``, analytic Jacobian of
+   :mod:`elltio.fitting.clipmodel`) only as the last resort. Standard errors from
+   ``inv(J^T J)`` scaled by the reduced chi-square; see
+   :func:`elltio.fitting.lsq.least_squares`.
 
 Identifiability. Once the ramps have settled (exp(-0.02 tau^2) ~ 0 after about
 20 s, exp(-2 tau^3) after about 2 s) Ci and the multiple of the period in t_shift
@@ -33,14 +35,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import lmfit
 import numpy as np
 
 from elltio.fitting.clipmodel import NAMES, ClippedModel
 from elltio.fitting.errors import InputError
 from elltio.fitting.fundamental import fundamental_omega
 from elltio.fitting.holds import drop_empty_holds, recheck_hold
-from elltio.fitting.lsq import least_squares, values_of
+from elltio.fitting.lsq import Result, least_squares, values_of
 from elltio.fitting.lsq_kernels import check_stats
 from elltio.fitting.compare import warm_up_end_s
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
@@ -123,7 +124,7 @@ def _check(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, q
 
 
-def _ci_unidentified(res: lmfit.minimizer.MinimizerResult) -> bool:
+def _ci_unidentified(res: Result) -> bool:
     """The fit walked off along Ci: no error bars, or B or Ci beyond a turn (2 pi rad).
 
     The paper form is degenerate along B = Ci (A = 0: the offset term A (1 + Ci - e1)

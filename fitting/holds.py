@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from elltio.fitting.clipmodel import ClippedModel
-from elltio.fitting.lsq import GN_DECIMATED_LEN, least_squares, values_of
+from elltio.fitting.lsq import GN_DECIMATED_LEN, Result, least_squares, values_of
 from elltio.fitting.lsq_kernels import flattened_tstat
 from elltio.fitting.model import Form
 from elltio.fitting.start import Start
@@ -14,7 +14,7 @@ RAMPS_OVER_TAU = 15.0  # s of model time: the offset ramp below 1 % (exp(-0.02 t
 HOLD_MIN_FRACTION = 0.01  # a hold found late must hold this fraction of the settled samples
 
 
-def drop_empty_holds(res: lmfit.minimizer.MinimizerResult, model: ClippedModel, s: Start) -> bool:
+def drop_empty_holds(res: Result, model: ClippedModel, s: Start) -> bool:
     """Remove a fitted hold that holds no sample; True when the start was changed."""
     changed = False
     v = values_of(res.params)
@@ -68,7 +68,7 @@ def recheck_hold(model: ClippedModel, res, s: Start, form: Form, side: str):
     v[side] = float(model.model.max() - 2 * np.sqrt(s2)) if high else float(model.model.min() + 2 * np.sqrt(s2))
     base_names = [k for k in res.params if res.params[k].vary]
     stride = max(1, n // GN_DECIMATED_LEN)
-    coarse = ClippedModel(model.t[::stride], model.q[::stride], form, model.a, model.b)
+    coarse = model.decimated(stride)
     v_base, _ = coarse.gauss_newton(v0, base_names)  # both sides at their optimum on the copy
     rc0 = coarse.residual(v_base)
     v, _ = coarse.gauss_newton(v, base_names + [side])

@@ -230,16 +230,11 @@ def test_faint_onset_of_a_held_ankle_is_found() -> None:
         assert_close(fit, p, ("t_shift", "omega", "C"))
 
 
-@pytest.mark.parametrize("joint", ["knee", "ankle"])
-def test_final_pass_matches_plain_minpack_at_convergence(joint: str) -> None:
-    """The final lmfit pass (least_squares in standard-error units, mapped back) gives the
-    estimate and standard errors of lmfit's MINPACK leastsq run to convergence on every sample."""
+def _assert_matches_minpack(fit: JointFit, t: np.ndarray, q: np.ndarray) -> None:
+    """The fit's estimate and standard errors are those of lmfit's MINPACK leastsq run to
+    convergence on every sample from it (estimate within 5 % of a standard error, errors 1 %)."""
     import lmfit
 
-    p = PAPER_EXERCISES["exercise2"][joint]
-    t = np.arange(0.0, EXERCISE_DURATION_S["exercise2"], 0.01)
-    q = record(p, t, seed=21)
-    fit = fit_joint(t, q, joint=joint)
     f = fit.params
     free = [k for k, se in fit.stderr.items() if se is not None]
     model = ClippedModel(t, q, f.form, f.ramp_a, f.ramp_b)
@@ -258,3 +253,45 @@ def test_final_pass_matches_plain_minpack_at_convergence(joint: str) -> None:
         se = ref.params[k].stderr
         assert abs(getattr(f, k) - ref.params[k].value) < 0.05 * se, k
         assert fit.stderr[k] == pytest.approx(se, rel=0.01), k
+
+
+@pytest.mark.parametrize("joint", ["knee", "ankle"])
+def test_final_pass_matches_plain_minpack_at_convergence(joint: str) -> None:
+    """The fitted optimum of exercise 2 (held at both ends) is MINPACK's optimum."""
+    p = PAPER_EXERCISES["exercise2"][joint]
+    t = np.arange(0.0, EXERCISE_DURATION_S["exercise2"], 0.01)
+    q = record(p, t, seed=21)
+    fit = fit_joint(t, q, joint=joint)
+    _assert_matches_minpack(fit, t, q)
+
+
+@pytest.mark.parametrize(("joint", "seed"), [("ankle", 7), ("knee", 20)])
+def test_step_test_optimum_matches_plain_minpack(joint: str, seed: int) -> None:
+    """Where a hold's kink keeps the gradient test from passing, the damped Gauss-Newton on
+    every sample (step below 1 % of each standard error) still lands on MINPACK's optimum.
+    These seeds are ones that take that path (found by scanning seeds 0-29)."""
+    p = PAPER_EXERCISES["exercise1"][joint]
+    t = np.arange(0.0, 500.0, 0.01)
+    q = record(p, t, seed=seed)
+    fit = fit_joint(t, q, joint=joint)
+    assert "step test passed on every sample" in fit.message
+    _assert_matches_minpack(fit, t, q)
+
+
+def test_lmfit_gives_the_last_word_when_gauss_newton_does_not_converge(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The last resort: the full-data Gauss-Newton reports no convergence (forced here), and
+    lmfit's least_squares from that point lands on MINPACK's optimum all the same."""
+    p = PAPER_EXERCISES["exercise1"]["ankle"]
+    t = np.arange(0.0, 500.0, 0.01)
+    q = record(p, t, seed=7)
+    real = ClippedModel.gauss_newton
+
+    def refusing(self: ClippedModel, v: dict, names: list[str], max_iter: int = 20):
+        out, ok = real(self, v, names, max_iter)
+        return (v, False) if len(self.t) == len(t) and max_iter == 20 else (out, ok)
+
+    monkeypatch.setattr(ClippedModel, "gauss_newton", refusing)
+    fit = fit_joint(t, q, joint="ankle")
+    assert "Gauss-Newton" not in fit.message  # lmfit's own words
+    assert fit.converged
+    _assert_matches_minpack(fit, t, q)
