@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Optional
 
@@ -53,9 +54,28 @@ if TYPE_CHECKING:  # the fitting stage (lmfit, scipy, pandas) loads only when a 
     from elltio.fitting.batch import BatchResult
 
 
-def result_json(result: BatchResult) -> str:
-    """The command's JSON document: ``{"sessions": [...], "failures": [...]}``."""
-    return json.dumps(json_safe(result.to_dict()), indent=2, allow_nan=False) + "\n"
+def result_json(result: BatchResult, pretty: bool = False) -> str:
+    """The command's JSON document: ``{"sessions": [...], "failures": [...]}``.
+
+    ``pretty``: indented, for a person at a terminal. Otherwise each session and each
+    failure is one compact line (json's C encoder: a batch of hundreds is written in a
+    fraction of the time the indented form takes); NaN and infinity become null either way.
+    """
+    doc = result.to_dict()
+    if pretty:
+        return json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n"
+    blocks = []
+    for key in ("sessions", "failures"):
+        items = ",\n".join(_compact(item) for item in doc[key])
+        blocks.append(f'"{key}": [\n{items}\n]' if items else f'"{key}": []')
+    return "{\n" + ",\n".join(blocks) + "\n}\n"
+
+
+def _compact(item: Any) -> str:
+    try:
+        return json.dumps(item, allow_nan=False)
+    except ValueError:  # a NaN or an infinity somewhere: null, as in the pretty form
+        return json.dumps(json_safe(item), allow_nan=False)
 
 
 def write_output(path: Path, result: BatchResult) -> None:
@@ -127,6 +147,14 @@ def table(result: BatchResult) -> str:
     return "\n".join(lines)
 
 
+def _is_terminal() -> bool:
+    """Whether standard output is a terminal (a person reads it)."""
+    try:
+        return sys.stdout.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
 def _one_session(paths: list[str]) -> bool:
     """Whether the paths name exactly one session (a CSV file or a session directory, no glob)."""
     if len(paths) != 1 or any(ch in paths[0] for ch in "*?["):
@@ -179,7 +207,7 @@ def run_fit(
     for session in result.sessions:  # what was applied to an OpenSim file, on stderr (stdout stays JSON)
         for note in session.get("input_conventions") or []:
             typer.echo(f"elltio: {session['source']}: {note}", err=True)
-    typer.echo(result_json(result) if as_json else table(result), nl=not as_json)
+    typer.echo(result_json(result, pretty=_is_terminal()) if as_json else table(result), nl=not as_json)
     for failure in result.failures:
         typer.echo(f"elltio: error: {failure.error}", err=True)
     if result.failures:

@@ -179,3 +179,22 @@ def test_degree_columns_are_converted(tmp_path):
     still.to_csv(path, index=False)
     res = invoke(path, "--joints", "hip")
     assert res.exit_code == 2 and "column 'hip_deg'" in res.stderr  # named as the file names it
+
+
+def test_the_json_document_compact_and_pretty_say_the_same() -> None:
+    """Piped (one compact line per session) and at a terminal (indented): the same document,
+    NaN and infinity as null in both."""
+    from elltio.fitting.batch import BatchResult, Failure
+    from elltio.pipeline.cmd_fit import result_json
+
+    sessions = [{"source": "a.csv", "joints": {"knee": {"r2": math.nan, "C": 0.45, "acf": [1.0, math.inf]}}},
+                {"source": "b.csv", "joints": {}}]
+    result = BatchResult(sessions, [Failure("c.csv", "c.csv: no such session directory or CSV file")])
+    compact, pretty = result_json(result), result_json(result, pretty=True)
+    expected = {"sessions": [{"source": "a.csv", "joints": {"knee": {"r2": None, "C": 0.45, "acf": [1.0, None]}}},
+                             {"source": "b.csv", "joints": {}}],
+                "failures": [{"source": "c.csv", "error": "c.csv: no such session directory or CSV file",
+                              "kind": "bad_input"}]}
+    assert json.loads(compact) == json.loads(pretty) == expected
+    assert len(compact.splitlines()) == 9  # 2 braces, 2 x 2 brackets, one line per item (3)
+    assert json.loads(result_json(BatchResult())) == {"sessions": [], "failures": []}
