@@ -95,7 +95,7 @@ ORDERED = (
     *((("limits", "comfort", joint), "min_deg", "max_deg", True) for joint in ("hip", "knee", "ankle")),
     (("limits", "firmware"), "min_table_rate_hz", "table_rate_hz", False),
     *((("verification", "scenarios", "monte_carlo"), key, None, False)
-      for key in ("body_mass_kg", "height_scale", "exo_mass_scale", "exo_com_scale")),
+      for key in ("body_mass_scale", "height_scale", "exo_mass_scale", "exo_com_scale")),
 )
 
 

@@ -227,7 +227,7 @@ class MassChange(Table):
 class MonteCarlo(Table):
     patients: whole(0, 1000, "patients")
     seed: whole(0, 2 ** 32 - 1)
-    body_mass_kg: pair(10, 250, "kg")
+    body_mass_scale: pair(0.2, 5)
     height_scale: pair(0.5, 1.5)
     exo_mass_scale: pair(0.1, 10)
     exo_com_scale: pair(0.5, 1.5)

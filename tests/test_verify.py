@@ -117,7 +117,25 @@ def test_monte_carlo_is_seeded_and_reports_worst_case():
     mc = a.scenarios["monte_carlo"]
     assert mc["patients"] == 3 and mc == b.scenarios["monte_carlo"]
     assert mc["worst"]["knee"]["max_deg"] >= a.joints["knee"]["max_deg"] * 0.5
-    assert 25.0 <= mc["body_mass_kg"][0] <= mc["body_mass_kg"][1] <= 60.0
+    assert 0.65 * 38.0 <= mc["body_mass_kg"][0] <= mc["body_mass_kg"][1] <= 1.6 * 38.0  # the volunteer's
+    assert mc["body_mass_drawn"] == "0.65 to 1.6 times the patient's"
+
+
+def test_monte_carlo_draws_around_the_patient():
+    """A 120 kg patient's population is drawn around 120 kg, not around the paper's volunteer."""
+    from elltio.capture.session import TABLE1_BODY
+    from elltio.export.control.scenarios import monte_carlo_patients
+
+    exo = load_config()["exoskeleton"]
+    heavy = {**TABLE1_BODY, "mass_kg": 120.0, "height_m": 1.85, "hip_height_m": 1.05, "knee_height_m": 0.56}
+    _, drawn = monte_carlo_patients(heavy, exo, {"patients": 50, "seed": 1})
+    masses = [d["body_mass_kg"] for d in drawn]
+    assert 0.65 * 120.0 <= min(masses) < 100.0 < 150.0 < max(masses) <= 1.6 * 120.0
+    _, drawn = monte_carlo_patients(heavy, exo, {"patients": 20, "seed": 1, "body_mass_scale": [0.9, 1.1]})
+    assert all(108.0 <= d["body_mass_kg"] <= 132.0 for d in drawn)
+    giant = {**heavy, "mass_kg": 240.0, "height_m": 2.25}  # drawn up to the plausible 250 kg and 2.3 m
+    _, drawn = monte_carlo_patients(giant, exo, {"patients": 20, "seed": 1})
+    assert max(d["body_mass_kg"] for d in drawn) == 250.0 and max(d["height_m"] for d in drawn) <= 2.3
 
 
 def test_thresholds_fail_with_reasons():

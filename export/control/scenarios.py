@@ -5,7 +5,9 @@
   by each ``delta_kg`` (the mass is added or removed at the shank's centre of
   mass, so lc1 and I1 about it are unchanged). The controller is not told.
 - ``monte_carlo``: ``patients`` patients drawn with a seeded generator: body mass
-  uniform in ``body_mass_kg``; height, knee height and foot length scaled together
+  the patient's times a factor uniform in ``body_mass_scale`` (default 0.65 to 1.6:
+  the paper's 38 kg volunteer gives 25 to 61 kg, the population this drew for every
+  patient before, which left a 120 kg patient's robustness checked on children); height, knee height and foot length scaled together
   by ``height_scale``; each exoskeleton link's mass by ``exo_mass_scale`` and its
   centre-of-mass and gyration fractions by ``exo_com_scale``.
 """
@@ -17,6 +19,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from elltio.capture.body import PLAUSIBLE
 from elltio.export.control.closedloop import Plant
 from elltio.export.plant.dynamics import LegParameters
 from elltio.export.errors import InputError
@@ -53,6 +56,17 @@ def _uniform(rng: np.random.Generator, cfg: Mapping[str, Any], key: str, default
     return float(rng.uniform(lo, hi))
 
 
+#: The default spread of the Monte-Carlo's body mass, a factor on the patient's.
+BODY_MASS_SCALE = (0.65, 1.6)
+
+
+def _plausible(key: str, value: float) -> float:
+    """A drawn value held inside the plausible range the body check applies (a 240 kg patient's
+    population goes up to 250 kg, not to a value the check would refuse as a unit mistake)."""
+    lo, hi = PLAUSIBLE[key]
+    return min(max(value, lo), hi)
+
+
 def monte_carlo_patients(
     body: Mapping[str, Any] | None, exoskeleton: Mapping[str, Any], cfg: Mapping[str, Any]
 ) -> tuple[list[Plant], list[dict[str, float]]]:
@@ -67,9 +81,10 @@ def monte_carlo_patients(
     for _ in range(n):
         scale = _uniform(rng, cfg, "height_scale", [0.9, 1.1])
         b = dict(base)
-        b["mass_kg"] = _uniform(rng, cfg, "body_mass_kg", [25.0, 60.0])
+        b["mass_kg"] = _plausible("mass_kg", float(base["mass_kg"]) * _uniform(rng, cfg, "body_mass_scale",
+                                                                              list(BODY_MASS_SCALE)))
         for key in ("height_m", "knee_height_m", "foot_length_m"):
-            b[key] = base[key] * scale
+            b[key] = _plausible(key, base[key] * scale)
         exo = copy.deepcopy(dict(exoskeleton))
         for link in ("shank", "foot"):
             table = exo.setdefault("links", {}).setdefault(link, {})

@@ -28,7 +28,7 @@ from elltio.export.errors import InputError
 from elltio.export.plant.params import body_parameters, leg_parameters
 from elltio.export.control.refcheck import JOINT_NAMES, check_reference, check_shapes
 from elltio.export.plant.regressor import PARAMETER_NAMES, paper_to_base
-from elltio.export.control.scenarios import mass_change_plants, monte_carlo_patients, nominal_plant
+from elltio.export.control.scenarios import BODY_MASS_SCALE, mass_change_plants, monte_carlo_patients, nominal_plant
 from elltio.export.control.verify_fit import reference_from_fit
 from elltio.export.control.verify_report import joint_summary, lyapunov_summary, parameter_summary, segment_summary
 
@@ -236,6 +236,7 @@ def _monte_carlo(q_d, qd_d, qdd_d, body, exo, vcfg, gains, theta0, common):
         "patients": len(plants),
         "seed": int(mc_cfg.get("seed", 2017)),
         "body_mass_kg": [min(masses), max(masses)],
+        "body_mass_drawn": "{:g} to {:g} times the patient's".format(*mc_cfg.get("body_mass_scale", BODY_MASS_SCALE)),
         "failed_patients": failed,
         "pass": failed == 0,
         "worst": worst,
