@@ -178,6 +178,17 @@ def is_terminal(stream: Any = None) -> bool:
         return False
 
 
+#: The help of ``--side`` wherever a session is read.
+SIDE_HELP = "Leg of an OpenSim .mot/.sto to read: r or l."
+
+
+def check_side(side: str) -> str:
+    """``--side`` as given, when it is ``r`` or ``l``; else a PipelineError (exit 2)."""
+    if side not in ("r", "l"):
+        raise PipelineError(f"--side: expected 'r' or 'l', got {side!r}")
+    return side
+
+
 def json_safe(value: Any) -> Any:
     """A JSON-safe copy of nested dicts, lists and floats: NaN and inf become null."""
     if isinstance(value, float):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Optional
 
@@ -13,7 +12,7 @@ import typer
 
 from elltio.capture.names import csv_text
 from elltio.capture.session import JOINTS, atomic_write_bytes, atomic_write_text
-from elltio.pipeline.cliutil import STATE, fail, handle_errors, json_safe
+from elltio.pipeline.cliutil import SIDE_HELP, STATE, check_side, fail, handle_errors, is_terminal, json_safe
 from elltio.pipeline.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_INTERNAL, PipelineError
 from elltio.pipeline.progress import Ticker
 
@@ -147,14 +146,6 @@ def table(result: BatchResult) -> str:
     return "\n".join(lines)
 
 
-def _is_terminal() -> bool:
-    """Whether standard output is a terminal (a person reads it)."""
-    try:
-        return sys.stdout.isatty()
-    except (AttributeError, ValueError):
-        return False
-
-
 def _one_session(paths: list[str]) -> bool:
     """Whether the paths name exactly one session (a CSV file or a session directory, no glob)."""
     if len(paths) != 1 or any(ch in paths[0] for ch in "*?["):
@@ -174,8 +165,7 @@ def run_fit(
     side: str = "r",
 ) -> BatchResult:
     """The command's work, without typer: fit, print, write; raise on bad input."""
-    if side not in ("r", "l"):
-        raise PipelineError(f"--side: expected 'r' or 'l', got {side!r}")
+    check_side(side)
     names = parse_joints(joints)
     if form not in ("intended", "paper"):
         raise PipelineError(f"--form: expected 'intended' or 'paper', got {form!r}")
@@ -207,7 +197,7 @@ def run_fit(
     for session in result.sessions:  # what was applied to an OpenSim file, on stderr (stdout stays JSON)
         for note in session.get("input_conventions") or []:
             typer.echo(f"elltio: {session['source']}: {note}", err=True)
-    typer.echo(result_json(result, pretty=_is_terminal()) if as_json else table(result), nl=not as_json)
+    typer.echo(result_json(result, pretty=is_terminal()) if as_json else table(result), nl=not as_json)
     for failure in result.failures:
         typer.echo(f"elltio: error: {failure.error}", err=True)
     if result.failures:
@@ -228,7 +218,7 @@ def register(app: typer.Typer) -> None:
         joints: Optional[str] = typer.Option(None, "--joints", help="Joints to fit, e.g. knee,ankle (each must move)."),
         form: str = typer.Option("intended", "--form", help="Trajectory reading: intended or paper."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes (default: CPU count)."),
-        side: str = typer.Option("r", "--side", help="Leg of an OpenSim .mot/.sto to read: r or l."),
+        side: str = typer.Option("r", "--side", help=SIDE_HELP),
     ) -> None:
         result = run_fit(paths, as_json=as_json, out=out, joints=joints, form=form, workers=workers, side=side)
         if any(f.internal for f in result.failures):

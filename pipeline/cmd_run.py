@@ -15,7 +15,7 @@ from typing import Any, Optional
 import typer
 
 from elltio.pipeline.bodyopt import SIMULATED_BODY_HELP, body_line, parse_body
-from elltio.pipeline.cliutil import fail, handle_errors, is_terminal
+from elltio.pipeline.cliutil import SIDE_HELP, check_side, fail, handle_errors, is_terminal
 from elltio.pipeline.errors import EXIT_BAD_INPUT, CheckFailed
 from elltio.pipeline.progress import Ticker
 
@@ -121,7 +121,8 @@ def demo(
 @handle_errors
 def run(
     port: Optional[str] = typer.Option(None, "--port", help="Serial port of the brace's coordinator."),
-    session: Optional[Path] = typer.Option(None, "--session", help="A recorded session directory (or CSV)."),
+    session: Optional[Path] = typer.Option(None, "--session", help="A recorded session directory (or CSV, "
+                                           "or OpenSim .mot/.sto)."),
     out: Optional[Path] = typer.Option(None, "--out", help="A new output folder, missing or empty (default: out/run-<time>); a used one is refused."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record (with --port)."),
     patient: Optional[str] = typer.Option(None, "--patient", help="Pseudonymous patient ID (with --port)."),
@@ -137,6 +138,7 @@ def run(
                                         "digits, or 4 for 0x81 frames); default: the first brace heard."),
     view: bool = typer.Option(False, "--view", help="Show the capture, the fit and the verdict live in a web "
                               "page (with --port; `elltio view` replays a recorded session)."),
+    side: str = typer.Option("r", "--side", help="With --session: " + SIDE_HELP),
 ) -> None:
     """The whole flow on a real brace (--port) or on a recorded session (--session)."""
     from elltio.pipeline.run import run_port, run_session
@@ -146,6 +148,8 @@ def run(
         raise fail("give exactly one of --port PORT or --session DIR", EXIT_BAD_INPUT)
     if brace is not None and port is None:
         raise fail("--brace: only with --port (a recorded session is bound to its brace already)", EXIT_BAD_INPUT)
+    if check_side(side) != "r" and session is None:
+        raise fail("--side: only with --session (an OpenSim .mot/.sto names both legs)", EXIT_BAD_INPUT)
     if view and port is None:
         raise fail("--view: only with --port (replay a recorded session with `elltio view SESSION`)", EXIT_BAD_INPUT)
     plan = None if repetitions is None else (repetitions, sets, rest)
@@ -154,7 +158,7 @@ def run(
     with Ticker("run") as ticker:  # a status line on a terminal
         if session is not None:
             res = run_session(session, target, config_file=config, prescription=plan, body=given,
-                              progress=ticker.step)
+                              progress=ticker.step, side=side)
         else:
             with capture_page(view, config, patient, exercise) as live:
                 res = run_port(port, target, duration_s=duration, patient_id=patient, exercise=exercise,
@@ -224,7 +228,7 @@ def convert(
     to: str = typer.Option("sto", "--to", help="sto (OpenSim Storage) or csv."),
     out: Path = typer.Option(..., "--out", help="File to write."),
     units: str = typer.Option("deg", "--units", help="deg or rad."),
-    side: str = typer.Option("r", "--side", help="Leg side for OpenSim coordinate names: r or l."),
+    side: str = typer.Option("r", "--side", help="Leg side for OpenSim coordinate names, read and written: r or l."),
 ) -> None:
     """Export a session's angles as OpenSim .sto or CSV with units in the header."""
     from elltio.pipeline.interop import convert_session

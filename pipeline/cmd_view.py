@@ -9,17 +9,18 @@ from typing import Optional
 
 import typer
 
-from elltio.pipeline.cliutil import handle_errors
+from elltio.pipeline.cliutil import SIDE_HELP, check_side, handle_errors
 from elltio.pipeline.errors import PipelineError
 
 
 @handle_errors
 def view_cmd(
-    session: Path = typer.Argument(..., help="A session directory (or samples CSV)."),
+    session: Path = typer.Argument(..., help="A session directory (or samples CSV, or OpenSim .mot/.sto)."),
     speed: float = typer.Option(1.0, "--speed", help="Replay speed factor (2: twice real time)."),
     config: Optional[Path] = typer.Option(None, "--config", help="Clinic configuration TOML (its comfort ranges)."),
     exit_at_end: bool = typer.Option(False, "--exit", help="Stop serving when the replay ends "
                                      "(default: keep the page until Ctrl-C)."),
+    side: str = typer.Option("r", "--side", help=SIDE_HELP),
 ) -> None:
     """Replay a recorded session in the live page (review, teaching); the fit and verdict of an
     earlier `elltio run` beside it are shown too."""
@@ -31,7 +32,7 @@ def view_cmd(
 
     if not (math.isfinite(speed) and 0.01 <= speed <= 1000.0):
         raise PipelineError(f"--speed: expected a factor from 0.01 to 1000, got {speed!r}")
-    rec = read_recording(session)
+    rec = read_recording(session, side=check_side(side))
     title = session_title(rec.meta.get("patient_id"), rec.meta.get("exercise")) + " (replay)"
     web = make_view(load_config(config), title=title, mode="replay", speed=speed)
     for name, payload in stages_beside(Path(session), rec).items():

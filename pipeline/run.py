@@ -142,13 +142,13 @@ def fit_session(rec: Recording, *, joints: list[str] | None = None, form: str = 
 def process_session(session: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
                     form: str = "intended", prescription: tuple[int, int, float] | None = None,
                     body: Mapping[str, Any] | None = None, view: Any = None,
-                    progress: Callable[[str], None] | None = None) -> SessionResult:
+                    progress: Callable[[str], None] | None = None, side: str = "r") -> SessionResult:
     """Fit, export (through the safety gate), verify and report one recorded session.
 
     Parameters
     ----------
     session
-        A session directory or a samples CSV.
+        A session directory, a samples CSV or an OpenSim motion (its ``side``, r or l).
     out_dir
         Output folder: ``fit.json``, ``export/`` (trajectory.h/.c/.bin/.json, only when
         the gate passes), ``verification.json``, ``report.html`` and ``figures/*.png``.
@@ -179,7 +179,7 @@ def process_session(session: str | Path, out_dir: str | Path, *, config_file: st
     out = Path(out_dir)
     before = set(os.listdir(out)) if out.is_dir() else None
     try:
-        return _process(session, out, config_file, form, prescription, body, view, progress)
+        return _process(session, out, config_file, form, prescription, body, view, progress, side)
     except BaseException:
         _remove_new_outputs(out, before)
         raise
@@ -200,7 +200,7 @@ def _remove_new_outputs(out: Path, before: set[str] | None) -> None:
 
 def _process(session: str | Path, out: Path, config_file: str | Path | None, form: str,
              prescription: tuple[int, int, float] | None, body: Mapping[str, Any] | None,
-             view: Any, progress: Callable[[str], None] | None) -> SessionResult:
+             view: Any, progress: Callable[[str], None] | None, side: str = "r") -> SessionResult:
     from elltio.export.envelope import load_checked_config
 
     cfg = load_checked_config(config_file)
@@ -208,7 +208,7 @@ def _process(session: str | Path, out: Path, config_file: str | Path | None, for
     say = progress or (lambda _text: None)
     t0 = time.perf_counter()
     say(f"fitting {session}")
-    rec = read_recording(session)
+    rec = read_recording(session, side=side)
     _show(view, "status", text="fitting the trajectory…")
     fit = fit_session(rec, form=form)
     fit.update(choose_body(recorded_body(fit, str(session)), body, str(session)).fields())
@@ -278,7 +278,7 @@ def _link_summary(rec: Recording) -> dict[str, Any]:
 def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: str | Path | None = None,
                 form: str = "intended", prescription: tuple[int, int, float] | None = None,
                 body: Mapping[str, Any] | None = None,
-                progress: Callable[[str], None] | None = None) -> SessionResult:
+                progress: Callable[[str], None] | None = None, side: str = "r") -> SessionResult:
     """The whole flow on a recorded session (``elltio run --session``); see :func:`process_session`.
 
     ``out_dir`` must be new (:func:`check_new_out`).
@@ -286,7 +286,7 @@ def run_session(session_dir: str | Path, out_dir: str | Path, *, config_file: st
     check_new_out(out_dir)
     check_prescription_counts(prescription)
     return process_session(session_dir, out_dir, config_file=config_file, form=form, prescription=prescription,
-                           body=body, progress=progress)
+                           body=body, progress=progress, side=side)
 
 
 def run_port(port: str, out_dir: str | Path, *, duration_s: float | None = None, patient_id: str | None = None,

@@ -90,6 +90,24 @@ def test_run_usage_errors_are_exit_2(session, tmp_path):
     assert result.exit_code == 2
 
 
+def test_run_and_view_read_the_left_leg_of_an_opensim_file_with_side(tmp_path):
+    """--side wherever a session is read: run --session and view take an OpenSim file's left leg."""
+    from pathlib import Path
+
+    squats = Path(__file__).resolve().parent.parent / "data" / "real" / "opencap_squats.mot"
+    result = runner.invoke(app, ["run", "--session", str(squats), "--side", "l", "--out", str(tmp_path / "l")])
+    assert result.exit_code == 1, result.output  # the real squat is refused by the gate, with a report
+    fit = json.loads((tmp_path / "l" / "fit.json").read_text())["sessions"][0]
+    assert any("knee_angle_l" in note for note in fit["input_conventions"])
+    assert not any("_r" in note for note in fit["input_conventions"])
+    for args in (["run", "--session", str(squats), "--side", "x", "--out", str(tmp_path / "x")],
+                 ["run", "--port", "/dev/x", "--side", "l", "--out", str(tmp_path / "p")],
+                 ["view", str(squats), "--side", "left", "--exit"]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2 and "--side" in result.output, (args, result.output)
+    assert not (tmp_path / "x").exists() and not (tmp_path / "p").exists()
+
+
 def test_run_on_a_bad_session_is_exit_2_and_names_the_file(tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()

@@ -198,6 +198,15 @@ def test_elltio_view_replays_a_session_and_exits(tmp_path):
     assert "live view: http://127.0.0.1:" in proc.stdout and "replayed 10" in proc.stdout
 
 
+def test_elltio_view_replays_the_left_leg_of_an_opensim_file():
+    squats = ROOT / "data" / "real" / "opencap_squats.mot"
+    proc = subprocess.run([sys.executable, "-m", "elltio", "view", str(squats), "--side", "l", "--speed", "400",
+                           "--exit"], capture_output=True, text=True, timeout=120,
+                          env={"BROWSER": "true", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr
+    assert f"replayed {len(read_recording(squats, side='l').t)} samples" in proc.stdout
+
+
 def test_run_port_with_a_view_shows_the_fit_then_the_verdict(tmp_path):
     from elltio.pipeline.run import run_port
 
