@@ -96,7 +96,7 @@ def demo(
     config: Optional[Path] = typer.Option(None, "--config", help=CONFIG_HELP),
 ) -> None:
     """Simulated brace -> capture over a pseudo-terminal -> fit -> export -> verify -> report."""
-    from elltio.pipeline.run import run_demo
+    from elltio.pipeline.demo import run_demo
 
     with Ticker("demo") as ticker:  # on a terminal: what runs, from the first second of the capture
         ticker.step("capturing the simulated sessions through pseudo-terminals")
