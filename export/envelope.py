@@ -26,9 +26,14 @@ never reaches the comparisons below.
   re-convergence within 0.1 deg over at least the last 10 % of the run after it.
 - The RMS window: the adaptation transient left out of the RMS lasts at most 60 s and
   at most half of the run, so the RMS always covers at least half of it.
+
+:func:`config_number` is the one reader of a configured number the rooms keep as a
+second guard after the schema (a table built in code, a test's configuration).
 """
 
 from __future__ import annotations
+
+import math
 
 from pathlib import Path
 from typing import Any, Mapping
@@ -159,3 +164,29 @@ def load_checked_config(clinic_file: str | Path | None = None) -> dict[str, dict
     config = load_config(clinic_file)
     check_envelope(config, origin_of(clinic_file))
     return config
+
+
+def config_number(table: Mapping[str, Any], key: str, where: str, *, at_least: float | None = None,
+                  above: float | None = None) -> float:
+    """``table[key]`` as a finite float, ``>= at_least`` and ``> above`` when given.
+
+    ``where`` names the table for the message, e.g. ``"exoskeleton: [links.shank]"``.
+
+    Raises
+    ------
+    InputError
+        The key is missing, not a number, not finite or out of its bound (naming each).
+    """
+    try:
+        value = float(table[key])
+    except KeyError as exc:
+        raise InputError(f"{where} needs {key!r}") from exc
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where} {key} must be a number, got {table[key]!r}") from exc
+    if not math.isfinite(value):
+        raise InputError(f"{where} {key} must be a finite number, got {value!r}")
+    if at_least is not None and value < at_least:
+        raise InputError(f"{where} {key} must be >= {at_least:g}, got {value!r}")
+    if above is not None and value <= above:
+        raise InputError(f"{where} {key} must be > {above:g}, got {value!r}")
+    return value

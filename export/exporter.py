@@ -40,7 +40,8 @@ from elltio.export.routine.exercise import Demonstration
 from elltio.export.routine.fitinput import body_for, fit_from_session, load_fit, load_params
 from elltio.export.gate import GateFailure, GateReport, model_diagnostics, run_gate
 from elltio.export.routine.motion import MotionLimits, motion_limits
-from elltio.export.routine.build import Routine, build_routine, check_prescription, routine_joints
+from elltio.export.routine.build import Routine, build_routine, routine_joints
+from elltio.export.routine.length import check_counts
 from elltio.export.firmware.tables import Tables, quantisation_bound
 
 #: ``progress(text)``: told what step starts.
@@ -285,7 +286,7 @@ def export_routine(
     config = load_checked_config(config_file)
     if (fit_json is None) == (params_file is None):
         raise InputError("export: give either a fit JSON or --params FILE (exactly one)")
-    check_prescription(repetitions, sets, rest_s)
+    check_counts(repetitions, sets, rest_s)
     fit, provenance = load_fit(fit_json, session) if fit_json is not None else load_params(params_file)  # type: ignore[arg-type]
     return _export(fit, provenance, out_dir, config, (repetitions, sets, rest_s), body, say, (profile, c_prefix),
                    progress)
@@ -332,7 +333,7 @@ def export_fit(
     if out_dir is not None:
         check_out_dir(out_dir)
     check_envelope(config)
-    check_prescription(repetitions, sets, rest_s)
+    check_counts(repetitions, sets, rest_s)
     fit, provenance = fit_from_session(session_fit)
     provenance["fit_file"] = None if fit_file is None else str(fit_file)
     return _export(fit, provenance, out_dir, dict(config), (repetitions, sets, rest_s), body, say,

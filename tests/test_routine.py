@@ -135,7 +135,7 @@ def test_fades_join_the_model_and_the_still_pose_with_continuous_jerk():
 
 def test_bad_prescriptions_are_refused():
     ex = PAPER_EXERCISES["exercise2"]
-    with pytest.raises(InputError, match="repetitions and sets"):
+    with pytest.raises(InputError, match="repetitions per set: expected a whole number from 1 to 65535"):
         build_routine(ex, LIMITS, repetitions=0)
     with pytest.raises(InputError, match="too short"):
         build_routine(ex, LIMITS, repetitions=1, sets=2, rest_s=0.01)

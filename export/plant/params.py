@@ -31,6 +31,7 @@ from elltio.capture.config import load_config
 from elltio.capture.errors import SessionError
 from elltio.capture.session import TABLE1_BODY
 from elltio.export.plant.dynamics import GRAVITY, LegParameters
+from elltio.export.envelope import config_number
 from elltio.export.errors import InputError
 
 WINTER = {
@@ -64,15 +65,7 @@ def body_parameters(body: Mapping[str, Any] | None = None, source: str = "body")
 
 
 def _number(table: Mapping[str, Any], key: str, where: str) -> float:
-    try:
-        value = float(table[key])
-    except KeyError as exc:
-        raise InputError(f"exoskeleton: [{where}] needs {key!r}") from exc
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"exoskeleton: [{where}].{key} must be a number, got {table[key]!r}") from exc
-    if not math.isfinite(value) or value < 0:
-        raise InputError(f"exoskeleton: [{where}].{key} must be >= 0, got {value!r}")
-    return value
+    return config_number(table, key, f"exoskeleton: [{where}]", at_least=0.0)
 
 
 def _combine(m_a: float, c_a: float, i_a: float, m_b: float, c_b: float, i_b: float):

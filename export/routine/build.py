@@ -231,14 +231,6 @@ def start_sample(params: dict[str, RoutineJoint], limits: MotionLimits, n_w: int
     return int(idx[-1]) + 1
 
 
-def check_prescription(repetitions: int, sets: int, rest_s: float) -> None:
-    """Refuse a prescription no routine can follow (:class:`InputError`)."""
-    if repetitions < 1 or sets < 1:
-        raise InputError(f"routine: repetitions and sets must be >= 1, got {repetitions} and {sets}")
-    if sets > 1 and not (math.isfinite(rest_s) and rest_s >= 0):
-        raise InputError(f"routine: rest must be a non-negative number of seconds, got {rest_s}")
-
-
 def routine_joints(fit: Demonstration | Mapping[str, TrajectoryParams], limits: MotionLimits,
                    rate_hz: int) -> dict[str, RoutineJoint]:
     """The joints a routine would be built from, holds placed (for the checks of one that cannot be built)."""
@@ -283,7 +275,6 @@ def build_routine(
         their phase relation, or judged so by the fitting stage).
     """
     rate = limits.table_rate_hz if rate_hz is None else int(rate_hz)
-    check_prescription(repetitions, sets, rest_s)
     check_length(Demonstration.of(fit).moving, limits, repetitions=repetitions, sets=sets,
                  rest_s=rest_s)  # before any array
     if not any(thresholds):

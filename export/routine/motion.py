@@ -14,6 +14,7 @@ from typing import Any, Callable
 import numpy as np
 
 from elltio.capture.config import comfort_limits, load_config
+from elltio.export.envelope import config_number
 from elltio.export.errors import InputError
 
 #: The actuated joints of the exoskeleton, in table order (the hip is not actuated).
@@ -82,15 +83,7 @@ class MotionLimits:
 
 
 def _number(table: dict[str, Any], key: str, where: str, positive: bool = True) -> float:
-    try:
-        value = float(table[key])
-    except KeyError as exc:
-        raise InputError(f"limits: [{where}] needs {key}") from exc
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"limits: [{where}] {key} must be a number, got {table[key]!r}") from exc
-    if not math.isfinite(value) or (positive and value <= 0):
-        raise InputError(f"limits: [{where}] {key} must be a positive number, got {value!r}")
-    return value
+    return config_number(table, key, f"limits: [{where}]", above=0.0 if positive else None)
 
 
 def motion_limits(config: dict[str, dict[str, Any]] | None = None) -> MotionLimits:
