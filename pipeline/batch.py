@@ -25,7 +25,7 @@ from elltio.capture.names import csv_text, validate_patient_id
 from elltio.capture.session import atomic_write_bytes, atomic_write_text, read_meta
 from elltio.pipeline.errors import PipelineError
 from elltio.pipeline.figures import new_figure, png_bytes
-from elltio.pipeline.report import CSS, esc, table
+from elltio.pipeline.markup import CSS, esc, table
 
 Progress = Callable[[int, int], None]
 START_KEYS = ("start_utc", "start_time", "started_utc", "start")
