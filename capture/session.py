@@ -23,6 +23,7 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -44,6 +45,12 @@ MAX_PLAUSIBLE_RAD = math.pi
 #: the exoskeleton's tables hold one fitted period of it; a larger file is refused before it is
 #: parsed (a 10-million-row file would take gigabytes and many minutes to fit).
 MAX_SESSION_SAMPLES = 1_000_000
+#: Files up to this size are read whole and parsed in one pass when strictly formed (a
+#: million rows of four ``%.9g`` columns is about 60 MB); larger ones have their rows counted
+#: in blocks first (nothing parsed) and are read by pandas.
+FAST_READ_MAX_BYTES = 128 << 20
+#: A samples table: a DataFrame, or column name -> numbers (:mod:`elltio.capture.fastcsv`).
+Table = pd.DataFrame | Mapping[str, np.ndarray]
 #: The paper's Table 1: the volunteer's body parameters (SI units), the session's ``body``
 #: field names, and the default patient wherever a session gives none.
 TABLE1_BODY: dict[str, float] = {
@@ -93,6 +100,20 @@ class Recording:
         return pd.DataFrame(data)
 
 
+class PlainColumns(dict):
+    """Column name -> values of a plain CSV (:func:`elltio.capture.fastcsv.read_plain_csv`).
+
+    The values are finite by construction; ``peak`` (column -> largest magnitude) and
+    ``increasing`` (does ``t_s`` strictly increase) come from the same pass, so that
+    :func:`frame_to_recording` need not look at the samples again.
+    """
+
+    def __init__(self, columns: dict[str, np.ndarray], peak: dict[str, float], increasing: bool) -> None:
+        super().__init__(columns)
+        self.peak = peak
+        self.increasing = increasing
+
+
 def _count_rows(path: Path) -> int:
     """Lines in a file (cheap: newlines counted in 1 MiB blocks, nothing parsed)."""
     rows = 0
@@ -102,14 +123,30 @@ def _count_rows(path: Path) -> int:
     return rows
 
 
-def _read_csv(path: Path) -> pd.DataFrame:
+def _check_rows(path: Path, rows: int) -> None:
+    if rows > MAX_SESSION_SAMPLES:
+        raise SessionError(
+            f"{path}: {rows} samples, more than a session holds (at most {MAX_SESSION_SAMPLES}: "
+            f"{MAX_SESSION_SAMPLES / 100 / 3600:.1f} h at the brace's 100 Hz; a demonstration lasts minutes, "
+            "and the exoskeleton plays one fitted period of it)")
+
+
+def _read_csv(path: Path) -> Table:
+    """The samples of a CSV file: one pass for the plain form elltio writes, pandas for anything else.
+
+    A strictly formed file of at most :data:`FAST_READ_MAX_BYTES` and :data:`MAX_SESSION_SAMPLES`
+    rows is read once and parsed in one pass by :func:`elltio.capture.fastcsv.read_plain_csv`
+    (the same doubles pandas gives). Any other file has its rows counted (and is refused above
+    :data:`MAX_SESSION_SAMPLES`) before pandas parses it, whose errors name what is wrong.
+    """
     try:
-        rows = _count_rows(path) - 1  # the header
-        if rows > MAX_SESSION_SAMPLES:
-            raise SessionError(
-                f"{path}: {rows} samples, more than a session holds (at most {MAX_SESSION_SAMPLES}: "
-                f"{MAX_SESSION_SAMPLES / 100 / 3600:.1f} h at the brace's 100 Hz; a demonstration lasts minutes, "
-                "and the exoskeleton plays one fitted period of it)")
+        from elltio.capture.fastcsv import read_padded, read_plain_csv  # numba: loaded on first read
+
+        whole = read_padded(path, FAST_READ_MAX_BYTES)
+        plain = read_plain_csv(*whole, MAX_SESSION_SAMPLES, TIME_COLUMN) if whole is not None else None
+        if plain is not None:
+            return PlainColumns(*plain)
+        _check_rows(path, _count_rows(path) - 1)  # the header
         frame = pd.read_csv(path)
     except FileNotFoundError as exc:
         raise SessionError(f"{path}: file not found") from exc
@@ -122,12 +159,21 @@ def _read_csv(path: Path) -> pd.DataFrame:
     return frame
 
 
-def _column(path: Path, frame: pd.DataFrame, name: str) -> np.ndarray:
-    values = pd.to_numeric(frame[name], errors="coerce").to_numpy(dtype=float)
+def _names(table: Table) -> list[Any]:
+    return list(table.columns) if isinstance(table, pd.DataFrame) else list(table)
+
+
+def _column(path: Path, table: Table, name: str) -> np.ndarray:
+    if isinstance(table, PlainColumns):
+        return table[name]  # finite by construction
+    if isinstance(table, pd.DataFrame):
+        values = pd.to_numeric(table[name], errors="coerce").to_numpy(dtype=float)
+    else:
+        values = np.asarray(table[name], dtype=float)
     bad = ~np.isfinite(values)
     if bad.any():
         row = int(np.argmax(bad))
-        raw = frame[name].iloc[row]
+        raw = table[name].iloc[row] if isinstance(table, pd.DataFrame) else values[row]
         shown = repr(raw.item() if hasattr(raw, "item") else raw)
         raise SessionError(
             f"{path}: column {name!r} row {row + 2}: expected a finite number, got {shown} "
@@ -148,14 +194,14 @@ def _check_time(path: Path, t: np.ndarray) -> None:
         )
 
 
-def _check_column_names(path: Path, frame: pd.DataFrame) -> None:
+def _check_column_names(path: Path, names: list[Any]) -> None:
     """Refuse a column that names a joint in any other form than ``<joint>_rad`` / ``<joint>_deg``.
 
     Units are never guessed, and a joint is never dropped silently: ``Knee_Rad`` or
     ``ankle_radians`` is an error, not an absent joint. Other columns are ignored.
     """
     known = {TIME_COLUMN} | {f"{j}_{u}" for j in JOINTS for u in ("rad", "deg")}
-    for name in frame.columns:
+    for name in names:
         text = str(name)
         if text in known:
             continue
@@ -169,8 +215,18 @@ def _check_column_names(path: Path, frame: pd.DataFrame) -> None:
             raise SessionError(f"{path}: column {text!r}: expected the time column named {TIME_COLUMN!r} (seconds)")
 
 
-def frame_to_recording(frame: pd.DataFrame, source: str | Path, meta: dict[str, Any] | None = None) -> Recording:
+def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | None = None) -> Recording:
     """Validate a samples table and turn it into a :class:`Recording`.
+
+    Parameters
+    ----------
+    frame
+        A DataFrame, or column name -> numbers (as :func:`elltio.capture.fastcsv.read_plain_csv`
+        gives them); the same checks and messages either way.
+    source
+        The file the table came from, for messages.
+    meta
+        The recording's metadata.
 
     Raises
     ------
@@ -179,21 +235,23 @@ def frame_to_recording(frame: pd.DataFrame, source: str | Path, meta: dict[str, 
         a joint given twice, or a ``_rad`` column whose values look like degrees.
     """
     path = Path(source)
-    if TIME_COLUMN not in frame.columns:
+    names = _names(frame)
+    if TIME_COLUMN not in names:
         raise SessionError(
-            f"{path}: missing column {TIME_COLUMN!r} (seconds); found {list(frame.columns)}"
+            f"{path}: missing column {TIME_COLUMN!r} (seconds); found {names}"
         )
-    _check_column_names(path, frame)
+    _check_column_names(path, names)
     t = _column(path, frame, TIME_COLUMN)
-    _check_time(path, t)
+    if not (isinstance(frame, PlainColumns) and frame.increasing and t.size >= 2):
+        _check_time(path, t)
     angles: dict[str, np.ndarray] = {}
     for joint in JOINTS:
         rad, deg = f"{joint}_rad", f"{joint}_deg"
-        if rad in frame.columns and deg in frame.columns:
+        if rad in names and deg in names:
             raise SessionError(f"{path}: joint {joint!r} given twice, as {rad!r} and {deg!r}")
-        if rad in frame.columns:
+        if rad in names:
             values = _column(path, frame, rad)
-            peak = float(np.max(np.abs(values)))
+            peak = frame.peak[rad] if isinstance(frame, PlainColumns) else float(np.max(np.abs(values)))
             if peak > MAX_PLAUSIBLE_RAD:
                 raise SessionError(
                     f"{path}: column {rad!r}: values up to {peak:.4g} look like degrees "
@@ -201,13 +259,13 @@ def frame_to_recording(frame: pd.DataFrame, source: str | Path, meta: dict[str, 
                     f"rename the column {deg!r} if they are degrees"
                 )
             angles[joint] = values
-        elif deg in frame.columns:
+        elif deg in names:
             angles[joint] = np.radians(_column(path, frame, deg))
     if not angles:
         expected = [f"{j}_rad" for j in JOINTS]
         raise SessionError(
             f"{path}: no angle column; expected one or more of {expected} "
-            f"(or *_deg), found {list(frame.columns)}"
+            f"(or *_deg), found {names}"
         )
     units = {"t": "s", **{j: "rad" for j in angles}}
     return Recording(str(path), t, angles, dict(meta or {}), units)
