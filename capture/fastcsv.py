@@ -244,4 +244,4 @@ def read_plain_csv(buf: np.ndarray, n: int, max_rows: int,
         out[intcol] += 0.0  # an integer column: -0 is 0, as in pandas
     out.flags.writeable = False
     columns = {name: out[j] for j, name in enumerate(names)}
-    return columns, dict(zip(names, peak.tolist())), bool(increasing)
+    return columns, dict(zip(names, peak.tolist())), bool(increasing) and tcol >= 0

@@ -124,3 +124,66 @@ def test_written_session_files_are_private_whatever_the_umask(tmp_path):
     assert (tmp_path / "new" / "s" / "samples.csv").stat().st_mode & 0o777 == 0o600
     assert (tmp_path / "new" / "s").stat().st_mode & 0o777 == 0o700
     assert (tmp_path / "new").stat().st_mode & 0o777 == 0o700
+
+
+def _pandas_recording(path):
+    """What the reader gave before the one-pass path: pandas' table, the same checks."""
+    from elltio.capture.session import frame_to_recording
+
+    return frame_to_recording(pd.read_csv(path), path)
+
+
+def _same(a, b):
+    assert a.joints == b.joints and a.units == b.units and a.source == b.source
+    assert a.t.dtype == b.t.dtype and a.t.tobytes() == b.t.tobytes()
+    for joint in a.joints:
+        assert a.angles[joint].dtype == b.angles[joint].dtype
+        assert a.angles[joint].tobytes() == b.angles[joint].tobytes(), joint
+
+
+@pytest.mark.parametrize("example", ["exercise1", "exercise2"])
+def test_example_sessions_read_in_one_pass_as_pandas_reads_them(example):
+    from pathlib import Path
+
+    from elltio.capture.session import PlainColumns, _read_csv
+
+    samples = Path(__file__).resolve().parent.parent / "data" / "examples" / example / "samples.csv"
+    assert isinstance(_read_csv(samples), PlainColumns)  # the fast path, not a silent fallback
+    rec = read_recording(samples.parent)
+    _same(rec, _pandas_recording(samples))
+    assert rec.meta["schema_version"] == 1
+
+
+@pytest.mark.parametrize("newline", ["\n", "\r\n"])
+def test_a_written_session_reads_back_bit_for_bit_through_either_path(tmp_path, newline):
+    rng = np.random.default_rng(7)
+    t = np.arange(3000) / 100.0
+    rec = Recording("x", t, {"hip": rng.normal(0, 0.4, t.size), "knee": -np.minimum(np.abs(rng.normal(0, 1, t.size)), 3.0),
+                             "ankle": rng.normal(0, 1e-7, t.size)})
+    write_session(tmp_path / "s", rec, {"patient_id": "P0001"})
+    samples = tmp_path / "s" / "samples.csv"
+    samples.write_bytes(samples.read_bytes().replace(b"\n", newline.encode()))
+    from elltio.capture.session import PlainColumns, _read_csv
+
+    assert isinstance(_read_csv(samples), PlainColumns)
+    _same(read_recording(samples), _pandas_recording(samples))
+
+
+def test_degrees_and_other_columns_read_the_same_through_either_path(tmp_path):
+    path = _csv(tmp_path, "t_s,knee_deg,ankle_rad,extra\n0,10,-0.5,1\n0.01,-20.5,0.25,2\n0.02,30,0,3\n")
+    _same(read_recording(path), _pandas_recording(path))
+
+
+@pytest.mark.parametrize("text", [
+    "t_s,knee_rad\n0,0\n0,0.1\n", "t_s,knee_rad\n0,0\n0.01,45.0\n", "t_s,knee_rad\n0,0.1\n",
+    "time,knee_rad\n0,0\n1,0\n", "t_s,foo\n0,0\n1,0\n", "t_s,knee_rad,knee_deg\n0,0,0\n1,0,0\n",
+    "t_s,Knee_Rad\n0,0\n1,0\n",
+])
+def test_plain_files_with_bad_content_get_the_pandas_paths_message(tmp_path, text):
+    """The checks after the one-pass read say exactly what they said after pandas."""
+    path = _csv(tmp_path, text)
+    with pytest.raises(SessionError) as fast:
+        read_recording(path)
+    with pytest.raises(SessionError) as careful:
+        _pandas_recording(path)
+    assert str(fast.value) == str(careful.value)
