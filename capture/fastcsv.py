@@ -49,12 +49,18 @@ OK, NOT_PLAIN, TOO_MANY_ROWS = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
+def _u(i):
+    """An index as unsigned: numba then skips the negative-index wraparound of every access."""
+    return np.uint64(i)
+
+
+@njit(cache=True, inline="always")
 def _load8(words, i):
     """Bytes ``i .. i + 7`` of the buffer as a little-endian word (two aligned loads)."""
     w = i >> 3
     sh = np.uint64((i & 7) * 8)
-    lo = words[w] >> sh
-    hi = (words[w + 1] << (np.uint64(63) - sh)) << np.uint64(1)
+    lo = words[_u(w)] >> sh
+    hi = (words[_u(w + 1)] << (np.uint64(63) - sh)) << np.uint64(1)
     return lo | hi
 
 
@@ -71,7 +77,7 @@ def _eight_digits(x):
 def _digit_run(buf, i, mant):
     """Read the digits at ``i`` one by one into ``mant``; the position after them and the new ``mant``."""
     while True:
-        d = np.int64(buf[i]) - 48
+        d = np.int64(buf[_u(i)]) - 48
         if d < 0 or d > 9:
             return i, mant
         mant = mant * 10 + d
@@ -90,12 +96,12 @@ def _fraction(buf, words, i, mant):
 @njit(cache=True, inline="always")
 def _exponent(buf, i):
     """An exponent's value after ``e``/``E`` at ``i``, and the position after it (-1: no digits)."""
-    eneg = buf[i] == 45
-    i += np.int64(eneg or buf[i] == 43)
+    eneg = buf[_u(i)] == 45
+    i += np.int64(eneg or buf[_u(i)] == 43)
     e = 0
     first = i
-    while 48 <= buf[i] <= 57:
-        e = min(e * 10 + np.int64(buf[i]) - 48, 9999)  # larger is outside the fast path anyway
+    while 48 <= buf[_u(i)] <= 57:
+        e = min(e * 10 + np.int64(buf[_u(i)]) - 48, 9999)  # larger is outside the fast path anyway
         i += 1
     if i == first:
         return 0, -1
@@ -104,7 +110,7 @@ def _exponent(buf, i):
 
 @njit(cache=True)
 def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
-    """Parse rows of ``out.shape[0]`` plain numbers from ``buf[start:n]`` into ``out[:, :rows]``.
+    """Parse rows of ``out.shape[0]`` plain numbers from ``buf[_u(start:n)]`` into ``out[:, :rows]``.
 
     ``buf`` holds zero bytes from ``n`` on (at least 16, and ``words`` is the same
     memory as 64-bit words). Returns ``(status, rows, increasing)``: ``intcol[j]`` ends
@@ -121,15 +127,15 @@ def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
         if row >= cap:
             return TOO_MANY_ROWS, row, False
         for j in range(ncols):
-            c = buf[i]
+            c = buf[_u(i)]
             neg = c == 45
             i += np.int64(neg or c == 43)
             first = i
             i, mant = _digit_run(buf, i, np.int64(0))
             digits = i - first
             exp10 = 0
-            if buf[i] == 46:  # '.'
-                intcol[j] = False
+            if buf[_u(i)] == 46:  # '.'
+                intcol[_u(j)] = False
                 i += 1
                 frac = i
                 i, mant = _fraction(buf, words, i, mant)
@@ -137,8 +143,8 @@ def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
                 digits -= exp10
             if digits == 0 or digits > 18:
                 return NOT_PLAIN, row, False
-            if (buf[i] | 32) == 101:  # 'e' 'E'
-                intcol[j] = False
+            if (buf[_u(i)] | 32) == 101:  # 'e' 'E'
+                intcol[_u(j)] = False
                 e, i = _exponent(buf, i + 1)
                 if i < 0:
                     return NOT_PLAIN, row, False
@@ -147,21 +153,21 @@ def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
             if mant != 0:
                 if mant >= _MANT_MAX or exp10 > 22 or exp10 < -22:
                     return NOT_PLAIN, row, False
-                value = value * pow10[exp10] if exp10 >= 0 else value / pow10[-exp10]
+                value = value * pow10[_u(exp10)] if exp10 >= 0 else value / pow10[_u(-exp10)]
             value = -value if neg else value
-            out[j, row] = value
-            peak[j] = max(peak[j], abs(value))
+            out[_u(j), _u(row)] = value
+            peak[_u(j)] = max(peak[_u(j)], abs(value))
             if j == tcol:
                 increasing &= value > previous
                 previous = value
-            c = buf[i]
+            c = buf[_u(i)]
             if j < ncols - 1:
                 if c != 44:  # ','
                     return NOT_PLAIN, row, False
                 i += 1
             elif i < n:
                 i += np.int64(c == 13)  # '\r' only as part of '\r\n'
-                if buf[i] != 10:
+                if buf[_u(i)] != 10:
                     return NOT_PLAIN, row, False
                 i += 1
         row += 1
