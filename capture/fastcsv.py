@@ -110,7 +110,7 @@ def _exponent(buf, i):
 
 @njit(cache=True)
 def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
-    """Parse rows of ``out.shape[0]`` plain numbers from ``buf[_u(start:n)]`` into ``out[:, :rows]``.
+    """Parse rows of ``out.shape[0]`` plain numbers from ``buf[start:n]`` into ``out[:, :rows]``.
 
     ``buf`` holds zero bytes from ``n`` on (at least 16, and ``words`` is the same
     memory as 64-bit words). Returns ``(status, rows, increasing)``: ``intcol[j]`` ends
