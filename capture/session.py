@@ -21,9 +21,9 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -43,7 +43,8 @@ MAX_PLAUSIBLE_RAD = math.pi
 #: Most samples a session may hold (rows of samples.csv): 2.8 h at the brace's 100 Hz. A
 #: therapist's demonstration lasts minutes (the paper's longest is 500 s, 50 000 samples) and
 #: the exoskeleton's tables hold one fitted period of it; a larger file is refused before it is
-#: parsed (a 10-million-row file would take gigabytes and many minutes to fit).
+#: parsed whole (a 10-million-row file would take gigabytes and many minutes to fit): the one-pass
+#: reader stops at this many rows, the pandas path counts the lines first.
 MAX_SESSION_SAMPLES = 1_000_000
 #: Files up to this size are read whole and parsed in one pass when strictly formed (a
 #: million rows of four ``%.9g`` columns is about 60 MB); larger ones have their rows counted
