@@ -55,16 +55,6 @@ def _u(i):
 
 
 @njit(cache=True, inline="always")
-def _load8(words, i):
-    """Bytes ``i .. i + 7`` of the buffer as a little-endian word (two aligned loads)."""
-    w = i >> 3
-    sh = np.uint64((i & 7) * 8)
-    lo = words[_u(w)] >> sh
-    hi = (words[_u(w + 1)] << (np.uint64(63) - sh)) << np.uint64(1)
-    return lo | hi
-
-
-@njit(cache=True, inline="always")
 def _eight_digits(x):
     """The number written by 8 digit bytes ``x`` (each already minus ``'0'``), first byte first."""
     x = (x * np.uint64(10)) + (x >> np.uint64(8))
@@ -87,7 +77,7 @@ def _digit_run(buf, i, mant):
 @njit(cache=True, inline="always")
 def _fraction(buf, words, i, mant):
     """Like :func:`_digit_run`, eight digits at once first when there are eight."""
-    x = _load8(words, i) ^ _ZEROS
+    x = words[_u(i)] ^ _ZEROS  # the 8 bytes from i on
     if ((x | ((x & _LOW7) + _TEN_UP)) & _HIGH) == 0:
         return _digit_run(buf, i + 8, mant * 100000000 + _eight_digits(x))
     return _digit_run(buf, i, mant)
@@ -112,8 +102,8 @@ def _exponent(buf, i):
 def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
     """Parse rows of ``out.shape[0]`` plain numbers from ``buf[start:n]`` into ``out[:, :rows]``.
 
-    ``buf`` holds zero bytes from ``n`` on (at least 16, and ``words`` is the same
-    memory as 64-bit words). Returns ``(status, rows, increasing)``: ``intcol[j]`` ends
+    ``buf`` holds zero bytes from ``n`` on (at least 16); ``words[i]`` is its 8 bytes
+    from byte ``i`` on (:func:`_words`). Returns ``(status, rows, increasing)``: ``intcol[j]`` ends
     true when every field of column ``j`` was an integer literal, ``peak[j]`` is the
     largest magnitude in column ``j`` and ``increasing`` whether column ``tcol`` strictly
     increases (``tcol`` -1: no such column).
@@ -197,6 +187,11 @@ def read_padded(path: Path, max_bytes: int) -> tuple[np.ndarray, int] | None:
     return buf, n
 
 
+def _words(buf: np.ndarray) -> np.ndarray:
+    """Element ``i``: the 8 bytes of ``buf`` from byte ``i`` on, as a little-endian ``uint64``."""
+    return np.ndarray((buf.size - 7,), dtype="<u8", buffer=buf, strides=(1,))
+
+
 def header_names(head: bytes) -> tuple[list[str], int] | None:
     """The column names of a plain header line and the offset of the first row, or ``None``."""
     end = head.find(b"\n")
@@ -242,7 +237,7 @@ def read_plain_csv(buf: np.ndarray, n: int, max_rows: int,
     intcol = np.ones(ncols, dtype=np.bool_)
     peak = np.zeros(ncols)
     tcol = names.index(time) if time in names else -1
-    status, rows, increasing = _parse(buf, buf.view(np.uint64), n, start, out, intcol, peak, tcol, _POW10)
+    status, rows, increasing = _parse(buf, _words(buf), n, start, out, intcol, peak, tcol, _POW10)
     if status != OK or rows == 0:
         return None
     out = out[:, :rows]
