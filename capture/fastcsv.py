@@ -99,23 +99,19 @@ def _exponent(buf, i):
 
 
 @njit(cache=True)
-def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
+def _parse(buf, words, n, start, out, intcol, pow10):
     """Parse rows of ``out.shape[0]`` plain numbers from ``buf[start:n]`` into ``out[:, :rows]``.
 
     ``buf`` holds zero bytes from ``n`` on (at least 16); ``words[i]`` is its 8 bytes
-    from byte ``i`` on (:func:`_words`). Returns ``(status, rows, increasing)``: ``intcol[j]`` ends
-    true when every field of column ``j`` was an integer literal, ``peak[j]`` is the
-    largest magnitude in column ``j`` and ``increasing`` whether column ``tcol`` strictly
-    increases (``tcol`` -1: no such column).
+    from byte ``i`` on (:func:`_words`). Returns ``(status, rows)``; ``intcol[j]`` ends
+    true when every field of column ``j`` was an integer literal.
     """
     ncols, cap = out.shape
     i = start
     row = 0
-    increasing = True
-    previous = -np.inf
     while i < n:
         if row >= cap:
-            return TOO_MANY_ROWS, row, False
+            return TOO_MANY_ROWS, row
         for j in range(ncols):
             c = buf[_u(i)]
             neg = c == 45
@@ -132,36 +128,32 @@ def _parse(buf, words, n, start, out, intcol, peak, tcol, pow10):
                 exp10 = frac - i
                 digits -= exp10
             if digits == 0 or digits > 18:
-                return NOT_PLAIN, row, False
+                return NOT_PLAIN, row
             if (buf[_u(i)] | 32) == 101:  # 'e' 'E'
                 intcol[_u(j)] = False
                 e, i = _exponent(buf, i + 1)
                 if i < 0:
-                    return NOT_PLAIN, row, False
+                    return NOT_PLAIN, row
                 exp10 += e
             value = float(mant)
             if mant != 0:
                 if mant >= _MANT_MAX or exp10 > 22 or exp10 < -22:
-                    return NOT_PLAIN, row, False
+                    return NOT_PLAIN, row
                 value = value * pow10[_u(exp10)] if exp10 >= 0 else value / pow10[_u(-exp10)]
             value = -value if neg else value
             out[_u(j), _u(row)] = value
-            peak[_u(j)] = max(peak[_u(j)], abs(value))
-            if j == tcol:
-                increasing &= value > previous
-                previous = value
             c = buf[_u(i)]
             if j < ncols - 1:
                 if c != 44:  # ','
-                    return NOT_PLAIN, row, False
+                    return NOT_PLAIN, row
                 i += 1
             elif i < n:
                 i += np.int64(c == 13)  # '\r' only as part of '\r\n'
                 if buf[_u(i)] != 10:
-                    return NOT_PLAIN, row, False
+                    return NOT_PLAIN, row
                 i += 1
         row += 1
-    return OK, row, increasing
+    return OK, row
 
 
 def read_padded(path: Path, max_bytes: int) -> tuple[np.ndarray, int] | None:
@@ -206,8 +198,7 @@ def header_names(head: bytes) -> tuple[list[str], int] | None:
     return names, end + 1
 
 
-def read_plain_csv(buf: np.ndarray, n: int, max_rows: int,
-                   time: str = "") -> tuple[dict[str, np.ndarray], dict[str, float], bool] | None:
+def read_plain_csv(buf: np.ndarray, n: int, max_rows: int) -> dict[str, np.ndarray] | None:
     """The columns of a strictly formed samples CSV, or ``None`` to read it the careful way.
 
     Parameters
@@ -216,16 +207,13 @@ def read_plain_csv(buf: np.ndarray, n: int, max_rows: int,
         The file as :func:`read_padded` gives it.
     max_rows
         More rows than this give ``None`` (the caller refuses them with its own message).
-    time
-        The name of the time column, whose increase the pass checks.
 
     Returns
     -------
-    columns, peak, increasing
+    dict or None
         Column name -> float64 values (finite; read-only views, as pandas gives them)
-        in the file's order, at least one row; column name -> largest magnitude; whether
-        the column ``time`` strictly increases (``False`` without one). ``None`` when any
-        part of the file is outside the plain form (see the module's docstring).
+        in the file's order, at least one row; ``None`` when any part of the file is
+        outside the plain form (see the module's docstring).
     """
     head = header_names(buf[:min(n, _HEADER_MAX_BYTES)].tobytes())
     if head is None:
@@ -235,14 +223,11 @@ def read_plain_csv(buf: np.ndarray, n: int, max_rows: int,
     cap = min(max_rows, (n - start) // (2 * ncols - 1) + 1)  # a row takes >= 2 ncols - 1 bytes
     out = np.empty((ncols, max(cap, 0)))
     intcol = np.ones(ncols, dtype=np.bool_)
-    peak = np.zeros(ncols)
-    tcol = names.index(time) if time in names else -1
-    status, rows, increasing = _parse(buf, _words(buf), n, start, out, intcol, peak, tcol, _POW10)
+    status, rows = _parse(buf, _words(buf), n, start, out, intcol, _POW10)
     if status != OK or rows == 0:
         return None
     out = out[:, :rows]
     if intcol.any():
         out[intcol] += 0.0  # an integer column: -0 is 0, as in pandas
     out.flags.writeable = False
-    columns = {name: out[j] for j, name in enumerate(names)}
-    return columns, dict(zip(names, peak.tolist())), bool(increasing) and tcol >= 0
+    return {name: out[j] for j, name in enumerate(names)}

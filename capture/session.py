@@ -102,17 +102,7 @@ class Recording:
 
 
 class PlainColumns(dict):
-    """Column name -> values of a plain CSV (:func:`elltio.capture.fastcsv.read_plain_csv`).
-
-    The values are finite by construction; ``peak`` (column -> largest magnitude) and
-    ``increasing`` (does ``t_s`` strictly increase) come from the same pass, so that
-    :func:`frame_to_recording` need not look at the samples again.
-    """
-
-    def __init__(self, columns: dict[str, np.ndarray], peak: dict[str, float], increasing: bool) -> None:
-        super().__init__(columns)
-        self.peak = peak
-        self.increasing = increasing
+    """Column name -> values of a plain CSV (:func:`elltio.capture.fastcsv.read_plain_csv`), all finite."""
 
 
 def _count_rows(path: Path) -> int:
@@ -144,9 +134,9 @@ def _read_csv(path: Path) -> Table:
         from elltio.capture.fastcsv import read_padded, read_plain_csv  # numba: loaded on first read
 
         whole = read_padded(path, FAST_READ_MAX_BYTES)
-        plain = read_plain_csv(*whole, MAX_SESSION_SAMPLES, TIME_COLUMN) if whole is not None else None
+        plain = read_plain_csv(*whole, MAX_SESSION_SAMPLES) if whole is not None else None
         if plain is not None:
-            return PlainColumns(*plain)
+            return PlainColumns(plain)
         _check_rows(path, _count_rows(path) - 1)  # the header
         frame = pd.read_csv(path)
     except FileNotFoundError as exc:
@@ -186,9 +176,9 @@ def _column(path: Path, table: Table, name: str) -> np.ndarray:
 def _check_time(path: Path, t: np.ndarray) -> None:
     if t.size < 2:
         raise SessionError(f"{path}: column {TIME_COLUMN!r}: expected at least 2 samples, got {t.size}")
-    steps = np.diff(t)
-    if (steps <= 0).any():
-        row = int(np.argmax(steps <= 0)) + 1
+    later = t[1:] > t[:-1]  # finite times: the same as a positive step
+    if not later.all():
+        row = int(np.argmin(later)) + 1
         raise SessionError(
             f"{path}: column {TIME_COLUMN!r} row {row + 2}: time must increase, "
             f"got {float(t[row])!r} after {float(t[row - 1])!r}"
@@ -243,8 +233,7 @@ def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | 
         )
     _check_column_names(path, names)
     t = _column(path, frame, TIME_COLUMN)
-    if not (isinstance(frame, PlainColumns) and frame.increasing and t.size >= 2):
-        _check_time(path, t)
+    _check_time(path, t)
     angles: dict[str, np.ndarray] = {}
     for joint in JOINTS:
         rad, deg = f"{joint}_rad", f"{joint}_deg"
@@ -252,7 +241,7 @@ def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | 
             raise SessionError(f"{path}: joint {joint!r} given twice, as {rad!r} and {deg!r}")
         if rad in names:
             values = _column(path, frame, rad)
-            peak = frame.peak[rad] if isinstance(frame, PlainColumns) else float(np.max(np.abs(values)))
+            peak = max(float(values.max()), -float(values.min()))  # max |value|, without a temporary
             if peak > MAX_PLAUSIBLE_RAD:
                 raise SessionError(
                     f"{path}: column {rad!r}: values up to {peak:.4g} look like degrees "

@@ -19,7 +19,7 @@ def _parse(tmp_path, text, max_rows=10**6, name="s.csv"):
     path = tmp_path / name
     path.write_bytes(text.encode() if isinstance(text, str) else text)
     buf, n = read_padded(path, 1 << 20)
-    return read_plain_csv(buf, n, max_rows, "t_s")
+    return read_plain_csv(buf, n, max_rows)
 
 
 def _bits(values):
@@ -60,12 +60,11 @@ def test_every_parsed_double_is_pythons_float_and_pandas_of_its_field(tmp_path, 
         assert got is not None, text
     if got is None:
         return
-    columns, peak, _ = got
+    columns = got
     assert _bits(columns["a"]) == _bits(expected if any(c in f for f in fields for c in ".eE")
                                          else [x + 0.0 for x in expected])
     frame = pd.read_csv(io.StringIO(text))
     assert _bits(columns["a"]) == _bits(frame["a"].to_numpy(dtype=float))
-    assert peak["a"] == max(abs(x) for x in expected)
 
 
 @given(st.lists(st.floats(-math.pi, math.pi).filter(lambda v: v == 0 or abs(v) > 1e-12), min_size=4, max_size=40))
@@ -74,27 +73,24 @@ def test_a_written_table_reads_back_as_pandas_reads_it(tmp_path, values):
     frame = pd.DataFrame({"t_s": np.arange(len(values)) * 0.01, "knee_rad": values,
                           "ankle_rad": values[::-1]})
     text = frame.to_csv(index=False, float_format="%.9g")
-    columns, _, increasing = _parse(tmp_path, text)
+    columns = _parse(tmp_path, text)
     back = pd.read_csv(io.StringIO(text))
     for name in back.columns:
         assert _bits(columns[name]) == _bits(back[name].to_numpy(dtype=float))
-    assert increasing
 
 
 def test_integer_columns_are_as_pandas_makes_them_negative_zero_included(tmp_path):
-    columns, _, _ = _parse(tmp_path, "t_s,a,b\n0,-0,-0\n1,2,-0.0\n2,-3,1e0\n")
+    columns = _parse(tmp_path, "t_s,a,b\n0,-0,-0\n1,2,-0.0\n2,-3,1e0\n")
     assert _bits(columns["a"]) == _bits([0.0, 2.0, -3.0])
     assert _bits(columns["b"]) == _bits([-0.0, -0.0, 1.0])
     assert list(columns) == ["t_s", "a", "b"]
     assert not columns["a"].flags.writeable
 
 
-@pytest.mark.parametrize("text, increasing", [
-    ("t_s,x\n0,1\n0.5,2\n", True), ("t_s,x\n0,1\n0,2\n", False), ("x,t_s\n1,2\n2,1\n", False),
-    ("x\n1\n2\n", False), ("t_s,x\r\n0,1\r\n1,1", True),
-])
-def test_the_pass_says_whether_time_increases(tmp_path, text, increasing):
-    assert _parse(tmp_path, text)[2] is increasing
+@pytest.mark.parametrize("text", ["t_s,x\r\n0,1\r\n1,1", "t_s,x\r\n0,1\r\n1,1\r\n", "t_s,x\n0,1\n1,1"])
+def test_crlf_and_a_missing_final_newline_are_plain(tmp_path, text):
+    columns = _parse(tmp_path, text)
+    assert _bits(columns["t_s"]) == _bits([0.0, 1.0]) and _bits(columns["x"]) == _bits([1.0, 1.0])
 
 
 @pytest.mark.parametrize("text", [
@@ -129,5 +125,5 @@ def test_fields_at_every_alignment_and_length_match_float(tmp_path):
     fields = [f"{'-' if k % 3 else ''}{k % 7}.{'1234567890123'[:k % 14]}" for k in range(200)]
     fields = [f if not f.endswith(".") else f + "5" for f in fields]
     text = "x\n" + "\n".join(fields)
-    columns, _, _ = _parse(tmp_path, text)
+    columns = _parse(tmp_path, text)
     assert _bits(columns["x"]) == _bits([float(f) for f in fields])
