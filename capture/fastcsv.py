@@ -10,11 +10,12 @@ Each number is converted exactly by Clinger's fast path: when its digits form an
 integer ``m < 2**53`` and its decimal exponent ``e`` has ``|e| <= 22``, both ``m``
 and ``10**|e|`` are exact doubles and one IEEE multiply (or divide) rounds
 ``m * 10**e`` correctly: the double Python's ``float()`` gives, and pandas' C
-parser too. Every number ``%.9g`` writes is inside it. Anything outside (more
-digits, ``nan``/``inf``, quotes, spaces, empty fields, a wrong number of fields,
-blank lines, a byte-order mark, a column name that is not a plain identifier or
-is given twice, more rows than the caller allows) gives ``None``: the caller then
-reads the file with pandas, whose careful messages name the defect.
+parser too. Every number ``%.9g`` writes from 1e-14 to 1e22 in magnitude (and
+zero) is inside it. Anything outside (more digits, ``nan``/``inf``, quotes,
+spaces, empty fields, a wrong number of fields, blank lines, a byte-order mark, a
+column name that is not a plain identifier or is given twice, more rows than the
+caller allows) gives ``None``: the caller then reads the file with pandas, whose
+careful messages name the defect.
 
 Values match pandas' column types too: a column whose every field is an integer
 literal is an integer column there, where ``-0`` is ``0``; so it is here.

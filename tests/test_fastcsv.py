@@ -34,7 +34,7 @@ def _inside(value, fmt):
     """Fields that are always inside the fast path: %.9g of everyday magnitudes, small integers."""
     if fmt == "%d":
         return abs(int(value)) < 2**53
-    return fmt == "%.9g" and (value == 0 or 1e-12 <= abs(value) <= 1e12)
+    return fmt == "%.9g" and (value == 0 or 1e-14 <= abs(value) <= 1e22)
 
 
 doubles = st.one_of(
