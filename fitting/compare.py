@@ -38,7 +38,8 @@ import numpy as np
 from elltio.fitting.cpm import warm_up_s
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, analysis_copy, noise_floor
 from elltio.fitting.model import TrajectoryParams, clipped, model_time
-from elltio.fitting.template import ModelScore, scaled_template_score, score_normal, score_residual, template_score
+from elltio.fitting.compare_kernels import fourier_rss
+from elltio.fitting.template import ModelScore, kernel_arrays, scaled_template_score, score_residual, score_rss, template_score
 
 MAX_HARMONICS = 10
 #: The models are scored on about this many samples of the window, evenly spread (every
@@ -127,32 +128,23 @@ def _transient(t: np.ndarray, params: TrajectoryParams) -> np.ndarray | None:
 
 
 def fourier_score(
-    t: np.ndarray, q: np.ndarray, params: TrajectoryParams, max_k: int = MAX_HARMONICS
+    t: np.ndarray, q: np.ndarray, params: TrajectoryParams, max_k: int = MAX_HARMONICS,
+    trans: np.ndarray | None | bool = True,
 ) -> ModelScore:
-    """Fourier series of the fitted fundamental, K = 1..``max_k`` chosen by BIC."""
-    phase = params.omega * model_time(t, params.t_shift)
-    cols = [np.ones_like(t)]
-    trans = _transient(t, params)
-    if trans is not None:
-        cols.append(trans)
-    base = len(cols)
-    z1 = np.exp(1j * phase)
-    z = np.ones_like(z1)
-    for _ in range(max_k):
-        z = z * z1  # exp(i k phase), one multiplication per harmonic
-        cols += [z.real, z.imag]
-    X = np.column_stack(cols)
-    G, b, yy = X.T @ X, X.T @ q, float(q @ q)
-    best: ModelScore | None = None
-    bics = []
-    for k in range(1, max_k + 1):
-        m = base + 2 * k
-        score = score_normal("fourier", G[:m, :m], b[:m], yy, t.size, m, K=k)
-        bics.append(score.bic)
-        if best is None or score.bic < best.bic:
-            best = score
-    assert best is not None
-    best.detail["bic_by_K"] = bics
+    """Fourier series of the fitted fundamental, K = 1..``max_k`` chosen by BIC.
+
+    ``trans`` is the transient regressor when the caller has it (``None``: none), by
+    default :func:`_transient`'s. One kernel pass (:func:`elltio.fitting.compare_kernels.fourier_rss`)
+    scores every K.
+    """
+    if trans is True:
+        trans = _transient(t, params)
+    base = 1 + (trans is not None)
+    tt, qq, tr = kernel_arrays(t, q, trans)
+    rss = fourier_rss(tt, qq, float(params.omega), float(params.t_shift), tr, trans is not None, max_k)
+    scores = [score_rss("fourier", float(r), t.size, base + 2 * k, K=k) for k, r in enumerate(rss, 1)]
+    best = min(scores, key=lambda sc: sc.bic)  # the first of equal BICs, as a loop with < keeps
+    best.detail["bic_by_K"] = [sc.bic for sc in scores]
     return best
 
 
@@ -208,20 +200,20 @@ def compare_models(
     settled = [c.start_s for c in cycles.cycles if c.settled]
     if len(settled) >= 2:  # score the repetitions, not the warm-up the ramps shape
         crossings = crossings[crossings >= settled[0] - 1e-9]
-    if crossings.size >= 3:
-        sel = (t >= crossings[0]) & (t <= crossings[-1])
+    if crossings.size >= 3:  # t increases: the samples in [first, last crossing] are one slice
+        window = slice(int(np.searchsorted(t, crossings[0], "left")), int(np.searchsorted(t, crossings[-1], "right")))
     else:
-        sel = np.ones(t.size, dtype=bool)
-    tw, qw = t[sel], q[sel]
+        window = slice(0, t.size)
+    tw, qw = t[window], q[window]
     stride = max(1, tw.size // SCORED_TARGET_LEN)
     ts, qs = tw[::stride], qw[::stride]  # every model on the same evenly spread samples
     paper_k = 5 + (params.sat_low is not None) + (params.sat_high is not None)
+    trans = _transient(ts, params)
     scores = {
         "paper": score_residual("paper", qs - clipped(ts, params), paper_k),
-        "fourier": fourier_score(ts, qs, params),
+        "fourier": fourier_score(ts, qs, params, trans=trans),
     }
     if crossings.size >= 3:
-        trans = _transient(ts, params)
         template = template_score(ts, qs, crossings, trans)
         if template is not None:
             scores["template"] = template

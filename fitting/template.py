@@ -6,8 +6,8 @@ template is a periodic piecewise-linear function of that phase on M nodes,
 fitted by least squares to every cycle at once. The scaled variant also fits
 each cycle's own offset and gain (``o_c + g_c T(phase)``, alternating least
 squares), which separates the therapist's amplitude drift from the period drift.
-Normal equations are accumulated with ``bincount`` (two non-zeros per row):
-no n x M design matrix is formed.
+The normal equations (two non-zeros per sample: no n x M design matrix) and
+their solves are numba kernels (:mod:`elltio.fitting.compare_kernels`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from elltio.fitting.compare_kernels import scaled_template_fit, template_rss, warped_phase_kernel
 
 #: Template resolutions tried (chosen by BIC), nodes per cycle.
 TEMPLATE_NODES = (8, 16, 32, 64, 128)
@@ -50,62 +52,19 @@ def score_residual(name: str, resid: np.ndarray, k: int, **detail: Any) -> Model
     return ModelScore(name, k, math.sqrt(rss / n), _bic(rss, n, k), detail)
 
 
-def solve_normal(G: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Least-squares coefficients from the normal equations (small, well-posed systems)."""
-    try:
-        return np.linalg.solve(G, b)
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(G, b, rcond=None)[0]
-
-
-def score_normal(name: str, G: np.ndarray, b: np.ndarray, yy: float, n: int, k: int,
-                 **detail: Any) -> ModelScore:
-    """Score a linear model from its normal equations (RSS = y.y - b.coef)."""
-    coef = solve_normal(G, b)
-    rss = max(yy - float(b @ coef), 0.0)
+def score_rss(name: str, rss: float, n: int, k: int, **detail: Any) -> ModelScore:
+    """Score a model from its residual sum of squares: RMSE and BIC = n ln(RSS/n) + k ln n."""
     return ModelScore(name, k, math.sqrt(rss / n), _bic(rss, n, k), detail)
+
+
+def kernel_arrays(*arrays: np.ndarray | None) -> list[np.ndarray]:
+    """Contiguous float64 copies for the kernels (an empty array for a missing one)."""
+    return [np.ascontiguousarray(a, dtype=float) if a is not None else np.empty(0) for a in arrays]
 
 
 def warped_phase(t: np.ndarray, crossings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Phase 0..1 of each sample within its cycle, and the cycle's index."""
-    idx = np.clip(np.searchsorted(crossings, t, side="right") - 1, 0, crossings.size - 2)
-    return (t - crossings[idx]) / (crossings[idx + 1] - crossings[idx]), idx
-
-
-def _hats(phi: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    pos = phi * m
-    fl = np.floor(pos)
-    w = pos - fl
-    m0 = fl.astype(int) % m
-    return m0, (m0 + 1) % m, 1.0 - w, w
-
-
-def _hat_normal(
-    phi: np.ndarray, q: np.ndarray, m: int, trans: np.ndarray | None, gain: np.ndarray | None = None,
-    hats: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Normal equations of ``gain * T(phi) (+ r trans)`` in the M node values (and r).
-
-    Each sample weighs its two neighbouring nodes by ``1 - w`` and ``w`` (times its gain).
-    """
-    m0, m1, u, w = _hats(phi, m) if hats is None else hats
-    if gain is not None:
-        u, w = u * gain, w * gain
-    size = m + (trans is not None)
-    G = np.zeros((size, size))
-    nodes = np.arange(m)
-    G[nodes, nodes] = np.bincount(m0, u * u, m) + np.bincount(m1, w * w, m)
-    off = np.bincount(m0, u * w, m)  # between node m0 and m0 + 1
-    G[nodes, (nodes + 1) % m] += off
-    G[(nodes + 1) % m, nodes] += off
-    b = np.zeros(size)
-    b[:m] = np.bincount(m0, u * q, m) + np.bincount(m1, w * q, m)
-    if trans is not None:
-        cross = np.bincount(m0, u * trans, m) + np.bincount(m1, w * trans, m)
-        G[:m, m] = G[m, :m] = cross
-        G[m, m] = float(trans @ trans)
-        b[m] = float(trans @ q)
-    return G, b
+    return warped_phase_kernel(*kernel_arrays(t, crossings))
 
 
 def template_score(
@@ -131,28 +90,18 @@ def template_score(
     n_cycles = crossings.size - 1
     if n_cycles < 2:
         return None
-    phi, _ = warped_phase(t, crossings)
-    yy = float(q @ q)
+    nodes = np.array([m for m in TEMPLATE_NODES if m <= t.size / n_cycles / 2], dtype=np.int64)
+    if nodes.size == 0:  # not even the coarsest resolution fits two samples per node
+        return None
+    tt, qq, cc, tr = kernel_arrays(t, q, crossings, trans)
+    rss = template_rss(tt, qq, cc, tr, trans is not None, nodes)
     best: ModelScore | None = None
-    for m in TEMPLATE_NODES:
-        if m > t.size / n_cycles / 2:
-            break
-        G, b = _hat_normal(phi, q, m, trans)
-        score = score_normal("template", G, b, yy, t.size, G.shape[0] + n_cycles + 1,
-                             nodes=m, n_cycles=n_cycles)
+    for m, r in zip(nodes.tolist(), rss.tolist()):
+        score = score_rss("template", r, t.size, m + (trans is not None) + n_cycles + 1,
+                          nodes=m, n_cycles=n_cycles)
         if best is None or score.bic < best.bic:
             best = score
     return best
-
-
-def _per_cycle_line(idx: np.ndarray, n: int, s: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-cycle least squares ``y = o + g s``: returns (o, g)."""
-    c = np.bincount(idx, minlength=n).astype(float)
-    S, SS = np.bincount(idx, s, n), np.bincount(idx, s * s, n)
-    Y, SY = np.bincount(idx, y, n), np.bincount(idx, s * y, n)
-    det = c * SS - S * S
-    g = np.where(det > 0, (c * SY - S * Y) / np.where(det > 0, det, 1.0), 1.0)
-    return (Y - g * S) / np.maximum(c, 1.0), g
 
 
 def scaled_template_score(
@@ -171,23 +120,8 @@ def scaled_template_score(
     n_cycles = crossings.size - 1
     if n_cycles < 2:
         return None
-    phi, idx = warped_phase(t, crossings)
-    hats = _hats(phi, nodes)
-    m0, m1, u, w = hats
-    o, g = np.zeros(n_cycles), np.ones(n_cycles)
-    last = math.inf
-    for _ in range(SCALED_ITERATIONS):
-        G, b = _hat_normal(phi, q - o[idx], nodes, trans, g[idx], hats)
-        coef = solve_normal(G, b)
-        r = float(coef[nodes]) if trans is not None else 0.0
-        s = u * coef[m0] + w * coef[m1]
-        y = q - r * trans if trans is not None else q
-        o, g = _per_cycle_line(idx, n_cycles, s, y)
-        resid = y - o[idx] - g[idx] * s
-        rss = float(resid @ resid)
-        if last - rss <= 1e-9 * rss:
-            break
-        last = rss
+    tt, qq, cc, tr = kernel_arrays(t, q, crossings, trans)
+    rss, g = scaled_template_fit(tt, qq, cc, int(nodes), tr, trans is not None, SCALED_ITERATIONS)
     k = nodes + (trans is not None) + 2 * n_cycles - 2 + n_cycles + 1
     gain_cv = float(np.std(g, ddof=1) / abs(np.mean(g))) if np.mean(g) != 0 else None
-    return score_residual("template_scaled", resid, k, nodes=nodes, n_cycles=n_cycles, gain_cv=gain_cv)
+    return score_rss("template_scaled", rss, t.size, k, nodes=nodes, n_cycles=n_cycles, gain_cv=gain_cv)
