@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from elltio.fitting.cpm import warm_up_s
-from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, analysis_copy, noise_floor
+from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, analyse_cycles, analysis_copy, noise_and_variance
 from elltio.fitting.model import TrajectoryParams, clipped, model_time
 from elltio.fitting.compare_kernels import fourier_rss
 from elltio.fitting.template import ModelScore, kernel_arrays, scaled_template_score, score_residual, score_rss, template_score
@@ -222,6 +222,7 @@ def compare_models(
                 scores["template_scaled"] = scaled
     for score in scores.values():  # BIC on the window's size: n ln(RSS/n) + k ln n, RSS/n estimated
         score.bic = tw.size * math.log(max(score.rmse, 1e-150) ** 2) + score.k * math.log(tw.size)
-    out = Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise_floor(tw, qw), scores, float(np.var(qw)))
+    noise, variance = noise_and_variance(tw, qw)
+    out = Comparison((float(tw[0]), float(tw[-1])), int(tw.size), noise, scores, variance)
     out.n_scored = int(ts.size)
     return out

@@ -37,9 +37,10 @@ def settled_center(p: TrajectoryParams) -> float:
     return float(paper_trajectory(far, p.B, 0.0, p.Ci, p.omega, 0.0, p.ramp_a, p.ramp_b, p.form)[0])
 
 
-def settled_range(p: TrajectoryParams) -> tuple[float, float]:
-    """Lowest and highest angle (rad) of a settled cycle, saturation included."""
-    mid, c = settled_center(p), abs(p.C)
+def settled_range(p: TrajectoryParams, mid: float | None = None) -> tuple[float, float]:
+    """Lowest and highest angle (rad) of a settled cycle, saturation included (``mid``: the
+    :func:`settled_center`, when the caller has it)."""
+    mid, c = settled_center(p) if mid is None else mid, abs(p.C)
     lo, hi = mid - c, mid + c
     if p.sat_low is not None:
         lo = max(lo, p.sat_low)
@@ -119,8 +120,8 @@ def cpm_summary(
         ``speed_deg_min``, ``pause_low_s``, ``pause_high_s``, ``warm_up_s``,
         ``cycles_per_min``, ``period_s``, and ``measured`` (same keys from the cycles).
     """
-    lo, hi = settled_range(p)
     mid, c, w = settled_center(p), abs(p.C), abs(p.omega)
+    lo, hi = settled_range(p, mid)
     period = 2 * math.pi / w if w > 0 else math.inf
     pause_high = _pause(p.sat_high - mid, c, w) if p.sat_high is not None else 0.0
     pause_low = _pause(mid - p.sat_low, c, w) if p.sat_low is not None else 0.0

@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 
+from elltio.fitting.cycle_kernels import measure_cycles, second_difference_moments, upward_crossings
+
 DEFAULT_LSB_RAD = 2 * math.pi / 512
 #: The cycle analysis of a fit runs on every k-th sample: at most this many samples, and
 #: never fewer than :data:`ANALYSIS_PER_PERIOD` per period (holds are timed to one step).
@@ -71,17 +73,23 @@ def noise_floor(t: np.ndarray, q: np.ndarray) -> float:
     float
         Noise standard deviation (rad); 0 for fewer than 3 samples.
     """
-    t = np.asarray(t, dtype=float)
-    q = np.asarray(q, dtype=float)
+    return noise_and_variance(t, q)[0]
+
+
+def noise_and_variance(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """:func:`noise_floor` and the variance of ``q`` (rad^2), in one pass when the steps are even."""
+    t = np.ascontiguousarray(t, dtype=float)
+    q = np.ascontiguousarray(q, dtype=float)
     if q.size < 3:
-        return 0.0
-    dt = np.diff(t)
-    d2 = q[2:] - 2 * q[1:-1] + q[:-2]
-    if float(dt.max()) > 1.5 * float(dt.min()):  # some steps differ: leave out the gaps
+        return 0.0, float(np.var(q)) if q.size else 0.0
+    std_d2, var, dmin, dmax = second_difference_moments(t, q)
+    if dmax > 1.5 * dmin:  # some steps differ: leave out the gaps
+        dt = np.diff(t)
+        d2 = q[2:] - 2 * q[1:-1] + q[:-2]
         regular = dt <= 1.5 * float(np.median(dt))
         ok = regular[1:] & regular[:-1]
-        d2 = d2[ok] if ok.any() else d2
-    return float(np.std(d2) / math.sqrt(6.0))
+        std_d2 = float(np.std(d2[ok] if ok.any() else d2))
+    return float(std_d2 / math.sqrt(6.0)), float(var)
 
 
 @dataclass
@@ -102,9 +110,9 @@ class Cycle:
 def _stats(values: list[float]) -> dict[str, float | None]:
     if not values:
         return {"mean": None, "std": None, "cv": None}
-    arr = np.asarray(values, dtype=float)
-    mean = float(arr.mean())
-    std = float(arr.std(ddof=1)) if arr.size > 1 else 0.0
+    n = len(values)  # a few dozen numbers: plain floats, no arrays
+    mean = math.fsum(values) / n
+    std = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1)) if n > 1 else 0.0
     cv = std / abs(mean) if mean != 0 else None
     return {"mean": mean, "std": std, "cv": cv}
 
@@ -173,37 +181,6 @@ def running_mid_range(q: np.ndarray, window: float) -> np.ndarray:
     return 0.5 * (hi + lo)
 
 
-def _upward_crossings(t: np.ndarray, x: np.ndarray, h: float) -> list[float]:
-    """Times where ``x`` rises through 0, having been below ``-h`` and reaching ``+h``."""
-    state = 0  # -1 armed (was below -h), +1 was above +h
-    out: list[float] = []
-    below = np.flatnonzero(x < -h)
-    above = np.flatnonzero(x > h)
-    if below.size == 0 or above.size == 0:
-        return out
-    i = int(below[0])
-    state = -1
-    n = x.size
-    while i < n:
-        if state == -1:
-            nxt = above[np.searchsorted(above, i)] if np.searchsorted(above, i) < above.size else None
-            if nxt is None:
-                break
-            # last sample at or below 0 before reaching +h: interpolate the 0 crossing
-            seg = x[i : nxt + 1]
-            k = i + int(np.flatnonzero(seg <= 0)[-1])
-            x0, x1 = x[k], x[k + 1]
-            frac = x0 / (x0 - x1) if x1 != x0 else 0.0
-            out.append(float(t[k] + frac * (t[k + 1] - t[k])))
-            i, state = int(nxt), 1
-        else:
-            j = np.searchsorted(below, i)
-            if j >= below.size:
-                break
-            i, state = int(below[j]), -1
-    return out
-
-
 def _steps(t: np.ndarray) -> np.ndarray:
     """The time each sample covers (its step to the next), gaps cut to 1.5 median steps."""
     dt = np.diff(t)
@@ -212,11 +189,6 @@ def _steps(t: np.ndarray) -> np.ndarray:
         return step  # no gap
     med = float(np.median(dt))
     return np.minimum(step, 1.5 * med) if med > 0 else step  # gaps do not count as holding
-
-
-def _dwell(steps: np.ndarray, mask: np.ndarray) -> float:
-    """Total time covered by the samples in ``mask`` (each sample counts its step)."""
-    return float(steps[mask].sum()) if mask.any() else 0.0
 
 
 def analyse_cycles(
@@ -274,7 +246,7 @@ def analyse_cycles(
     center = np.asarray(center, dtype=float)
     h = hysteresis_rad if hysteresis_rad is not None else max(4 * sigma, lsb_rad, 0.1 * half_range)
     pre = pre_q - center
-    crossings = _upward_crossings(t, pre, h)
+    crossings = upward_crossings(t, np.ascontiguousarray(pre), float(h)).tolist()
     period = period_hint_s
     if period is None and len(crossings) > 1:
         period = float(np.median(np.diff(crossings)))
@@ -282,11 +254,7 @@ def analyse_cycles(
     smooth = uniform_filter1d(q, size=width, mode="nearest")
     tol = hold_tol_rad if hold_tol_rad is not None else max(lsb_rad, 4 * sigma / math.sqrt(width))
     steps = _steps(t)
-    bounds = np.searchsorted(t, crossings, side="left")  # sample i is in a cycle when start <= t[i] < end
-    cycles = [
-        _measure(i, steps[i0:i1], smooth[i0:i1], a, b, sat_low, sat_high, tol)
-        for i, (a, b, i0, i1) in enumerate(zip(crossings[:-1], crossings[1:], bounds[:-1], bounds[1:]))
-    ]
+    cycles = _measure(t, steps, smooth, crossings, sat_low, sat_high, tol)
     return settle(CycleAnalysis(cycles, crossings, float(h), float(tol), sigma), settled_from_s)
 
 
@@ -310,28 +278,26 @@ def settle(analysis: CycleAnalysis, settled_from_s: float | None) -> CycleAnalys
 
 
 def _measure(
-    index: int,
-    tt: np.ndarray,
-    ss: np.ndarray,
-    start: float,
-    end: float,
+    t: np.ndarray,
+    steps: np.ndarray,
+    smooth: np.ndarray,
+    crossings: list[float],
     sat_low: float | None,
     sat_high: float | None,
     tol: float,
-) -> Cycle:
-    """One cycle from its samples' steps ``tt`` (:func:`_steps`) and smoothed angles ``ss``."""
-    period = end - start
-    lo, hi = float(ss.min()), float(ss.max())
-    amp = 0.5 * (hi - lo)
-    omega = 2 * math.pi / period
-    # a smooth (sine) turn's dwell within tol of its extreme; only subtracted where no saturation
-    turn = 2 * math.sqrt(2 * tol / amp) / omega if amp > tol else period
-    if sat_high is not None:
-        hold_high = _dwell(tt, ss >= sat_high - tol)
-    else:
-        hold_high = max(0.0, _dwell(tt, ss >= hi - tol) - turn)
-    if sat_low is not None:
-        hold_low = _dwell(tt, ss <= sat_low + tol)
-    else:
-        hold_low = max(0.0, _dwell(tt, ss <= lo + tol) - turn)
-    return Cycle(index, float(start), float(period), amp, lo, hi, hold_low, hold_high)
+) -> list[Cycle]:
+    """The cycles between consecutive crossings, from the samples' steps (:func:`_steps`) and smoothed angles.
+
+    A sample is in a cycle when start <= t < end. The hold at a saturated end is the
+    time within ``tol`` of the level; at an unsaturated one, the dwell within ``tol``
+    of the extreme less a sine's turn there (:func:`elltio.fitting.cycle_kernels.measure_cycles`).
+    """
+    if len(crossings) < 2:
+        return []
+    c = np.asarray(crossings, dtype=float)
+    bounds = np.searchsorted(t, c, side="left")
+    m = measure_cycles(steps, np.ascontiguousarray(smooth), bounds, c, 0.0 if sat_low is None else float(sat_low),
+                       sat_low is not None, 0.0 if sat_high is None else float(sat_high), sat_high is not None,
+                       float(tol)).tolist()
+    return [Cycle(i, crossings[i], crossings[i + 1] - crossings[i], 0.5 * (hi - lo), lo, hi, hold_lo, hold_hi)
+            for i, (lo, hi, hold_lo, hold_hi) in enumerate(m)]

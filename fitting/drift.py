@@ -96,6 +96,14 @@ class Drift:
         }
 
 
+def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares line ``y = slope x + intercept`` (centred sums: no Vandermonde solve)."""
+    xm, ym = float(np.mean(x)), float(np.mean(y))
+    dx = x - xm
+    slope = float(dx @ (y - ym)) / float(dx @ dx)
+    return slope, ym - slope * xm
+
+
 def measure_drift(
     t: np.ndarray, q: np.ndarray, omega: float, sat_low: float | None, sat_high: float | None,
     lsb_rad: float = DEFAULT_LSB_RAD, settled_from_s: float | None = None,
@@ -114,14 +122,14 @@ def measure_drift(
     if c.size < MIN_CROSSINGS:
         return None, cycles
     k = np.arange(c.size, dtype=float)
-    slope, icpt = np.polyfit(k, c, 1)
+    slope, icpt = _line(k, c)
     if not slope > 0:
         return None, cycles
     amp = np.array([cy.amplitude_rad for cy in cycles.cycles], dtype=float)
     drift = Drift(c, c - (icpt + slope * k), float(slope), amp)
     settled = c >= settled_from_s if settled_from_s is not None else np.ones(c.size, dtype=bool)
     if MIN_CROSSINGS <= int(settled.sum()) < c.size:  # decide on the settled cycles' own line
-        s_slope, s_icpt = np.polyfit(k[settled], c[settled], 1)
+        s_slope, s_icpt = _line(k[settled], c[settled])
         dev = c[settled] - (s_icpt + s_slope * k[settled])
         drift.decision_wander_rad = float(2.0 * np.pi * np.max(np.abs(dev)) / s_slope)
     return drift, cycles
