@@ -173,6 +173,7 @@ def compare_models(
     params: TrajectoryParams,
     *,
     cycles: CycleAnalysis | None = None,
+    residuals: np.ndarray | None = None,
 ) -> Comparison:
     """Score the paper's model, a Fourier series and a per-cycle template on the same samples.
 
@@ -184,6 +185,9 @@ def compare_models(
         The paper model's fitted parameters.
     cycles
         The joint's cycle analysis (default: :func:`fitted_cycles`).
+    residuals
+        The fit's residuals at ``t`` (``model - q``, :attr:`elltio.fitting.fit.JointFit.residuals`),
+        when the caller has them; else the model is evaluated on the scored samples.
 
     Returns
     -------
@@ -209,8 +213,12 @@ def compare_models(
     ts, qs = tw[::stride], qw[::stride]  # every model on the same evenly spread samples
     paper_k = 5 + (params.sat_low is not None) + (params.sat_high is not None)
     trans = _transient(ts, params)
+    if residuals is not None and len(residuals) == t.size:
+        paper_resid = np.asarray(residuals, dtype=float)[window][::stride]
+    else:
+        paper_resid = qs - clipped(ts, params)
     scores = {
-        "paper": score_residual("paper", qs - clipped(ts, params), paper_k),
+        "paper": score_residual("paper", paper_resid, paper_k),
         "fourier": fourier_score(ts, qs, params, trans=trans),
     }
     if crossings.size >= 3:

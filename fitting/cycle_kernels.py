@@ -18,9 +18,12 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract"})
 def second_difference_moments(t, q):
-    """``(std of q[i+2] - 2 q[i+1] + q[i], variance of q, smallest step, largest step)``."""
+    """``(std of q[i+2] - 2 q[i+1] + q[i], variance of q, smallest step, largest step)``.
+
+    Two passes (the sums, then the squared deviations from the means), as numpy's std.
+    """
     n = q.size
     dmin, dmax = np.inf, -np.inf
     for i in range(n - 1):
@@ -28,21 +31,16 @@ def second_difference_moments(t, q):
         dmin = min(dmin, d)
         dmax = max(dmax, d)
     m = n - 2
-    s = 0.0
+    s, qs = 0.0, q[0] + q[1]
     for i in range(m):
         s += q[i + 2] - 2 * q[i + 1] + q[i]
-    mean = s / m
-    ss = 0.0
+        qs += q[i + 2]
+    mean, qmean = s / m, qs / n
+    ss, qv = 0.0, (q[0] - qmean) ** 2 + (q[1] - qmean) ** 2
     for i in range(m):
         e = q[i + 2] - 2 * q[i + 1] + q[i] - mean
         ss += e * e
-    qs = 0.0
-    for i in range(n):
-        qs += q[i]
-    qmean = qs / n
-    qv = 0.0
-    for i in range(n):
-        qv += (q[i] - qmean) ** 2
+        qv += (q[i + 2] - qmean) ** 2
     return math.sqrt(ss / m), qv / n, dmin, dmax
 
 

@@ -225,10 +225,10 @@ def analyse_joint(
     else:
         cycles = fitted_cycles(t, q, p, lsb_rad)
     if fit.clock is None:
-        comparison = compare_models(t, q, p, cycles=cycles)
+        comparison = compare_models(t, q, p, cycles=cycles, residuals=fit.residuals)
     else:  # the shape on the phase clock the fit ran on (the tempo drift is reported apart)
-        tc = fit.clock.warp(t)
-        comparison = compare_models(tc, q, p, cycles=fitted_cycles(tc, q, p, lsb_rad))
+        tc = fit.clock.warp(t)  # the times the fit ran on: its residuals are at these samples
+        comparison = compare_models(tc, q, p, cycles=fitted_cycles(tc, q, p, lsb_rad), residuals=fit.residuals)
     verdict = judge(fit.joint, comparison, fit.drift)
     return JointResult(fit.joint, fit, cycles, cpm_summary(p, cycles, lsb_rad), comparison, verdict)
 
