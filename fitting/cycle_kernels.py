@@ -2,6 +2,8 @@
 
 - :func:`second_difference_moments`: the noise floor's second differences and the
   signal's variance, with the spread of the time steps (to tell whether there are gaps);
+- :func:`running_mid`: the running middle of the range, one pass;
+- :func:`time_steps`: the time each sample covers, and the median step;
 - :func:`upward_crossings`: the hysteresis crossings, one scan of the samples;
 - :func:`measure_cycles`: every cycle's range and holds from its samples.
 
@@ -42,6 +44,65 @@ def second_difference_moments(t, q):
         ss += e * e
         qv += (q[i + 2] - qmean) ** 2
     return math.sqrt(ss / m), qv / n, dmin, dmax
+
+
+@njit(cache=True)
+def running_mid(q, size):
+    """``(max + min) / 2`` of ``q`` over a window of ``size`` samples around each one.
+
+    The window of sample i is ``i - size // 2 .. i - size // 2 + size - 1``, cut at the
+    ends: what ``scipy.ndimage.maximum_filter1d`` (``mode="nearest"``) and its minimum
+    give, by two monotone queues in one pass.
+    """
+    n = q.size
+    left = size // 2
+    right = size - 1 - left
+    out = np.empty(n)
+    qmax = np.empty(n, dtype=np.int64)
+    qmin = np.empty(n, dtype=np.int64)
+    hmax = tmax = hmin = tmin = 0
+    j = 0
+    for i in range(n):
+        end = min(n - 1, i + right)
+        while j <= end:
+            while tmax > hmax and q[qmax[tmax - 1]] <= q[j]:
+                tmax -= 1
+            qmax[tmax] = j
+            tmax += 1
+            while tmin > hmin and q[qmin[tmin - 1]] >= q[j]:
+                tmin -= 1
+            qmin[tmin] = j
+            tmin += 1
+            j += 1
+        start = i - left
+        while qmax[hmax] < start:
+            hmax += 1
+        while qmin[hmin] < start:
+            hmin += 1
+        out[i] = 0.5 * (q[qmax[hmax]] + q[qmin[hmin]])
+    return out
+
+
+@njit(cache=True)
+def time_steps(t):
+    """The time each sample covers (its step to the next; gaps cut to 1.5 median steps) and the median step.
+
+    The last sample covers the step before it. Without a second sample: its step 0, median 1 s.
+    """
+    n = t.size
+    steps = np.zeros(n)
+    if n < 2:
+        return steps, 1.0
+    dt = np.empty(n - 1)
+    for i in range(n - 1):
+        dt[i] = t[i + 1] - t[i]
+        steps[i] = dt[i]
+    steps[n - 1] = dt[n - 2]
+    med = np.median(dt)
+    if dt.max() > 1.5 * dt.min() and med > 0:  # gaps do not count as holding
+        for i in range(n):
+            steps[i] = min(steps[i], 1.5 * med)
+    return steps, med
 
 
 @njit(cache=True)

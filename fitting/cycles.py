@@ -28,9 +28,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
+from scipy.ndimage import uniform_filter1d
 
-from elltio.fitting.cycle_kernels import measure_cycles, second_difference_moments, upward_crossings
+from elltio.fitting.cycle_kernels import (measure_cycles, running_mid, second_difference_moments, time_steps,
+                                          upward_crossings)
 
 DEFAULT_LSB_RAD = 2 * math.pi / 512
 #: The cycle analysis of a fit runs on every k-th sample: at most this many samples, and
@@ -140,6 +141,8 @@ class CycleAnalysis:
     hold_tol_rad: float
     noise_rad: float
     consistency: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    #: The warm-up end the cycles were last settled at (:func:`settle`), as a 1-tuple; () before.
+    settled_at: tuple = field(default=(), repr=False, compare=False)
 
     @property
     def n_cycles(self) -> int:
@@ -175,20 +178,27 @@ def running_mid_range(q: np.ndarray, window: float) -> np.ndarray:
     the therapist's mid-point) without a model, and stays inside the
     excursion however long the joint holds at one end.
     """
-    size = max(1, int(round(window)))
-    hi = maximum_filter1d(q, size=size, mode="nearest")
-    lo = minimum_filter1d(q, size=size, mode="nearest")
-    return 0.5 * (hi + lo)
+    return running_mid(np.ascontiguousarray(q, dtype=float), max(1, int(round(window))))
 
 
-def _steps(t: np.ndarray) -> np.ndarray:
-    """The time each sample covers (its step to the next), gaps cut to 1.5 median steps."""
-    dt = np.diff(t)
-    step = np.append(dt, dt[-1] if dt.size else 0.0)
-    if not dt.size or float(dt.max()) <= 1.5 * float(dt.min()):
-        return step  # no gap
-    med = float(np.median(dt))
-    return np.minimum(step, 1.5 * med) if med > 0 else step  # gaps do not count as holding
+def _range_percentiles(q: np.ndarray) -> tuple[float, float]:
+    """The 0.5th and 99.5th percentiles of ``q``, as ``np.percentile`` (linear) computes them.
+
+    Two partitions' worth of work instead of numpy's general machinery.
+    """
+    n = q.size
+    where = []
+    for quantile in (0.5 / 100, 99.5 / 100):
+        virtual = (n - 1) * quantile  # numpy's virtual index for the linear method
+        below = min(max(math.floor(virtual), 0), n - 1)
+        where.append((below, min(below + 1, n - 1), virtual - math.floor(virtual)))
+    part = np.partition(q, sorted({i for w in where for i in w[:2]}))
+    out = []
+    for below, above, gamma in where:
+        a, b = float(part[below]), float(part[above])
+        diff = b - a
+        out.append(b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma)  # numpy's _lerp
+    return out[0], out[1]
 
 
 def analyse_cycles(
@@ -237,8 +247,8 @@ def analyse_cycles(
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     sigma = noise_floor(t, q)
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    lo_r, hi_r = np.percentile(q, [0.5, 99.5]) if q.size else (0.0, 0.0)
+    steps, dt = time_steps(np.ascontiguousarray(t))
+    lo_r, hi_r = _range_percentiles(q) if q.size else (0.0, 0.0)
     half_range = 0.5 * float(hi_r - lo_r)
     pre_q = uniform_filter1d(q, size=max(1, int(round(0.2 / dt))), mode="nearest")
     if center is None:
@@ -253,7 +263,6 @@ def analyse_cycles(
     width = max(1, int(round((period or 1.0) * SMOOTH_FRACTION / dt)))
     smooth = uniform_filter1d(q, size=width, mode="nearest")
     tol = hold_tol_rad if hold_tol_rad is not None else max(lsb_rad, 4 * sigma / math.sqrt(width))
-    steps = _steps(t)
     cycles = _measure(t, steps, smooth, crossings, sat_low, sat_high, tol)
     return settle(CycleAnalysis(cycles, crossings, float(h), float(tol), sigma), settled_from_s)
 
@@ -262,8 +271,10 @@ def settle(analysis: CycleAnalysis, settled_from_s: float | None) -> CycleAnalys
     """Mark the cycles that start before ``settled_from_s`` unsettled and compute the consistency.
 
     Returns the same analysis (changed in place), so that one cut into cycles serves
-    several warm-up ends.
+    several warm-up ends; settling again at the same end changes nothing and costs nothing.
     """
+    if analysis.settled_at == (settled_from_s,):
+        return analysis
     cycles = analysis.cycles
     for c in cycles:
         c.settled = settled_from_s is None or c.start_s >= settled_from_s
@@ -274,6 +285,7 @@ def settle(analysis: CycleAnalysis, settled_from_s: float | None) -> CycleAnalys
         name: _stats([getattr(c, name) for c in steady])
         for name in ("period_s", "amplitude_rad", "hold_low_s", "hold_high_s")
     }
+    analysis.settled_at = (settled_from_s,)
     return analysis
 
 
@@ -286,7 +298,7 @@ def _measure(
     sat_high: float | None,
     tol: float,
 ) -> list[Cycle]:
-    """The cycles between consecutive crossings, from the samples' steps (:func:`_steps`) and smoothed angles.
+    """The cycles between consecutive crossings, from the samples' steps (:func:`~elltio.fitting.cycle_kernels.time_steps`) and smoothed angles.
 
     A sample is in a cycle when start <= t < end. The hold at a saturated end is the
     time within ``tol`` of the level; at an unsaturated one, the dwell within ``tol``

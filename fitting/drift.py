@@ -109,7 +109,8 @@ def measure_drift(
     lsb_rad: float = DEFAULT_LSB_RAD, settled_from_s: float | None = None,
 ) -> tuple[Drift | None, CycleAnalysis]:
     """The tempo drift from the cycles at a fitted frequency (None with fewer than 5 crossings),
-    and the cycle analysis it came from (on :func:`elltio.fitting.cycles.analysis_copy`).
+    and the cycle analysis it came from (on :func:`elltio.fitting.cycles.analysis_copy`,
+    settled at ``settled_from_s``).
 
     Whether the drift is material is decided on the cycles that start after
     ``settled_from_s`` (the end of the warm-up the paper's ramps shape): the warm-up's
@@ -117,7 +118,8 @@ def measure_drift(
     """
     period = 2.0 * np.pi / omega
     ta, qa = analysis_copy(t, q, period)
-    cycles = analyse_cycles(ta, qa, period_hint_s=period, sat_low=sat_low, sat_high=sat_high, lsb_rad=lsb_rad)
+    cycles = analyse_cycles(ta, qa, period_hint_s=period, sat_low=sat_low, sat_high=sat_high, lsb_rad=lsb_rad,
+                            settled_from_s=settled_from_s)
     c = np.asarray(cycles.crossings_s, dtype=float)
     if c.size < MIN_CROSSINGS:
         return None, cycles
