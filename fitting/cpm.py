@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
 from elltio.fitting.model import TrajectoryParams, paper_trajectory
@@ -33,8 +32,7 @@ from elltio.fitting.model import TrajectoryParams, paper_trajectory
 
 def settled_center(p: TrajectoryParams) -> float:
     """The offset the trajectory settles at (rad): B in the intended form, A (1 + Ci) as printed."""
-    far = np.array([1e4])
-    return float(paper_trajectory(far, p.B, 0.0, p.Ci, p.omega, 0.0, p.ramp_a, p.ramp_b, p.form)[0])
+    return float(paper_trajectory(1e4, p.B, 0.0, p.Ci, p.omega, 0.0, p.ramp_a, p.ramp_b, p.form))
 
 
 def settled_range(p: TrajectoryParams, mid: float | None = None) -> tuple[float, float]:
@@ -82,7 +80,7 @@ def _mean(cycles: CycleAnalysis | None, name: str) -> float | None:
     steady = _steady(cycles)
     if not steady:
         return None
-    return float(np.mean([getattr(c, name) for c in steady]))
+    return math.fsum(getattr(c, name) for c in steady) / len(steady)  # a few dozen floats: no array
 
 
 def _deg(x: float | None) -> float | None:
@@ -96,7 +94,7 @@ def measured_speed_deg_min(cycles: CycleAnalysis | None) -> float | None:
         moving = c.period_s - c.hold_low_s - c.hold_high_s
         if moving > 0:
             speeds.append(2.0 * (c.max_rad - c.min_rad) / moving)
-    return math.degrees(float(np.mean(speeds))) * 60.0 if speeds else None
+    return math.degrees(math.fsum(speeds) / len(speeds)) * 60.0 if speeds else None
 
 
 def cpm_summary(

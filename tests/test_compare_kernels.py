@@ -78,3 +78,36 @@ def test_scaled_template_never_does_worse_than_the_template_and_finds_the_gains(
     assert np.corrcoef(g, gains)[0, 1] > 0.99
     # the gains are relative to the template's own scale: the spread is what is compared
     assert np.std(g) / np.mean(g) == pytest.approx(np.std(gains) / np.mean(gains), rel=0.05)
+
+
+def _scaled_reference(phi, idx, q, m, trans, rounds):
+    """The scaled template's alternating least squares on the explicit design matrix."""
+    H = _hat_design(phi, m)
+    n_cycles = idx.max() + 1
+    o, g = np.zeros(n_cycles), np.ones(n_cycles)
+    last = np.inf
+    for _ in range(rounds):
+        X = H * g[idx, None]
+        X = np.column_stack([X, trans]) if trans is not None else X
+        coef = np.linalg.lstsq(X, q - o[idx], rcond=None)[0]
+        s = H @ coef[:m]
+        y = q - coef[m] * trans if trans is not None else q
+        for c in range(n_cycles):
+            A = np.column_stack([np.ones((idx == c).sum()), s[idx == c]])
+            o[c], g[c] = np.linalg.lstsq(A, y[idx == c], rcond=None)[0]
+        r = y - o[idx] - g[idx] * s
+        rss = float(r @ r)
+        if last - rss <= 1e-9 * rss:
+            break
+        last = rss
+    return rss, g
+
+
+@pytest.mark.parametrize("with_trans", [False, True])
+def test_scaled_template_rounds_are_those_on_the_design_matrix(warped, with_trans):
+    t, q, crossings, phi, idx, trans = warped
+    y = (1 + 0.1 * np.cos(np.arange(crossings.size - 1)))[idx] * q
+    rss, g = scaled_template_fit(t, y, crossings, 16, trans if with_trans else np.empty(0), with_trans, 8)
+    ref_rss, ref_g = _scaled_reference(phi, idx, y, 16, trans if with_trans else None, 8)
+    assert rss == pytest.approx(ref_rss, rel=1e-8)
+    assert np.allclose(g, ref_g, rtol=1e-7)
