@@ -123,6 +123,13 @@ class Comparison:
 
 
 def _transient(t: np.ndarray, params: TrajectoryParams) -> np.ndarray | None:
+    """The offset ramp ``exp(-ramp_a tau^2)`` on the samples, or None where it has died out (< 1e-3).
+
+    Its largest value is at the earliest model time: when that one is below the cut
+    (a window after the warm-up), the others are not computed.
+    """
+    if t.size and math.exp(-params.ramp_a * max(float(np.min(t)) + params.t_shift, 0.0) ** 2) < 1e-4:
+        return None
     e = np.exp(-params.ramp_a * model_time(t, params.t_shift) ** 2)
     return e if float(e.max()) > 1e-3 else None
 

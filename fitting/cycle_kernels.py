@@ -50,36 +50,35 @@ def second_difference_moments(t, q):
 def running_mid(q, size):
     """``(max + min) / 2`` of ``q`` over a window of ``size`` samples around each one.
 
-    The window of sample i is ``i - size // 2 .. i - size // 2 + size - 1``, cut at the
-    ends: what ``scipy.ndimage.maximum_filter1d`` (``mode="nearest"``) and its minimum
-    give, by two monotone queues in one pass.
+    The window of sample i is ``i - size // 2 .. i - size // 2 + size - 1``, the ends
+    padded with the end values: what ``scipy.ndimage.maximum_filter1d`` (``mode="nearest"``)
+    and its minimum give. Van Herk / Gil-Werman: running extremes from the start and
+    from the end of blocks of ``size`` samples, two of which make any window's.
     """
     n = q.size
     left = size // 2
-    right = size - 1 - left
+    total = n + size - 1
+    x = np.empty(total)
+    for k in range(total):
+        x[k] = q[min(max(k - left, 0), n - 1)]
+    fmax, fmin = np.empty(total), np.empty(total)  # from each block's start
+    bmax, bmin = np.empty(total), np.empty(total)  # to each block's end
+    for k in range(total):
+        if k % size == 0:
+            fmax[k] = fmin[k] = x[k]
+        else:
+            fmax[k] = max(fmax[k - 1], x[k])
+            fmin[k] = min(fmin[k - 1], x[k])
+    for k in range(total - 1, -1, -1):
+        if k == total - 1 or (k + 1) % size == 0:
+            bmax[k] = bmin[k] = x[k]
+        else:
+            bmax[k] = max(bmax[k + 1], x[k])
+            bmin[k] = min(bmin[k + 1], x[k])
     out = np.empty(n)
-    qmax = np.empty(n, dtype=np.int64)
-    qmin = np.empty(n, dtype=np.int64)
-    hmax = tmax = hmin = tmin = 0
-    j = 0
-    for i in range(n):
-        end = min(n - 1, i + right)
-        while j <= end:
-            while tmax > hmax and q[qmax[tmax - 1]] <= q[j]:
-                tmax -= 1
-            qmax[tmax] = j
-            tmax += 1
-            while tmin > hmin and q[qmin[tmin - 1]] >= q[j]:
-                tmin -= 1
-            qmin[tmin] = j
-            tmin += 1
-            j += 1
-        start = i - left
-        while qmax[hmax] < start:
-            hmax += 1
-        while qmin[hmin] < start:
-            hmin += 1
-        out[i] = 0.5 * (q[qmax[hmax]] + q[qmin[hmin]])
+    for i in range(n):  # the window x[i .. i + size - 1]
+        e = i + size - 1
+        out[i] = 0.5 * (max(bmax[i], fmax[e]) + min(bmin[i], fmin[e]))
     return out
 
 
