@@ -128,8 +128,8 @@ def _transient(t: np.ndarray, params: TrajectoryParams) -> np.ndarray | None:
     Its largest value is at the earliest model time: when that one is below the cut
     (a window after the warm-up), the others are not computed.
     """
-    if t.size and math.exp(-params.ramp_a * max(float(np.min(t)) + params.t_shift, 0.0) ** 2) < 1e-4:
-        return None
+    if t.size and math.exp(-params.ramp_a * max(float(np.min(t)) + params.t_shift, 0.0) ** 2) < 1e-3 * (1 - 1e-9):
+        return None  # (the margin: math.exp and numpy's may differ in the last bit)
     e = np.exp(-params.ramp_a * model_time(t, params.t_shift) ** 2)
     return e if float(e.max()) > 1e-3 else None
 

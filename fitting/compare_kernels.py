@@ -285,15 +285,71 @@ def _hat_normal(phi, q, m, trans, has_trans, idx, o, g):
 
 
 @njit(cache=True)
+def _restrict(G, b, fine, m, has_trans):
+    """Normal equations on ``m`` nodes from those on ``fine`` nodes (``m`` divides ``fine``).
+
+    A piecewise-linear function on the coarse nodes is one on the fine nodes too (its
+    kinks are fine nodes): coarse hat ``a`` is ``sum_j P[j, a]`` fine hat ``j`` with
+    ``P[j, a]`` its value at fine node ``j``, so ``G_m = P^T G P`` and ``b_m = P^T b``
+    (the fine matrix is cyclic tridiagonal: a few terms per row).
+    """
+    r = fine // m
+    size = m + (1 if has_trans else 0)
+    Gc = np.zeros((size, size))
+    bc = np.zeros(size)
+    lo = np.empty(fine, dtype=np.int64)
+    wt = np.empty(fine)  # fine node j = (1 - wt) coarse lo + wt coarse lo + 1
+    for j in range(fine):
+        lo[j] = j // r
+        wt[j] = (j % r) / r
+    for j in range(fine):
+        aj, hj = lo[j], (lo[j] + 1) % m
+        pj0, pj1 = 1.0 - wt[j], wt[j]
+        bc[aj] += pj0 * b[j]
+        bc[hj] += pj1 * b[j]
+        if has_trans:
+            Gc[aj, m] += pj0 * G[j, fine]
+            Gc[hj, m] += pj1 * G[j, fine]
+        for d in range(-1, 2):
+            k = (j + d) % fine
+            if (d == 1 and k == (j - 1) % fine) or (d != 0 and k == j):
+                continue  # a ring of one or two nodes: an entry already counted
+            g = G[j, k]
+            ak, hk = lo[k], (lo[k] + 1) % m
+            pk0, pk1 = 1.0 - wt[k], wt[k]
+            Gc[aj, ak] += pj0 * g * pk0
+            Gc[aj, hk] += pj0 * g * pk1
+            Gc[hj, ak] += pj1 * g * pk0
+            Gc[hj, hk] += pj1 * g * pk1
+    if has_trans:
+        for a in range(m):
+            Gc[m, a] = Gc[a, m]
+        Gc[m, m] = G[fine, fine]
+        bc[m] = b[fine]
+    return Gc, bc
+
+
+@njit(cache=True)
 def template_rss(t, q, crossings, trans, has_trans, nodes):
-    """Residual sum of squares of the template at each resolution in ``nodes``."""
+    """Residual sum of squares of the template at each resolution in ``nodes``.
+
+    One pass over the samples for the finest resolution; a coarser one that divides it
+    is restricted from it (:func:`_restrict`), any other gets its own pass.
+    """
     phi, idx = warped_phase_kernel(t, crossings)
     offsets, gains = np.zeros(crossings.size - 1), np.ones(crossings.size - 1)  # exact: q - 0, u * 1
     yy = np.dot(q, q)
     rss = np.zeros(nodes.size)
+    fine = nodes.max()
+    Gf, bf = _hat_normal(phi, q, fine, trans, has_trans, idx, offsets, gains)
     for a in range(nodes.size):
         m = nodes[a]
-        G, b = _hat_normal(phi, q, m, trans, has_trans, idx, offsets, gains)
+        if m == fine:
+            G, b = Gf, bf
+        elif fine % m == 0:
+            G, b = _restrict(Gf, bf, fine, m, has_trans)
+        else:
+            G, b = _hat_normal(phi, q, m, trans, has_trans, idx, offsets, gains)
         first = _template_envelope(m, has_trans)
         L, ok = _envelope_cholesky(G, first)
         rss[a] = _solve_rss(G, L, ok, first, b, yy, G.shape[0])[0]

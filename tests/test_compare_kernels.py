@@ -111,3 +111,12 @@ def test_scaled_template_rounds_are_those_on_the_design_matrix(warped, with_tran
     ref_rss, ref_g = _scaled_reference(phi, idx, y, 16, trans if with_trans else None, 8)
     assert rss == pytest.approx(ref_rss, rel=1e-8)
     assert np.allclose(g, ref_g, rtol=1e-7)
+
+
+@pytest.mark.parametrize("nodes", [[1, 2, 4], [2, 6], [3, 12], [8, 16, 32, 64, 128]])
+def test_coarse_templates_restricted_from_the_finest_are_the_direct_ones(warped, nodes):
+    t, q, crossings, phi, _, trans = warped
+    rss = template_rss(t, q, crossings, trans, True, np.array(nodes, dtype=np.int64))
+    for m, r in zip(nodes, rss):
+        X = np.column_stack([_hat_design(phi, m), trans])
+        assert r == pytest.approx(_rss(X, q), rel=1e-9)
