@@ -7,7 +7,7 @@ fitted by least squares to every cycle at once. The scaled variant also fits
 each cycle's own offset and gain (``o_c + g_c T(phase)``, alternating least
 squares), which separates the therapist's amplitude drift from the period drift.
 The normal equations (two non-zeros per sample: no n x M design matrix) and
-their solves are numba kernels (:mod:`elltio.fitting.compare_kernels`).
+their solves are numba kernels (:mod:`elltio.fitting.template_kernels`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from elltio.fitting.compare_kernels import scaled_template_fit, template_rss, warped_phase_kernel
+from elltio.fitting.template_kernels import scaled_template_fit, template_rss, warped_phase_kernel
 
 #: Template resolutions tried (chosen by BIC), nodes per cycle.
 TEMPLATE_NODES = (8, 16, 32, 64, 128)

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from elltio.fitting.compare_kernels import fourier_rss, scaled_template_fit, template_rss
+from elltio.fitting.compare_kernels import fourier_rss
+from elltio.fitting.template_kernels import scaled_template_fit, template_rss
 from elltio.fitting.template import warped_phase
 
 
