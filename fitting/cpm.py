@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
 from elltio.fitting.model import TrajectoryParams, paper_trajectory
@@ -33,13 +32,13 @@ from elltio.fitting.model import TrajectoryParams, paper_trajectory
 
 def settled_center(p: TrajectoryParams) -> float:
     """The offset the trajectory settles at (rad): B in the intended form, A (1 + Ci) as printed."""
-    far = np.array([1e4])
-    return float(paper_trajectory(far, p.B, 0.0, p.Ci, p.omega, 0.0, p.ramp_a, p.ramp_b, p.form)[0])
+    return float(paper_trajectory(1e4, p.B, 0.0, p.Ci, p.omega, 0.0, p.ramp_a, p.ramp_b, p.form))
 
 
-def settled_range(p: TrajectoryParams) -> tuple[float, float]:
-    """Lowest and highest angle (rad) of a settled cycle, saturation included."""
-    mid, c = settled_center(p), abs(p.C)
+def settled_range(p: TrajectoryParams, mid: float | None = None) -> tuple[float, float]:
+    """Lowest and highest angle (rad) of a settled cycle, saturation included (``mid``: the
+    :func:`settled_center`, when the caller has it)."""
+    mid, c = settled_center(p) if mid is None else mid, abs(p.C)
     lo, hi = mid - c, mid + c
     if p.sat_low is not None:
         lo = max(lo, p.sat_low)
@@ -81,7 +80,7 @@ def _mean(cycles: CycleAnalysis | None, name: str) -> float | None:
     steady = _steady(cycles)
     if not steady:
         return None
-    return float(np.mean([getattr(c, name) for c in steady]))
+    return math.fsum(getattr(c, name) for c in steady) / len(steady)  # a few dozen floats: no array
 
 
 def _deg(x: float | None) -> float | None:
@@ -95,7 +94,7 @@ def measured_speed_deg_min(cycles: CycleAnalysis | None) -> float | None:
         moving = c.period_s - c.hold_low_s - c.hold_high_s
         if moving > 0:
             speeds.append(2.0 * (c.max_rad - c.min_rad) / moving)
-    return math.degrees(float(np.mean(speeds))) * 60.0 if speeds else None
+    return math.degrees(math.fsum(speeds) / len(speeds)) * 60.0 if speeds else None
 
 
 def cpm_summary(
@@ -119,8 +118,8 @@ def cpm_summary(
         ``speed_deg_min``, ``pause_low_s``, ``pause_high_s``, ``warm_up_s``,
         ``cycles_per_min``, ``period_s``, and ``measured`` (same keys from the cycles).
     """
-    lo, hi = settled_range(p)
     mid, c, w = settled_center(p), abs(p.C), abs(p.omega)
+    lo, hi = settled_range(p, mid)
     period = 2 * math.pi / w if w > 0 else math.inf
     pause_high = _pause(p.sat_high - mid, c, w) if p.sat_high is not None else 0.0
     pause_low = _pause(mid - p.sat_low, c, w) if p.sat_low is not None else 0.0
