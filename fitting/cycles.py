@@ -257,6 +257,8 @@ def analyse_cycles(
     h = hysteresis_rad if hysteresis_rad is not None else max(4 * sigma, lsb_rad, 0.1 * half_range)
     pre = pre_q - center
     crossings = upward_crossings(t, np.ascontiguousarray(pre), float(h)).tolist()
+    if period_hint_s:
+        crossings = _one_per_cycle(crossings, REFRACTORY_FRACTION * period_hint_s)
     period = period_hint_s
     if period is None and len(crossings) > 1:
         period = float(np.median(np.diff(crossings)))
@@ -265,6 +267,26 @@ def analyse_cycles(
     tol = hold_tol_rad if hold_tol_rad is not None else max(lsb_rad, 4 * sigma / math.sqrt(width))
     cycles = _measure(t, steps, smooth, crossings, sat_low, sat_high, tol)
     return settle(CycleAnalysis(cycles, crossings, float(h), float(tol), sigma), settled_from_s)
+
+
+#: With a known period, an upward crossing within this fraction of a period of the last one
+#: kept is the same cycle's second bump (a walking ankle or knee), not a new cycle.
+REFRACTORY_FRACTION = 0.7
+
+
+def _one_per_cycle(crossings: list[float], min_gap_s: float) -> list[float]:
+    """The crossings at least ``min_gap_s`` after the last one kept (the first is kept).
+
+    A shape with two bumps per cycle crosses the centre line upwards twice per cycle;
+    cut there, its cycles would be half-cycles of alternating shapes, and their mean
+    period half the fundamental (the drift's clock would then be a harmonic). A tempo
+    drift of even +-20 % keeps true cycles more than 0.8 periods apart.
+    """
+    out: list[float] = []
+    for c in crossings:
+        if not out or c - out[-1] >= min_gap_s:
+            out.append(c)
+    return out
 
 
 def settle(analysis: CycleAnalysis, settled_from_s: float | None) -> CycleAnalysis:

@@ -53,6 +53,8 @@ MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "
 MIN_CYCLES = 2.0
 #: The fit on the phase clock must beat the steady-tempo fit by this many noise variances.
 DRIFT_MIN_GAIN = 25.0
+#: ... and the cycles it is taken from must repeat at the fitted period to within this fraction.
+DRIFT_PERIOD_TOL = 0.15
 
 
 @dataclass
@@ -204,6 +206,12 @@ def fit_joint(
     drift, out.cycles = measure_drift(t, q, p.omega, p.sat_low, p.sat_high, lsb_rad, warm_up_end_s(p, lsb_rad))
     if drift is None or not drift.material:
         out.drift = drift.to_dict(False) if drift is not None else {}
+        return out
+    ratio = drift.period_s * p.omega / (2.0 * np.pi)
+    if abs(ratio - 1.0) > DRIFT_PERIOD_TOL:  # cycles cut at another rhythm than the fitted one
+        out.drift = {**drift.to_dict(False), "not_applied": (
+            f"the cycles' mean period ({drift.period_s:.4g} s) is {ratio:.2f} times the fitted period "
+            f"({2.0 * np.pi / p.omega:.4g} s): they are not the fit's cycles, so no phase clock is taken from them")}
         return out
     tw = drift.warp(t)
     warped = fit_at(tw, q, 2.0 * np.pi / drift.period_s, joint=joint, form=form, comfort=comfort)

@@ -117,3 +117,40 @@ def test_running_centre_and_warm_up_cycles():
     assert res.consistency["period_s"]["mean"] == pytest.approx(6.155, rel=0.003)
     centre = running_mid_range(np.array([0.0, 1.0, 0.0, 1.0, 5.0, 6.0, 5.0, 6.0]), 3)
     assert centre.tolist() == [0.5, 0.5, 0.5, 2.5, 3.5, 5.5, 5.5, 5.5]
+
+
+def test_a_two_bump_cycle_is_one_cycle_and_the_drift_clock_keeps_the_fundamental():
+    """A walking ankle's two bumps cross the centre line upwards twice per stride. Cut
+    there, the cycles were half-cycles, the drift's mean period half the stride, and the
+    fit on that phase clock a harmonic (seen on an IMU walking recording: 0.58 s for a
+    1.127 s stride). With the period known, a crossing within 0.7 of a period of the
+    last one is the same cycle's second bump."""
+    from elltio.fitting.fit import fit_joint
+
+    period = 1.127
+    t = np.arange(0.0, 50.0, 0.005)
+    phase = 2 * np.pi * t / period + 0.15 * np.sin(2 * np.pi * t / 20.0)  # a human's tempo wander
+    q = np.radians(-8 + 8 * np.sin(phase) + 8.8 * np.sin(2 * phase)) + np.random.default_rng(3).normal(0, 3e-4, t.size)
+    cycles = analyse_cycles(t, q, period_hint_s=period)
+    assert np.median(np.diff(cycles.crossings_s)) == pytest.approx(period, rel=0.05)
+    assert cycles.n_cycles == pytest.approx(50.0 / period, abs=2)
+    fit = fit_joint(t, q, joint="ankle")
+    assert 2 * np.pi / fit.params.omega == pytest.approx(period, rel=0.02)
+    assert fit.fundamental["period_s"] == pytest.approx(period, rel=0.02)
+
+
+def test_a_drift_clock_at_another_rhythm_than_the_fit_is_not_applied(monkeypatch):
+    """The second guard: cycles whose mean period is not the fitted one (here the half-cycles
+    of a two-bump shape, with the one-crossing-per-cycle rule switched off) give no phase
+    clock; the steady-tempo fit at the fundamental stays, and the drift says why."""
+    import elltio.fitting.cycles as cycles_module
+    from elltio.fitting.fit import fit_joint
+
+    monkeypatch.setattr(cycles_module, "REFRACTORY_FRACTION", 0.0)
+    period = 1.127
+    t = np.arange(0.0, 50.0, 0.005)
+    phase = 2 * np.pi * t / period + 0.15 * np.sin(2 * np.pi * t / 20.0)
+    q = np.radians(-8 + 8 * np.sin(phase) + 8.8 * np.sin(2 * phase)) + np.random.default_rng(3).normal(0, 3e-4, t.size)
+    fit = fit_joint(t, q, joint="ankle")
+    assert 2 * np.pi / fit.params.omega == pytest.approx(period, rel=0.02)
+    assert fit.clock is None and "not the fit's cycles" in fit.drift["not_applied"]
