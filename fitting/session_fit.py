@@ -258,7 +258,10 @@ def _fit_one(rec: Recording, joint: str, t: np.ndarray, q: np.ndarray, form: For
         static.moving = static.error is not None
         return static
     if not asked and not (fit.r2 >= MIN_PERIODIC_R2):
-        static.reason = f"no periodic motion: the fitted sine explains R2 = {fit.r2:.3g}"
+        repeats = fit.fundamental.get("period_s")
+        static.reason = (f"the paper's clipped sine explains only R2 = {fit.r2:.3g} of it"
+                         + (f", although the motion repeats every {repeats:.3g} s" if repeats else "")
+                         + f"; --joints {joint} fits it anyway, with its verdict")
         static.moving = True
         return static
     return analyse_joint(t, q, fit, lsb)
@@ -326,7 +329,8 @@ def fit_recording(
     if keep.sum() < 16:
         raise InputError(
             f"{rec.source}: column 't_s': expected samples after the calibration window "
-            f"(ends at {t0} s), got {int(keep.sum())}"
+            f"(ends at {t0} s), got {int(keep.sum())}" if t0 is not None else
+            f"{rec.source}: expected at least 16 samples to fit, got {int(keep.sum())}"
         )
     origin = float(t0) if t0 is not None else 0.0
     t = rec.t[keep] - origin
@@ -342,6 +346,8 @@ def fit_recording(
             if isinstance(j, StaticJoint) and j.error is not None:
                 raise j.error  # e.g. fewer than two cycles: say so rather than "static"
         detail = "; ".join(f"{j}_rad {s.reason}" for j, s in out.joints.items() if isinstance(s, StaticJoint))
+        if any(isinstance(j, StaticJoint) and j.moving for j in out.joints.values()):  # a failed check, exit 1
+            raise NotFittable(f"{rec.source}: the paper's model describes none of the joints that move ({detail})")
         raise InputError(
             f"{rec.source}: no joint moves ({detail}); expected at least one joint moving "
             "through two or more cycles"
@@ -376,8 +382,10 @@ def shared_rhythm(rec: Recording, out: SessionFit, t: np.ndarray, keep: np.ndarr
                              omega_hint=2 * math.pi / max(slower))
             if isinstance(again, JointResult) and abs(2 * math.pi / again.fit.params.omega / max(slower) - 1) < RATIO_TOL:
                 out.joints[joint] = again
-        elif unfit and max(unfit) > 1.5 * period:
-            result.verdict = Verdict("does not describe", (
-                f"The other joints of this recording repeat with about {max(unfit):.3g} s, longer than half the "
-                f"recording, so this {joint}'s {period:.3g} s may be a harmonic of that rhythm and the "
-                "recording is too short to tell."), result.verdict.numbers)
+        elif unfit and max(unfit) > 1.5 * period:  # not fitted: with no other joint fitted, exit 1
+            why = (f"the other joints of this recording repeat with about {max(unfit):.3g} s, longer than half "
+                   f"the recording, so this {joint}'s {period:.3g} s may be a harmonic of that rhythm and the "
+                   "recording is too short to tell")
+            q = rec.angles[joint][keep]
+            out.joints[joint] = StaticJoint(joint, float(np.mean(q)), float(np.std(q)), why,
+                                            _located(rec, joint, NotFittable(why, max(unfit))), moving=True)

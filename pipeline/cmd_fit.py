@@ -28,7 +28,7 @@ HELP = (
     "paper's model describes it, with the reason."
     "\n\n"
     "Exit status: 0 all fitted; 1 a well-formed recording the model cannot be fitted to "
-    "(fewer than two cycles, no repetition); 2 bad input or usage. With one session, the "
+    "(fewer than two cycles, no repetition, none of its moving joints described); 2 bad input or usage. With one session, the "
     "error is one line naming the file, the column and why, and nothing is written. In a "
     "batch the good sessions are fitted and written, the failed ones are listed on stderr "
     "(and under \"failures\" with --json, each with its kind), and the exit status is 70 when a "

@@ -139,3 +139,27 @@ def test_stderr_is_widened_for_correlated_residuals_and_not_for_white_ones():
     assert widened["sat_low"] is None
     assert correlated_stderr({"B": 0.01}, -0.2) == ({"B": 0.01}, 1.0)
     assert correlated_stderr({"B": 0.01}, None)[1] == 1.0
+
+
+def test_a_joint_that_may_be_a_harmonic_of_the_others_rhythm_is_not_fitted_exit_1():
+    """One stride of walking (1.3 s): knee and hip hold 1.4 cycles of their 0.9 s rhythm, too few;
+    the ankle repeats at half of it. That may be a harmonic, and the recording cannot tell:
+    no joint is fitted, a failed check (exit 1), not a fit of the ankle at half the stride."""
+    t = np.arange(0.0, 1.3, 0.01)
+    angles = {"hip": 0.3 + 0.3 * np.sin(2 * np.pi * t / 0.9), "knee": 1.0 + 0.5 * np.sin(2 * np.pi * t / 0.9 + 1.0),
+              "ankle": 0.1 * np.sin(2 * np.pi * t / 0.45)}
+    with pytest.raises(NotFittable, match="need at least 2"):
+        fit_recording(Recording("stride.csv", t, angles))
+    alone = fit_recording(Recording("stride.csv", t, {"ankle": angles["ankle"]}))  # nothing to say otherwise
+    assert 2 * np.pi / alone.joints["ankle"].fit.params.omega == pytest.approx(0.45, rel=0.02)
+
+
+def test_a_repeating_joint_the_sine_does_not_describe_says_so(steady_session, monkeypatch):
+    """A joint left unfitted for a low R2 is said to repeat (with its period), not to be
+    without periodic motion, and the way to fit it anyway is named."""
+    import elltio.fitting.session_fit as session_fit
+
+    monkeypatch.setattr(session_fit, "MIN_PERIODIC_R2", 1.1)  # no sine is good enough: every joint left out
+    with pytest.raises(NotFittable, match="describes none of the joints that move") as info:
+        fit_recording(read_recording(steady_session))  # moving joints, no fit: a failed check (exit 1)
+    assert "although the motion repeats every" in str(info.value) and "--joints knee" in str(info.value)
