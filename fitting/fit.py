@@ -47,7 +47,7 @@ from elltio.fitting.compare import warm_up_end_s
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis
 from elltio.fitting.drift import Drift, measure_drift
 from elltio.fitting.model import RAMP_A, RAMP_B, Form, TrajectoryParams, clipped
-from elltio.fitting.start import start_values
+from elltio.fitting.start import SETTLE_TAU, Start, start_values
 
 MIN_MOTION_RAD = 0.03  # peak-to-peak below this (or below 10 noise sigmas) is "does not move"
 MIN_CYCLES = 2.0
@@ -229,22 +229,79 @@ def fit_at(t: np.ndarray, q: np.ndarray, omega: float, *, joint: str = "knee", f
            comfort: tuple[float, float] | None = None) -> JointFit:
     """The fit from a starting omega: start values, least squares, holds checked again, Ci decided."""
     start = start_values(t, q, omega, form, RAMP_A, RAMP_B, comfort)
+    first = Start(**start.__dict__)  # the holds' checks below change ``start``
     model = ClippedModel(t, q, form, RAMP_A, RAMP_B)
     res = least_squares(model, start, form)
     if drop_empty_holds(res, model, start):
         res = least_squares(model, start, form)
     for side in ("sat_high", "sat_low"):
         res = recheck_hold(model, res, start, form, side)
-    if start.ci_free and _ci_unidentified(res):
-        start.ci_free = False  # fixed by convention (see the module docstring)
-        for k in ("B", "C", "omega", "t_shift", "sat_high", "sat_low"):
-            if k in res.params:
-                setattr(start, k, float(res.params[k].value))
-        if form == "paper" and not abs(start.B) < 10.0:  # walked along the B = Ci valley
-            start.B = float(np.median(q))
-        start.Ci = start.B if form == "intended" else 0.0
-        res = least_squares(model, start, form)
+    if start.ci_free and _moves_during_rest(t, q, res):
+        res = _without_onset(model, res, [first, start], form, t, q)
+    elif start.ci_free and _ci_unidentified(res):
+        res = least_squares(model, _ci_fixed(start, res.params, form, q), form)
     return _package(joint, form, t, q, res, model)
+
+
+def _ci_fixed(start: Start, params: Any, form: Form, q: np.ndarray, settle_at: float | None = None) -> Start:
+    """The start at ``params`` with Ci fixed by convention (see the module docstring); with
+    ``settle_at`` (the first sample's time), t_shift moved on by whole periods until the ramps
+    are over there."""
+    s = Start(**start.__dict__)
+    s.ci_free = False
+    for k in ("B", "C", "omega", "t_shift", "sat_high", "sat_low"):
+        if k in params:
+            setattr(s, k, float(params[k].value))
+    if settle_at is not None:
+        period = 2.0 * np.pi / s.omega
+        s.t_shift += period * np.ceil((SETTLE_TAU - settle_at - s.t_shift) / period)
+    if form == "paper" and not abs(s.B) < 10.0:  # walked along the B = Ci valley
+        s.B = float(np.median(q))
+    s.Ci = s.B if form == "intended" else 0.0
+    return s
+
+
+def _without_onset(model: ClippedModel, res: Result, starts: list[Start], form: Form, t: np.ndarray,
+                   q: np.ndarray) -> Result:
+    """The fit again with no onset in the recording, from the fit and from the start values (the
+    lower cost wins): a rest the data contradict is no evidence of where the ramps were."""
+    best, best_sse = res, np.inf
+    for s in (_ci_fixed(starts[1], res.params, form, q, float(t[0])),
+              _ci_fixed(starts[0], {k: _Value(getattr(starts[0], k)) for k in ("B", "C", "omega", "t_shift")},
+                        form, q, float(t[0]))):
+        trial = least_squares(model, s, form)
+        r = model.residual(values_of(trial.params))
+        if float(r @ r) < best_sse:
+            best, best_sse = trial, float(r @ r)
+    return best
+
+
+@dataclass
+class _Value:
+    value: float
+
+
+#: A rest before the onset longer than this many periods is checked against the data.
+REST_CHECK_PERIODS = 1.0
+#: ... which must stay within this fraction of the motion's range (2 C) there.
+REST_MAX_MOTION = 0.25
+
+
+def _moves_during_rest(t: np.ndarray, q: np.ndarray, res: Result) -> bool:
+    """Whether the fit puts a rest (the model flat at Ci before its onset) where the joint moves.
+
+    Before ``tau = 0`` the model holds Ci. A fit can place its onset late in a recording
+    that moves from the first sample (a shape the sine does not describe well can prefer a
+    ramp's slow amplitude); the data there then span far more than the noise. Seen on a
+    walking knee: an onset 18.8 s into a walk, a flat model over 18.8 s of strides.
+    """
+    v = res.params
+    omega, ts, C = float(v["omega"].value), float(v["t_shift"].value), abs(float(v["C"].value))
+    rest_end = -ts  # model time 0
+    if not rest_end - t[0] > REST_CHECK_PERIODS * 2.0 * np.pi / omega:
+        return False
+    during = q[: int(np.searchsorted(t, rest_end))]
+    return bool(during.size > 1 and float(np.ptp(during)) > REST_MAX_MOTION * 2.0 * C)
 
 
 def _rmse(t: np.ndarray, q: np.ndarray, p: TrajectoryParams) -> float:

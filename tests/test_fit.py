@@ -295,3 +295,36 @@ def test_lmfit_gives_the_last_word_when_gauss_newton_does_not_converge(monkeypat
     assert "Gauss-Newton" not in fit.message  # lmfit's own words
     assert fit.converged
     _assert_matches_minpack(fit, t, q)
+
+
+def test_no_rest_before_the_onset_where_the_joint_moves(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fit that holds the model at Ci for many periods while the recording moves is taken
+    back to the recording with no onset (ramps over at the first sample, Ci fixed): seen on a
+    walking knee fitted with an onset 18.8 s into the walk. A real rest is left alone."""
+    import elltio.fitting.fit as fit_module
+    from elltio.fitting.lsq import Param, Result
+    from elltio.fitting.start import SETTLE_TAU, start_values
+
+    p = PAPER_EXERCISES["exercise2"]["knee"]
+    t = np.arange(0.0, 100.0, 0.01)
+    moving = record(p.with_(t_shift=60.0), t, seed=4)  # settled from the first sample
+    rest = np.where(t < 20.0, moving[0], moving)  # still for 20 s, then the same motion
+
+    def result(ts: float) -> Result:
+        return Result({k: Param(v, 0.01) for k, v in {"B": p.B, "C": p.C, "Ci": p.Ci, "omega": p.omega,
+                                                        "t_shift": ts}.items()}, 5, None)
+
+    assert fit_module._moves_during_rest(t, moving, result(-20.0))
+    assert not fit_module._moves_during_rest(t, rest, result(-20.0))
+    assert not fit_module._moves_during_rest(t, moving, result(60.0))
+
+    def late_onset(*args, **kwargs):  # a start that puts the onset 20 s in
+        s = start_values(*args, **kwargs)
+        period = 2 * np.pi / s.omega
+        s.t_shift, s.ci_free = s.t_shift - period * np.ceil((s.t_shift + 20.0) / period), True  # same phase
+        return s
+
+    monkeypatch.setattr(fit_module, "start_values", late_onset)
+    fit = fit_module.fit_at(t, moving, p.omega, joint="knee")
+    assert fit.params.t_shift + t[0] >= SETTLE_TAU and fit.stderr["Ci"] is None
+    assert fit.r2 > 0.99
