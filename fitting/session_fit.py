@@ -304,8 +304,12 @@ def fit_recording(
     ------
     elltio.fitting.errors.InputError
         Naming the file and the column: a joint asked for is missing or does
-        not move, fewer than two cycles, a calibration window that leaves no
-        samples, or no joint moves at all.
+        not move, or no joint moves at all.
+    elltio.fitting.errors.NotFittable
+        A well-formed recording too short to fit (fewer than 16 samples, or
+        after the calibration window), with fewer than two cycles, a joint
+        that may be a harmonic of a rhythm the recording cannot hold twice,
+        or moving joints none of which the paper's model describes.
     elltio.fitting.errors.ConvergenceError
         A joint's fit that did not converge (named the same way).
     elltio.capture.errors.SessionError
@@ -326,9 +330,9 @@ def fit_recording(
     comfort = _default_comfort() if comfort is None else comfort
     t0 = calibration_end_s(rec.meta, float(rec.t[0]) if rec.t.size else 0.0)
     keep = rec.t >= t0 if t0 is not None else np.ones(rec.t.size, dtype=bool)
-    if keep.sum() < 16:
-        raise InputError(
-            f"{rec.source}: column 't_s': expected samples after the calibration window "
+    if keep.sum() < 16:  # well formed, only too short: a failed check (exit 1)
+        raise NotFittable(
+            f"{rec.source}: column 't_s': expected at least 16 samples after the calibration window "
             f"(ends at {t0} s), got {int(keep.sum())}" if t0 is not None else
             f"{rec.source}: expected at least 16 samples to fit, got {int(keep.sum())}"
         )

@@ -163,3 +163,10 @@ def test_a_repeating_joint_the_sine_does_not_describe_says_so(steady_session, mo
     with pytest.raises(NotFittable, match="describes none of the joints that move") as info:
         fit_recording(read_recording(steady_session))  # moving joints, no fit: a failed check (exit 1)
     assert "although the motion repeats every" in str(info.value) and "--joints knee" in str(info.value)
+
+
+def test_a_recording_too_short_to_fit_is_a_failed_check_not_bad_input():
+    """15 samples of a real file (OpenSim's CRLF test motion is that long): well formed, too short."""
+    t = np.arange(15) / 60.0
+    with pytest.raises(NotFittable, match="expected at least 16 samples to fit, got 15"):
+        fit_recording(Recording("short.mot", t, {"knee": 1.0 + 0.3 * np.sin(8 * t)}))
