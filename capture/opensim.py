@@ -1,9 +1,11 @@
-"""OpenSim motion files (``.mot``, ``.sto``, Storage version 1) as elltio recordings.
+"""OpenSim motion files (``.mot``, ``.sto``) as elltio recordings.
 
-An OpenSim motion file is a header ending in ``endheader`` (``version=1``,
-``nRows``, ``nColumns``, ``inDegrees=yes|no``, free comment lines), a line of
-column names starting with ``time``, then whitespace-separated numbers. elltio reads
-the lower-limb coordinates of one side (``r`` by default):
+An OpenSim motion file is a header ending in ``endheader``, a line of column names
+starting with ``time``, then whitespace-separated numbers (:mod:`elltio.capture.storage`
+reads the table: Storage version 1 headers, and the older ones without a ``version``
+line). elltio reads the lower-limb coordinates of one side (``r`` by default), by their
+names or by the OpenSim 4 / Moco state paths that end in them
+(``/jointset/knee_r/knee_angle_r/value``; ``.../speed`` columns are not angles):
 
 ============  ====================  =========================================
 elltio joint  OpenSim coordinate    conversion
@@ -12,6 +14,12 @@ knee (q1)     ``knee_angle_<side>``  q1 = 90 deg - knee flexion
 ankle (q2)    ``ankle_angle_<side>`` q2 = ankle dorsiflexion
 hip           ``hip_flexion_<side>`` hip flexion, as recorded
 ============  ====================  =========================================
+
+Units: ``inDegrees=yes|no`` as the header states it, unless the values contradict it
+(``inDegrees=no`` over values that as radians lie beyond any joint's reach, +-360 deg, is
+refused: they are degrees). A header without a version line that does not state it gets
+its units from the data: a coordinate beyond 2 pi in magnitude can only be degrees; all
+within +-2 pi, each moving over less than 2.5, radians; anything else is refused.
 
 The paper's q1 is the shank's angle from the vertical with the thigh horizontal,
 extension positive: a straight knee is q1 = 90 deg, a knee bent to a right angle
@@ -34,8 +42,6 @@ refused. ``ankle_dorsiflexion=positive|negative`` in the header states the sign.
 
 from __future__ import annotations
 
-import io
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,10 +50,16 @@ import numpy as np
 import pandas as pd
 
 from elltio.capture.errors import SessionError
+from elltio.capture.storage import Storage, read_storage
 
 #: elltio joint -> OpenSim coordinate stem
 COORDINATES = {"knee": "knee_angle", "ankle": "ankle_angle", "hip": "hip_flexion"}
 SIDES = ("r", "l")
+COORDINATE_NAMES = frozenset(f"{stem}_{side}" for stem in COORDINATES.values() for side in SIDES)
+#: No human joint reaches beyond this (deg) either way: values past it are not in the units declared.
+JOINT_REACH_DEG = 360.0
+#: A joint angle in radians moves over less than this (143 deg); the knee's whole reach is about 2.8.
+RADIAN_RANGE_MAX = 2.5
 #: A knee hyperextends at most this much (deg); a knee that flexes further than this
 #: shows the sign of its flexion.
 KNEE_SIDE_DEG = 15.0
@@ -56,8 +68,23 @@ ANKLE_DORSI_MAX_DEG = 45.0
 ANKLE_PLANTAR_MAX_DEG = 65.0
 #: Share of samples allowed past a bound (noise, marker slips).
 _TAIL = 0.01
-_HEADER_LINES_MAX = 200
 _SIGN_WORDS = {"positive": 1.0, "negative": -1.0, "+1": 1.0, "-1": -1.0}
+
+
+@dataclass(frozen=True)
+class Where:
+    """Where a table's samples are in their file, for messages.
+
+    Attributes
+    ----------
+    names
+        Table column -> the file's own column name (``t_s`` -> ``time``).
+    lines
+        The file line (from 1) of each sample.
+    """
+
+    names: dict[str, str]
+    lines: np.ndarray
 
 
 @dataclass
@@ -73,106 +100,14 @@ class Motion:
         columns used and the conventions applied.
     notes
         One plain sentence per convention applied, for people.
+    where
+        The file's own column names and line numbers, for messages.
     """
 
     frame: pd.DataFrame
     meta: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
-
-
-_BINARY_MAGIC = (
-    (b"PK\x03\x04", "a ZIP archive (an Excel .xlsx workbook?)"),
-    (b"PAR1", "a Parquet file"),
-    (b"\x89HDF", "an HDF5 file"),
-    (b"MATLAB", "a MATLAB .mat file"),
-    (b"\x93NUMPY", "a NumPy .npy file"),
-    (b"\xd0\xcf\x11\xe0", "an old Excel/Office file"),
-)
-
-
-def sniff(path: Path) -> str:
-    """The format of a samples file: ``"csv"``, ``"opensim"``, or a name of an unsupported one.
-
-    Parameters
-    ----------
-    path
-        An existing file.
-    """
-    with path.open("rb") as fh:
-        head = fh.read(16384)
-    for magic, name in _BINARY_MAGIC:
-        if head.startswith(magic):
-            return name
-    suffix = path.suffix.lower()
-    if suffix == ".c3d" or (len(head) > 1 and head[1:2] == b"\x50" and b"\x00" in head[:512]):
-        return "C3D motion capture (markers and analog channels)"
-    if b"\x00" in head:
-        return "a binary file"
-    text = head.decode("utf-8", errors="replace")
-    first = text.lstrip("\ufeff").lstrip()[:200]
-    if first.startswith("PathFileType") or suffix == ".trc":
-        return "TRC marker trajectories (run OpenSim's inverse kinematics, then give its .mot)"
-    if first.startswith("<"):
-        return "an XML document (an OpenSim .osim model or set-up file?)" if suffix in (".osim", ".xml") else "an XML/HTML document"
-    if first.startswith(("{", "[")):
-        return "a JSON document"
-    lines = text.splitlines()[:_HEADER_LINES_MAX]
-    if suffix in (".mot", ".sto") or any(line.strip().lower() == "endheader" for line in lines):
-        return "opensim"
-    if suffix in (".csv", ".txt", ""):
-        return "csv"
-    return f"'{suffix}' files"
-
-
-def _parse_header(path: Path, lines: list[str]) -> tuple[dict[str, str], int]:
-    end = next((i for i, line in enumerate(lines) if line.strip().lower() == "endheader"), None)
-    if end is None:
-        raise SessionError(f"{path}: not supported: no 'endheader' line, so not an OpenSim Storage version 1 file")
-    header: dict[str, str] = {}
-    for i, line in enumerate(lines[:end]):
-        if "=" in line:
-            key, value = line.split("=", 1)
-            header[key.strip()] = value.strip()
-        elif i == 0 and line.strip():
-            header["name"] = line.strip()
-    return header, end
-
-
-def _check_version(path: Path, header: dict[str, str]) -> bool:
-    version = header.get("version")
-    if version is None:
-        raise SessionError(f"{path}: not supported: OpenSim Storage without a 'version' line (expected version=1)")
-    if version != "1":
-        raise SessionError(f"{path}: not supported: OpenSim Storage version {version} (expected version=1)")
-    degrees = header.get("inDegrees", "").lower()
-    if degrees not in ("yes", "no"):
-        shown = header.get("inDegrees")
-        raise SessionError(
-            f"{path}: header 'inDegrees': expected yes or no, got {shown!r} "
-            "(units are never guessed)" if shown is not None else
-            f"{path}: header: missing 'inDegrees=yes|no' (units are never guessed)"
-        )
-    return degrees == "yes"
-
-
-def _read_table(path: Path, lines: list[str], end: int, header: dict[str, str]) -> pd.DataFrame:
-    if end + 1 >= len(lines):
-        raise SessionError(f"{path}: no column names after 'endheader'")
-    names = re.split(r"\t" if "\t" in lines[end + 1] else r"\s+", lines[end + 1].strip())
-    body = "\n".join(line for line in lines[end + 2:] if line.strip())
-    try:
-        data = np.loadtxt(io.StringIO(body), ndmin=2) if body else np.empty((0, len(names)))
-    except ValueError as exc:
-        raise SessionError(f"{path}: rows after the column names: expected numbers only ({exc})") from exc
-    if data.shape[1] != len(names):
-        raise SessionError(f"{path}: {len(names)} column names but {data.shape[1]} values per row")
-    for key, actual in (("nRows", data.shape[0]), ("nColumns", data.shape[1])):
-        stated = header.get(key)
-        if stated is not None and stated.strip().isdigit() and int(stated) != actual:
-            raise SessionError(f"{path}: header {key}={stated} but the file holds {actual} (a truncated file?)")
-    if data.shape[0] < 2:
-        raise SessionError(f"{path}: expected at least 2 rows of samples, got {data.shape[0]}")
-    return pd.DataFrame(data, columns=names)
+    where: Where | None = None
 
 
 def _stated_sign(path: Path, header: dict[str, str], key: str) -> float | None:
@@ -185,8 +120,28 @@ def _stated_sign(path: Path, header: dict[str, str], key: str) -> float | None:
     return sign
 
 
-def knee_flexion_sign(path: Path, column: str, deg: np.ndarray) -> tuple[float, str]:
+def _knee_side(column: str, deg: np.ndarray) -> tuple[float | None, str]:
+    """The sign the values of a knee column show (``None``: they cannot tell), and why."""
+    lo, hi = (float(v) for v in np.quantile(deg, [_TAIL, 1 - _TAIL]))
+    span = f"{column} spans {lo:.1f} to {hi:.1f} deg (1st to 99th percentile)"
+    if hi <= KNEE_SIDE_DEG and lo < -KNEE_SIDE_DEG:
+        return -1.0, f"{span}: flexion negative (the gait2392 convention)"
+    if lo >= -KNEE_SIDE_DEG and hi > KNEE_SIDE_DEG:
+        return 1.0, f"{span}: flexion positive (the Rajagopal / LaiArnold convention)"
+    why = ("the knee stays within +-15 deg of straight, so its flexion's sign cannot be told"
+           if hi <= KNEE_SIDE_DEG else "a knee flexes to one side only and hyperextends at most 15 deg")
+    return None, f"{span}; {why}"
+
+
+def knee_flexion_sign(path: Path, column: str, deg: np.ndarray,
+                      other: tuple[str, np.ndarray] | None = None) -> tuple[float, str]:
     """The sign of flexion in a knee angle column, from where its values lie.
+
+    Parameters
+    ----------
+    other
+        The other knee of the same file (column, degrees): the same model's sign, which
+        tells it when this knee stays within +-15 deg of straight.
 
     Returns
     -------
@@ -199,16 +154,15 @@ def knee_flexion_sign(path: Path, column: str, deg: np.ndarray) -> tuple[float, 
     SessionError
         When the values cannot tell (within +-15 deg, or beyond it on both sides).
     """
-    lo, hi = (float(v) for v in np.quantile(deg, [_TAIL, 1 - _TAIL]))
-    span = f"{column} spans {lo:.1f} to {hi:.1f} deg (1st to 99th percentile)"
-    if hi <= KNEE_SIDE_DEG and lo < -KNEE_SIDE_DEG:
-        return -1.0, f"{span}: flexion negative (the gait2392 convention)"
-    if lo >= -KNEE_SIDE_DEG and hi > KNEE_SIDE_DEG:
-        return 1.0, f"{span}: flexion positive (the Rajagopal / LaiArnold convention)"
-    why = ("the knee stays within +-15 deg of straight, so its flexion's sign cannot be told"
-           if hi <= KNEE_SIDE_DEG else "a knee flexes to one side only and hyperextends at most 15 deg")
+    sign, why = _knee_side(column, deg)
+    if sign is not None:
+        return sign, why
+    if other is not None and "within +-15 deg" in why:
+        other_sign, other_why = _knee_side(*other)
+        if other_sign is not None:
+            return other_sign, f"{why.split(';')[0]}, within +-15 deg of straight; the same model's {other_why}"
     raise SessionError(
-        f"{path}: column {column!r}: {span}; {why} (gait2392: flexion negative, Rajagopal and "
+        f"{path}: column {column!r}: {why} (gait2392: flexion negative, Rajagopal and "
         "LaiArnold: positive); state it with a header line knee_flexion=positive or knee_flexion=negative"
     )
 
@@ -235,76 +189,172 @@ def ankle_dorsiflexion_sign(path: Path, column: str, deg: np.ndarray) -> tuple[f
     )
 
 
+def _coordinate(name: str) -> str:
+    """The coordinate a column holds: its name, or the coordinate of an OpenSim 4 / Moco path.
+
+    ``/jointset/knee_r/knee_angle_r/value`` and ``/jointset/knee_r/knee_angle_r`` hold
+    ``knee_angle_r``; ``.../knee_angle_r/speed`` (or any other output) holds no coordinate (``""``).
+    """
+    if "/" not in name:
+        return name
+    parts = [p for p in name.split("/") if p] or [""]
+    if len(parts) > 1 and parts[-1] == "value":
+        return parts[-2]
+    return parts[-1] if parts[-1] in COORDINATE_NAMES else ""
+
+
+def _held(names: list[str]) -> dict[str, list[str]]:
+    """Coordinate -> the columns that hold it."""
+    held: dict[str, list[str]] = {}
+    for name in names:
+        held.setdefault(_coordinate(name), []).append(name)
+    return held
+
+
 def _columns_for(path: Path, names: list[str], side: str) -> dict[str, str]:
-    found = {joint: f"{stem}_{side}" for joint, stem in COORDINATES.items() if f"{stem}_{side}" in names}
+    """elltio joint -> the file's column for it (a plain coordinate name or a state path)."""
+    held = _held(names)
+    found: dict[str, str] = {}
+    for joint, stem in COORDINATES.items():
+        columns = held.get(f"{stem}_{side}", [])
+        if len(columns) > 1:
+            raise SessionError(f"{path}: coordinate {stem}_{side} given twice, as {columns[0]!r} and {columns[1]!r}")
+        if columns:
+            found[joint] = columns[0]
     if not found:
         other = "l" if side == "r" else "r"
         hint = (f"; the {other!r} side is there (--side {other})"
-                if any(f"{stem}_{other}" in names for stem in COORDINATES.values()) else "")
+                if any(f"{stem}_{other}" in held for stem in COORDINATES.values()) else "")
         wanted = [f"{stem}_{side}" for stem in COORDINATES.values()]
-        raise SessionError(f"{path}: no column {' / '.join(wanted)}{hint}")
+        shown = ", ".join(repr(n) for n in names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
+        raise SessionError(f"{path}: no column {' / '.join(wanted)} (nor a path ending in "
+                           f"/{wanted[0]}/value){hint}; the file has {len(names)} column(s): {shown}")
     return found
 
 
+def _span(column: str, deg: np.ndarray) -> tuple[float, float, str]:
+    lo, hi = (float(v) for v in np.quantile(deg, [_TAIL, 1 - _TAIL]))
+    return lo, hi, f"{column} spans {lo:.1f} to {hi:.1f} deg"
+
+
+def _check_declared_radians(path: Path, raw: dict[str, np.ndarray]) -> None:
+    """Refuse ``inDegrees=no`` over values that, as radians, no human joint reaches."""
+    for column, values in raw.items():
+        lo, hi, span = _span(column, np.degrees(values))
+        if max(-lo, hi) > JOINT_REACH_DEG:
+            raise SessionError(
+                f"{path}: header inDegrees=no, but {span} as radians (1st to 99th percentile), beyond any "
+                f"human joint's reach (+-{JOINT_REACH_DEG:g} deg); are the values degrees? state inDegrees=yes")
+
+
+def _units_from_data(path: Path, raw: dict[str, np.ndarray]) -> tuple[bool, str]:
+    """Degrees or radians for a header that does not say (``inDegrees`` absent), from the values.
+
+    A joint angle beyond 2 pi in magnitude can only be degrees; values all within +-2 pi whose
+    every coordinate moves less than :data:`RADIAN_RANGE_MAX` are radians (in degrees such a knee
+    would stay within a few degrees of straight). Anything else cannot be told.
+    """
+    peak_col = max(raw, key=lambda c: float(np.abs(raw[c]).max()))
+    peak = float(np.abs(raw[peak_col]).max())
+    if peak > 2 * np.pi:
+        return True, (f"units: the header has no inDegrees line; {peak_col} reaches {peak:.1f} in magnitude, "
+                      "beyond 2 pi, which only degrees can: read as degrees")
+    wide_col = max(raw, key=lambda c: float(np.ptp(raw[c])))
+    wide = float(np.ptp(raw[wide_col]))
+    if wide < RADIAN_RANGE_MAX:
+        return False, (f"units: the header has no inDegrees line; every coordinate lies within +-2 pi and moves "
+                       f"less than {RADIAN_RANGE_MAX:g} ({wide_col} over {wide:.2f}), as joints do in radians "
+                       "(in degrees they would all stay within 6.3 deg of zero): read as radians")
+    raise SessionError(
+        f"{path}: header: no inDegrees line, and the values cannot tell the units: every coordinate lies within "
+        f"+-2 pi (at most {peak:.2f} in magnitude), but {wide_col} moves over {wide:.2f}, too far for a joint in "
+        f"radians (less than {RADIAN_RANGE_MAX:g}); state inDegrees=yes or inDegrees=no")
+
+
+def _finite(path: Path, store: Storage, column: str) -> np.ndarray:
+    values = store.table[column].to_numpy(dtype=float)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        raise SessionError(f"{path}: column {column!r} line {store.lines[int(np.argmax(bad))]}: "
+                           "expected finite numbers, got NaN or inf")
+    return values
+
+
+def _degrees(path: Path, store: Storage, columns: list[str]) -> tuple[dict[str, np.ndarray], bool, list[str]]:
+    """The columns in degrees, whether the file is in degrees, and a note when the data told."""
+    raw = {column: _finite(path, store, column) for column in columns}
+    notes: list[str] = []
+    in_degrees = store.in_degrees
+    if in_degrees is None:
+        in_degrees, note = _units_from_data(path, raw)
+        notes.append(note)
+    elif not in_degrees:
+        _check_declared_radians(path, raw)
+    return ({c: v if in_degrees else np.degrees(v) for c, v in raw.items()}, in_degrees, notes)
+
+
+def _other_knee(store: Storage, side: str, in_degrees: bool) -> tuple[str, np.ndarray] | None:
+    """The other side's knee (column, degrees) when the file holds it once, all finite."""
+    columns = _held(list(store.table.columns)).get(f"knee_angle_{'l' if side == 'r' else 'r'}", [])
+    if len(columns) != 1:
+        return None
+    values = store.table[columns[0]].to_numpy(dtype=float)
+    if not np.isfinite(values).all():
+        return None
+    return columns[0], values if in_degrees else np.degrees(values)
+
+
 def read_motion(path: str | Path, side: str = "r") -> Motion:
-    """Read an OpenSim motion file (``.mot``/``.sto``, version 1) in elltio's conventions.
+    """Read an OpenSim motion file (``.mot``/``.sto``) in elltio's conventions.
 
     Parameters
     ----------
     path
-        The file.
+        The file (Storage version 1, or the older header without a version line).
     side
         ``"r"`` or ``"l"``: which leg's coordinates to read.
 
     Raises
     ------
     SessionError
-        An unsupported Storage version, ``inDegrees`` missing, rows that do not match
-        the header, no coordinate of that side, or a sign that cannot be told.
+        An unsupported Storage version, ``inDegrees`` missing from a version 1 header,
+        rows that do not match the header, no coordinate of that side, units declared or
+        left unsaid that the values contradict or cannot tell, or a sign that cannot be told.
     """
     path = Path(path)
     if side not in SIDES:
         raise SessionError(f"side: expected 'r' or 'l', got {side!r}")
-    try:
-        lines = path.read_text(encoding="utf-8", errors="strict").splitlines()
-    except UnicodeDecodeError as exc:
-        raise SessionError(f"{path}: not supported: not a text file ({exc})") from exc
-    header, end = _parse_header(path, lines)
-    in_degrees = _check_version(path, header)
-    table = _read_table(path, lines, end, header)
-    time_col = next((c for c in table.columns if c.lower() == "time"), None)
-    if time_col is None:
-        raise SessionError(f"{path}: missing column 'time' (seconds); found {list(table.columns)[:6]}...")
-    columns = _columns_for(path, list(table.columns), side)
-    frame = pd.DataFrame({"t_s": table[time_col].to_numpy(dtype=float)})
-    notes: list[str] = []
+    store = read_storage(path)
+    columns = _columns_for(path, list(store.table.columns), side)
+    degrees, in_degrees, notes = _degrees(path, store, list(columns.values()))
+    notes = store.notes + notes
+    other_knee = _other_knee(store, side, in_degrees) if "knee" in columns else None
+    frame = pd.DataFrame({"t_s": store.table[store.time].to_numpy(dtype=float)})
+    names = {"t_s": store.time}
     conventions: dict[str, Any] = {}
     for joint, column in columns.items():
-        values = table[column].to_numpy(dtype=float)
-        deg = values if in_degrees else np.degrees(values)
-        if not np.isfinite(deg).all():
-            raise SessionError(f"{path}: column {column!r}: expected finite numbers, got NaN or inf")
-        q_deg, note, sign = _convert(path, header, joint, column, deg)
+        q_deg, note, sign = _convert(path, store.header, joint, column, degrees[column], other_knee)
         frame[f"{joint}_rad"] = np.radians(q_deg)
+        names[f"{joint}_rad"] = column
         notes.append(note)
         conventions[joint] = {"column": column, "sign": sign, "rule": note}
     meta = {
-        "source_format": "OpenSim Storage version 1",
-        "opensim": {"name": header.get("name"), "side": side, "in_degrees": in_degrees,
+        "source_format": store.form,
+        "opensim": {"name": store.header.get("name"), "side": side, "in_degrees": in_degrees,
                     "conventions": conventions},
         "synthetic": False,
     }
-    return Motion(frame, meta, notes)
+    return Motion(frame, meta, notes, Where(names, store.lines))
 
-
-def _convert(path: Path, header: dict[str, str], joint: str, column: str,
-             deg: np.ndarray) -> tuple[np.ndarray, str, float]:
+def _convert(path: Path, header: dict[str, str], joint: str, column: str, deg: np.ndarray,
+             other_knee: tuple[str, np.ndarray] | None = None) -> tuple[np.ndarray, str, float]:
     if joint == "hip":
         return deg, f"hip = {column} (hip flexion positive, as in every OpenSim model)", 1.0
     key = "knee_flexion" if joint == "knee" else "ankle_dorsiflexion"
     stated = _stated_sign(path, header, key)
     if joint == "knee":
-        sign, why = (stated, f"header {key}={header[key]}") if stated is not None else knee_flexion_sign(path, column, deg)
+        sign, why = ((stated, f"header {key}={header[key]}") if stated is not None
+                     else knee_flexion_sign(path, column, deg, other_knee))
         sym = "-" if sign > 0 else "+"
         return 90.0 - sign * deg, f"knee q1 = 90 deg {sym} {column}: {why}", sign
     sign, why = (stated, f"header {key}={header[key]}") if stated is not None else ankle_dorsiflexion_sign(path, column, deg)

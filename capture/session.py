@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -32,7 +33,8 @@ import pandas as pd
 from elltio.capture.errors import SessionError, WriteError
 from elltio.capture.files import PRIVATE_FILE_MODE, private_mkdir, read_json
 from elltio.capture.names import check_names, validate_patient_id  # noqa: F401  (the one name rule)
-from elltio.capture.opensim import read_motion, sniff
+from elltio.capture.opensim import Where, read_motion
+from elltio.capture.storage import sniff
 
 SCHEMA_VERSION = 1
 JOINTS = ("hip", "knee", "ankle")
@@ -154,7 +156,28 @@ def _names(table: Table) -> list[Any]:
     return list(table.columns) if isinstance(table, pd.DataFrame) else list(table)
 
 
-def _column(path: Path, table: Table, name: str) -> np.ndarray:
+def _csv_line(path: Path, row: int) -> int:
+    """The line of a CSV file that holds sample ``row`` as pandas read it (blank lines skipped).
+
+    Only called for a message; a file that cannot be read again gives the header-then-one-line-a-row count.
+    """
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return row + 2
+    filled = [i + 1 for i, line in enumerate(re.split(r"\r\n|\r|\n", text)) if line.strip()]
+    return filled[row + 1] if row + 1 < len(filled) else row + 2  # filled[0] is the header
+
+
+def _where(path: Path, table: Table, name: str, row: int, where: Where | None) -> str:
+    """``column 'x' row N`` of a CSV (the header is row 1), ``column 'x' line N`` of another file."""
+    if where is not None:
+        return f"column {where.names.get(name, name)!r} line {int(where.lines[row])}"
+    line = row + 2 if isinstance(table, PlainColumns) else _csv_line(path, row)  # the fast path has no blank lines
+    return f"column {name!r} row {line}"
+
+
+def _column(path: Path, table: Table, name: str, where: Where | None = None) -> np.ndarray:
     if isinstance(table, PlainColumns):
         return table[name]  # finite by construction
     if isinstance(table, pd.DataFrame):
@@ -167,21 +190,23 @@ def _column(path: Path, table: Table, name: str) -> np.ndarray:
         raw = table[name].iloc[row] if isinstance(table, pd.DataFrame) else values[row]
         shown = repr(raw.item() if hasattr(raw, "item") else raw)
         raise SessionError(
-            f"{path}: column {name!r} row {row + 2}: expected a finite number, got {shown} "
+            f"{path}: {_where(path, table, name, row, where)}: expected a finite number, got {shown} "
             f"({int(bad.sum())} such value(s); a truncated file ends this way too)"
         )
     return values
 
 
-def _check_time(path: Path, t: np.ndarray) -> None:
+def _check_time(path: Path, t: np.ndarray, table: Table, where: Where | None = None) -> None:
     if t.size < 2:
-        raise SessionError(f"{path}: column {TIME_COLUMN!r}: expected at least 2 samples, got {t.size}")
+        shown = where.names.get(TIME_COLUMN, TIME_COLUMN) if where is not None else TIME_COLUMN
+        raise SessionError(f"{path}: column {shown!r}: expected at least 2 samples, got {t.size}")
     later = t[1:] > t[:-1]  # finite times: the same as a positive step
     if not later.all():
         row = int(np.argmin(later)) + 1
+        before = f" (line {int(where.lines[row - 1])})" if where is not None else ""
         raise SessionError(
-            f"{path}: column {TIME_COLUMN!r} row {row + 2}: time must increase, "
-            f"got {float(t[row])!r} after {float(t[row - 1])!r}"
+            f"{path}: {_where(path, table, TIME_COLUMN, row, where)}: time must increase, "
+            f"got {float(t[row])!r} after {float(t[row - 1])!r}{before}"
         )
 
 
@@ -206,7 +231,8 @@ def _check_column_names(path: Path, names: list[Any]) -> None:
             raise SessionError(f"{path}: column {text!r}: expected the time column named {TIME_COLUMN!r} (seconds)")
 
 
-def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | None = None) -> Recording:
+def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | None = None,
+                       where: Where | None = None) -> Recording:
     """Validate a samples table and turn it into a :class:`Recording`.
 
     Parameters
@@ -218,6 +244,9 @@ def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | 
         The file the table came from, for messages.
     meta
         The recording's metadata.
+    where
+        The file's own column names and line numbers of the table's samples, for messages (an
+        OpenSim file); ``None``: a CSV, whose messages count rows with the header as row 1.
 
     Raises
     ------
@@ -232,15 +261,15 @@ def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | 
             f"{path}: missing column {TIME_COLUMN!r} (seconds); found {names}"
         )
     _check_column_names(path, names)
-    t = _column(path, frame, TIME_COLUMN)
-    _check_time(path, t)
+    t = _column(path, frame, TIME_COLUMN, where)
+    _check_time(path, t, frame, where)
     angles: dict[str, np.ndarray] = {}
     for joint in JOINTS:
         rad, deg = f"{joint}_rad", f"{joint}_deg"
         if rad in names and deg in names:
             raise SessionError(f"{path}: joint {joint!r} given twice, as {rad!r} and {deg!r}")
         if rad in names:
-            values = _column(path, frame, rad)
+            values = _column(path, frame, rad, where)
             peak = max(float(values.max()), -float(values.min()))  # max |value|, without a temporary
             if peak > MAX_PLAUSIBLE_RAD:
                 raise SessionError(
@@ -250,7 +279,7 @@ def frame_to_recording(frame: Table, source: str | Path, meta: dict[str, Any] | 
                 )
             angles[joint] = values
         elif deg in names:
-            angles[joint] = np.radians(_column(path, frame, deg))
+            angles[joint] = np.radians(_column(path, frame, deg, where))
     if not angles:
         expected = [f"{j}_rad" for j in JOINTS]
         raise SessionError(
@@ -306,7 +335,7 @@ def read_recording(path: str | Path, side: str = "r") -> Recording:
     kind = sniff(path)
     if kind == "opensim":
         motion = read_motion(path, side=side)
-        return frame_to_recording(motion.frame, path, {**motion.meta, "notes": motion.notes})
+        return frame_to_recording(motion.frame, path, {**motion.meta, "notes": motion.notes}, motion.where)
     if kind != "csv":
         raise SessionError(f"{path}: not supported: {kind}; expected a session directory, a samples "
                            "CSV or an OpenSim motion file (.mot, .sto)")

@@ -179,3 +179,17 @@ def test_degree_columns_are_converted(tmp_path):
     still.to_csv(path, index=False)
     res = invoke(path, "--joints", "hip")
     assert res.exit_code == 2 and "column 'hip_deg'" in res.stderr  # named as the file names it
+
+
+def test_an_opensim_row_written_twice_is_dropped_and_said_on_stderr(tmp_path):
+    real = Path(__file__).resolve().parent.parent / "data" / "real" / "gait2392_walk.mot"
+    lines = real.read_text().splitlines()
+    twice = tmp_path / "walk.mot"  # 211 rows from line 12; OpenSim's tools often write the last row twice
+    twice.write_text("\n".join(lines + lines[-1:]).replace("nRows=211", "nRows=212") + "\n")
+    res = invoke(twice, "--json", "--side", "l", "--joints", "knee")
+    assert res.exit_code == 0, res.output
+    assert "line 223 (time 4 s); dropped" in res.stderr
+    changed = tmp_path / "changed.mot"  # the same time with other values: bad input, named by the file's line
+    changed.write_text("\n".join(lines + [lines[-1].replace("\t", "\t1", 1)]).replace("nRows=211", "nRows=212") + "\n")
+    res = invoke(changed, "--side", "l")
+    assert res.exit_code == 2 and "column 'time' line 223: time must increase" in res.stderr

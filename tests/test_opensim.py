@@ -7,6 +7,7 @@ import pytest
 
 from elltio.capture.errors import SessionError
 from elltio.capture.session import read_recording
+from elltio.fitting.session_fit import fit_recording
 
 REAL = Path(__file__).resolve().parent.parent / "data" / "real"
 #: fixture -> the sign of knee flexion in its model (gait2392 family -1, Rajagopal/LaiArnold +1)
@@ -98,7 +99,7 @@ def test_wrong_side_names_the_other(tmp_path):
 
 @pytest.mark.parametrize("header, match", [
     ("version=2\ninDegrees=yes", "not supported: OpenSim Storage version 2"),
-    ("inDegrees=yes", "not supported: OpenSim Storage without a 'version'"),
+    ("version=3\ninDegrees=yes", "not supported: OpenSim Storage version 3"),
     ("version=1", "missing 'inDegrees=yes|no'"),
     ("version=1\ninDegrees=maybe", "inDegrees'.*expected yes or no"),
 ])
@@ -135,3 +136,133 @@ def test_unsupported_formats_say_so(tmp_path, name, content, match):
     with pytest.raises(SessionError, match=match) as info:
         read_recording(path)
     assert "tokeniz" not in str(info.value).lower()
+
+
+def _walk(n=300, rate=100.0):
+    """Times and a walking knee flexing negative (gait2392), -5 to -65 deg."""
+    t = np.arange(n) / rate
+    return t, -(35.0 + 30.0 * np.sin(2 * np.pi * t / 1.2))
+
+
+def test_a_row_written_twice_is_dropped_and_said(tmp_path):
+    t, knee = _walk()
+    rows = np.column_stack([t, knee])
+    path = _storage(tmp_path, ["time", "knee_angle_r"], np.vstack([rows, rows[-1]]))  # the last row twice
+    rec = read_recording(path)
+    np.testing.assert_array_equal(rec.t, np.round(t, 6))
+    # header: 6 lines (name, version, inDegrees, nRows, nColumns, endheader), names on line 7, rows from line 8
+    assert "line 308 (time 2.99 s)" in rec.meta["notes"][0] and "dropped" in rec.meta["notes"][0]
+
+
+def test_the_same_time_with_other_values_names_the_files_column_and_line(tmp_path):
+    t, knee = _walk()
+    rows = np.column_stack([t, knee])
+    again = rows[-1] + [0.0, 0.5]
+    path = _storage(tmp_path, ["time", "knee_angle_r"], np.vstack([rows, again]))
+    with pytest.raises(SessionError, match=r"column 'time' line 308: time must increase, got 2\.99 after 2\.99 \(line 307\)") as info:
+        read_recording(path)
+    assert "t_s" not in str(info.value) and str(path) in str(info.value)
+
+
+def _legacy(tmp_path, columns, rows, extra=""):
+    """The older header without a version line (SIMM motion files, opensim-core's examples)."""
+    n, c = len(rows), len(columns)
+    head = (f"run\nnRows={n}\nnColumns={c}\n\n# SIMM Motion File Header:\nname run\ndatacolumns {c}\n"
+            f"datarows {n}\notherdata 1\nrange {rows[0][0]:.6f} {rows[-1][0]:.6f}\n{extra}endheader\n")
+    path = tmp_path / "legacy.mot"
+    path.write_text(head + "\t".join(columns) + "\n" + "\n".join("\t".join(f"{v:.8f}" for v in r) for r in rows) + "\n")
+    return path
+
+
+def test_a_header_without_version_in_degrees_is_read_and_said(tmp_path):
+    t, knee = _walk()
+    rec = read_recording(_legacy(tmp_path, ["time", "knee_angle_r"], np.column_stack([t, knee])))
+    np.testing.assert_allclose(np.degrees(rec.angles["knee"]), 90.0 + knee, atol=1e-6)
+    assert rec.meta["opensim"]["in_degrees"] is True
+    assert "no inDegrees line" in rec.meta["notes"][0] and "read as degrees" in rec.meta["notes"][0]
+    assert "without a 'version' line" in rec.meta["source_format"]
+
+
+def test_a_header_without_version_in_radians_is_read_and_said(tmp_path):
+    t, knee = _walk()
+    rec = read_recording(_legacy(tmp_path, ["time", "knee_angle_r"], np.column_stack([t, np.radians(knee)])))
+    np.testing.assert_allclose(rec.angles["knee"], np.pi / 2 + np.radians(knee), atol=1e-7)
+    assert rec.meta["opensim"]["in_degrees"] is False and "read as radians" in rec.meta["notes"][0]
+    stated = _legacy(tmp_path, ["time", "knee_angle_r"], np.column_stack([t, knee]), extra="inDegrees=yes\n")
+    assert read_recording(stated).meta["notes"][0].startswith("knee q1")  # stated: nothing decided
+
+
+def test_a_header_without_version_whose_units_cannot_be_told_is_refused(tmp_path):
+    t = np.arange(100) / 100.0
+    odd = 2.0 + 3.0 * np.sin(2 * np.pi * t)  # within 2 pi, but 6 wide: no knee in radians, a still one in degrees
+    with pytest.raises(SessionError, match=r"no inDegrees line, and the values cannot tell the units.*state inDegrees=yes or inDegrees=no"):
+        read_recording(_legacy(tmp_path, ["time", "knee_angle_r"], np.column_stack([t, odd])))
+
+
+def test_a_header_without_version_checks_its_counts(tmp_path):
+    t, knee = _walk(50)
+    path = _legacy(tmp_path, ["time", "knee_angle_r"], np.column_stack([t, knee]))
+    path.write_text(path.read_text().replace("datarows 50", "datarows 60").replace("nRows=50", "nRows=60x"))
+    with pytest.raises(SessionError, match="header 'datarows 60' but the file holds 50"):
+        read_recording(path)
+
+
+def test_a_real_simm_header_running_file_is_read_and_fitted():
+    rec = read_recording(REAL / "hamner_run_simm_header.mot")
+    assert rec.meta["opensim"]["in_degrees"] is True and "read as degrees" in rec.meta["notes"][0]
+    assert rec.meta["opensim"]["conventions"]["knee"]["sign"] == -1.0  # Hamner's model, from gait2392
+    assert rec.t.size == 600 and rec.t[-1] == pytest.approx(9.983)
+    fit = fit_recording(rec, joints=["knee"]).joints["knee"]
+    assert 2 * np.pi / fit.fit.params.omega == pytest.approx(0.69, rel=0.05)  # the stride
+
+
+def test_state_paths_of_opensim_4_and_moco_are_read():
+    rec = read_recording(REAL / "moco_2d_walk_reference.sto")  # inDegrees=no, /jointset/.../value columns
+    conv = rec.meta["opensim"]["conventions"]
+    assert conv["knee"]["column"] == "/jointset/knee_r/knee_angle_r/value"
+    assert conv["hip"]["column"] == "/jointset/hip_r/hip_flexion_r/value"
+    # the right knee stays within 15 deg of straight (stance): the same model's left knee tells the sign
+    assert conv["knee"]["sign"] == -1.0 and "/jointset/knee_l/knee_angle_l/value spans" in conv["knee"]["rule"]
+    raw = np.loadtxt(REAL / "moco_2d_walk_reference.sto", skiprows=6)[:, 7]
+    np.testing.assert_allclose(rec.angles["knee"], np.pi / 2 + raw, atol=1e-12)
+
+
+def test_speed_columns_are_not_angles_and_a_coordinate_given_twice_is_refused(tmp_path):
+    t, knee = _walk(100)
+    value, speed = "/jointset/knee_r/knee_angle_r/value", "/jointset/knee_r/knee_angle_r/speed"
+    rows = np.column_stack([t, np.gradient(np.radians(knee), t), np.radians(knee)])
+    rec = read_recording(_storage(tmp_path, ["time", speed, value], rows, header="version=1\ninDegrees=no"))
+    assert rec.meta["opensim"]["conventions"]["knee"]["column"] == value
+    np.testing.assert_allclose(np.degrees(rec.angles["knee"]), 90.0 + knee, atol=1e-4)
+    twice = _storage(tmp_path, ["time", "knee_angle_r", value], np.column_stack([t, knee, knee]), name="t.mot")
+    with pytest.raises(SessionError, match="coordinate knee_angle_r given twice"):
+        read_recording(twice)
+
+
+def test_missing_coordinates_say_what_the_file_has(tmp_path):
+    t = np.arange(10) / 10.0
+    names = ["time", "/jointset/groundPelvis/pelvis_tilt/value", "/jointset/groundPelvis/pelvis_tx/value"]
+    path = _storage(tmp_path, names, np.column_stack([t, t, t]))
+    with pytest.raises(SessionError, match=r"no column knee_angle_r .*the file has 3 column\(s\): 'time', "
+                                           r"'/jointset/groundPelvis/pelvis_tilt/value'"):
+        read_recording(path)
+
+
+def test_radians_declared_over_degrees_say_the_units_look_wrong(tmp_path):
+    t, knee = _walk()
+    path = _storage(tmp_path, ["time", "knee_angle_r"], np.column_stack([t, knee]), header="version=1\ninDegrees=no")
+    with pytest.raises(SessionError, match=r"inDegrees=no, but knee_angle_r spans -3[0-9]{3}\.\d to -[0-9]{3}\.\d deg "
+                                           r"as radians.*are the values degrees\? state inDegrees=yes") as info:
+        read_recording(path)
+    assert "knee_flexion=" not in str(info.value)
+
+
+def test_a_knee_near_straight_takes_the_sign_of_the_other_knee(tmp_path):
+    t, knee = _walk()
+    still = -5.0 - 4.0 * np.sin(2 * np.pi * t)  # within 15 deg of straight: its own sign cannot be told
+    rec = read_recording(_storage(tmp_path, ["time", "knee_angle_r", "knee_angle_l"], np.column_stack([t, still, knee])))
+    assert rec.meta["opensim"]["conventions"]["knee"]["sign"] == -1.0
+    assert "the same model's knee_angle_l spans" in rec.meta["notes"][0]
+    both = _storage(tmp_path, ["time", "knee_angle_r", "knee_angle_l"], np.column_stack([t, still, still]), name="b.mot")
+    with pytest.raises(SessionError, match="cannot be told"):
+        read_recording(both)

@@ -187,3 +187,14 @@ def test_plain_files_with_bad_content_get_the_pandas_paths_message(tmp_path, tex
     with pytest.raises(SessionError) as careful:
         _pandas_recording(path)
     assert str(fast.value) == str(careful.value)
+
+
+@pytest.mark.parametrize("text, where", [
+    ("t_s,knee_rad\n0,0\n0.01,0.1\n0.01,0.2\n", "column 't_s' row 4: time must increase, got 0.01 after 0.01"),
+    ("t_s,knee_rad\n0,0\n\n0.01,0.1\n\n0.01,0.2\n", "column 't_s' row 6: time must increase"),  # blank lines counted
+    ("\nt_s,knee_rad\n0,0\n \n0.01,nan\n", "column 'knee_rad' row 5: expected a finite number"),
+])
+def test_a_bad_row_is_named_by_the_files_own_line(tmp_path, text, where):
+    path = _csv(tmp_path, text)
+    with pytest.raises(SessionError, match=where):
+        read_recording(path)
