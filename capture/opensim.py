@@ -304,6 +304,15 @@ def _other_knee(store: Storage, side: str, in_degrees: bool) -> tuple[str, np.nd
     return columns[0], values if in_degrees else np.degrees(values)
 
 
+def _maybe_radians(exc: SessionError, store: Storage, degrees: dict[str, np.ndarray]) -> SessionError | None:
+    """A knee too near straight to tell its sign under ``inDegrees=yes``: are the values radians?"""
+    within = all(float(np.abs(v).max()) <= 2 * np.pi for v in degrees.values())
+    if store.in_degrees and within and "within +-15 deg" in str(exc):
+        return SessionError(f"{exc}; or, inDegrees=yes, but every coordinate lies within +-2 pi (6.3 deg): "
+                            "are the values radians? state inDegrees=no")
+    return None
+
+
 def read_motion(path: str | Path, side: str = "r") -> Motion:
     """Read an OpenSim motion file (``.mot``/``.sto``) in elltio's conventions.
 
@@ -333,7 +342,13 @@ def read_motion(path: str | Path, side: str = "r") -> Motion:
     names = {"t_s": store.time}
     conventions: dict[str, Any] = {}
     for joint, column in columns.items():
-        q_deg, note, sign = _convert(path, store.header, joint, column, degrees[column], other_knee)
+        try:
+            q_deg, note, sign = _convert(path, store.header, joint, column, degrees[column], other_knee)
+        except SessionError as exc:
+            better = _maybe_radians(exc, store, degrees)
+            if better is None:
+                raise
+            raise better from exc
         frame[f"{joint}_rad"] = np.radians(q_deg)
         names[f"{joint}_rad"] = column
         notes.append(note)

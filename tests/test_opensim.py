@@ -266,3 +266,11 @@ def test_a_knee_near_straight_takes_the_sign_of_the_other_knee(tmp_path):
     both = _storage(tmp_path, ["time", "knee_angle_r", "knee_angle_l"], np.column_stack([t, still, still]), name="b.mot")
     with pytest.raises(SessionError, match="cannot be told"):
         read_recording(both)
+
+
+def test_degrees_declared_over_radians_ask_whether_they_are_radians(tmp_path):
+    t, knee = _walk()
+    path = _storage(tmp_path, ["time", "knee_angle_r"], np.column_stack([t, np.radians(knee)]))  # inDegrees=yes
+    with pytest.raises(SessionError, match=r"cannot be told.*inDegrees=yes, but every coordinate lies within "
+                                           r"\+-2 pi.*are the values radians\? state inDegrees=no"):
+        read_recording(path)
