@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from elltio.fitting.errors import NotFittable
+from elltio.fitting.front_kernels import interp_detrend
 from elltio.fitting.spectral import refine_omega, spectral_omega
 
 MULTIPLES = (0.5, 1.0, 2.0, 3.0)
@@ -85,8 +86,7 @@ def _uniform_copy(t: np.ndarray, q: np.ndarray, shortest_s: float) -> tuple[np.n
     step = max(dt, float(t[-1] - t[0]) / TARGET_LEN)
     step = min(step, max(dt, shortest_s / SAMPLES_PER_SHORTEST))
     grid = np.arange(t[0], t[-1], step)
-    x = np.interp(grid, t, q)
-    return x - np.polyval(np.polyfit(grid - grid[0], x, 1), grid - grid[0]), step
+    return interp_detrend(grid, np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(q, dtype=float)), step
 
 
 def _acf(x: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
+
 
 from elltio.capture.body import Body, session_body, volunteer
 from elltio.capture.config import comfort_limits
@@ -30,6 +30,7 @@ from elltio.fitting.cpm import cpm_summary
 from elltio.fitting.cycles import DEFAULT_LSB_RAD, CycleAnalysis, settle
 from elltio.fitting.errors import FittingError, InputError, NotFittable
 from elltio.fitting.fit import JointFit, fit_joint
+from elltio.fitting.front_kernels import smoothed_ptp
 from elltio.fitting.model import Form
 from elltio.fitting.rows import flat_rows  # noqa: F401  (the tabular form, here for callers)
 from elltio.fitting.verdict import Verdict, judge
@@ -211,8 +212,8 @@ def _default_comfort() -> dict[str, tuple[float, float] | None]:
 
 def _smoothed_ptp(t: np.ndarray, q: np.ndarray) -> float:
     dt = float(t[-1] - t[0]) / (t.size - 1) if t.size > 1 else 1.0
-    s = uniform_filter1d(q, size=max(1, int(round(0.5 / dt))), mode="nearest")
-    return float(np.ptp(s)) if s.size else 0.0
+    # the running mean's range in one pass (scipy's uniform_filter1d, mode "nearest", not stored)
+    return float(smoothed_ptp(np.ascontiguousarray(q, dtype=float), max(1, int(round(0.5 / dt)))))
 
 
 def analyse_joint(

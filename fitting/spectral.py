@@ -17,6 +17,7 @@ within about 4-6 % of the truth, so the fit starts here:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,7 @@ from scipy import fft as sfft
 from scipy.optimize import minimize_scalar
 from scipy.signal import lombscargle
 
+from elltio.fitting.front_kernels import block_mean, max_step_deviation
 from elltio.fitting.lsq_kernels import vp_cost
 
 FFT_TARGET_LEN = 4096  # evenly sampled data are block-averaged to about this many samples
@@ -58,9 +60,9 @@ class SpectralPeak:
 
 def is_uniform(t: np.ndarray, tol: float = 0.05) -> bool:
     """True when every sample step is within ``tol`` (relative) of the median step."""
-    dt = np.diff(t)
+    t = np.ascontiguousarray(t, dtype=float)
     mean = float(t[-1] - t[0]) / (len(t) - 1)
-    return bool(np.max(np.abs(dt - mean)) <= tol * mean)
+    return bool(max_step_deviation(t) <= tol * mean)  # one pass, no temporaries
 
 
 def decimation_stride(t: np.ndarray, target: int) -> int:
@@ -85,13 +87,21 @@ def _parabolic(y: np.ndarray, k: int) -> float:
     return 0.0 if den >= 0 else float(np.clip(0.5 * (y[k - 1] - y[k + 1]) / den, -0.5, 0.5))
 
 
+@functools.lru_cache(maxsize=8)
+def _hann(m: int) -> tuple[np.ndarray, float]:
+    """The Hann window of ``m`` samples (read-only) and its sum: recordings share lengths."""
+    w = np.hanning(m)
+    w.flags.writeable = False
+    return w, float(w.sum())
+
+
 def _fft_peak(t: np.ndarray, q: np.ndarray) -> float:
     stride = decimation_stride(t, FFT_TARGET_LEN)
     m = len(q) // stride
-    x = q[: m * stride].reshape(m, stride).mean(axis=1)  # block average: a low-pass anti-alias
+    x = block_mean(np.ascontiguousarray(q, dtype=float), stride, m)  # block average: a low-pass anti-alias
     dt = float(t[stride] - t[0]) if m > 1 else float(t[1] - t[0])
-    w = np.hanning(m)
-    x = (x - np.dot(w, x) / w.sum()) * w
+    w, w_sum = _hann(m)
+    x = (x - np.dot(w, x) / w_sum) * w
     pad = 4
     nfft = sfft.next_fast_len(pad * m, real=True)
     mag = np.abs(sfft.rfft(x, nfft))

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from elltio.fitting.clipmodel import ClippedModel
+from elltio.fitting.front_kernels import candidate_fits, ramp_columns
 from elltio.fitting.lsq_kernels import clipped_lsq
 from elltio.fitting.model import Form
 
@@ -54,15 +55,10 @@ class Start:
     sigma: float
 
 
-def _columns(t: np.ndarray, omega: float, ts: float, form: Form, a: float, b: float, ci_free: bool):
-    tau = np.maximum(t + ts, 0.0)
-    e1 = np.exp(-a * tau**2)
-    sine = (1.0 - np.exp(-b * tau**3)) * np.sin(omega * tau)
-    if form == "intended":
-        cols = [1.0 - e1, e1, sine] if ci_free else [np.ones_like(t), sine]
-    else:
-        cols = [1.0 - e1, np.ones_like(t), sine] if ci_free else [1.0 - e1, sine]
-    return np.column_stack(cols), e1
+def _columns(t: np.ndarray, omega: float, ts: float, form: Form, a: float, b: float, ci_free: bool) -> np.ndarray:
+    """The linear columns at fixed omega and t_shift (one numba pass, :func:`~elltio.fitting.front_kernels.ramp_columns`)."""
+    return ramp_columns(np.ascontiguousarray(t, dtype=float), float(omega), float(ts), form == "intended",
+                        float(a), float(b), bool(ci_free))
 
 
 def _unpack(beta: np.ndarray, form: Form, ci_free: bool) -> tuple[float, float, float]:
@@ -170,7 +166,7 @@ def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
     period = 2.0 * np.pi / omega
     shift = float(np.arctan2(ca, sa)) / omega
     fallback = (omega, shift, hi, lo, np.asarray(beta, dtype=float))
-    sel = np.flatnonzero(t > t[0] + np.sqrt(12.0 / a))
+    sel = np.arange(np.searchsorted(t, t[0] + np.sqrt(12.0 / a), side="right"), len(t))  # t increases
     if len(sel) < 16 or t[sel[-1]] - t[sel[0]] < 2.0 * period:
         sel = np.arange(len(t))
     sel = sel[:: max(1, len(sel) // SETTLED_TARGET_LEN)]
@@ -219,8 +215,6 @@ def start_values(
     td, qd = t[::stride], q[::stride]
     period = 2.0 * np.pi / omega
     X1 = np.column_stack([np.ones_like(td), np.sin(omega * td), np.cos(omega * td)])
-    _, a1, b1 = np.linalg.lstsq(X1, qd, rcond=None)[0]
-    ts0 = float(np.arctan2(b1, a1)) / omega
     # holds are found on the settled part (the ramps over), where the model is linear
     settled = td > td[0] + np.sqrt(12.0 / ramp_a)  # as if the onset were at the recording's start
     if settled.sum() < 3 or np.ptp(td[settled]) < 2.0 * period:
@@ -246,7 +240,7 @@ def start_values(
     omega, ts0, hi, lo, settled_beta = _settled_fit(t, q, omega, sine_beta, hi, lo, form, ramp_a, ramp_b)
     period = 2.0 * np.pi / omega
     ts, ci_free = _pick_shift(t, q, omega, ts0, period, form, ramp_a, ramp_b, hi, lo, settled_beta)
-    X, _ = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
+    X = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
     fit = _solve(X, qd, hi, lo, 8 if (hi is not None or lo is not None) else 0)
     B, Ci, C = _unpack(fit.beta, form, ci_free)
     sigma = float(np.sqrt(fit.sse / max(len(qd) - X.shape[1], 1)))
@@ -273,10 +267,10 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     k_min = int(np.ceil((-t[0] - rest_max - ts0) / period))  # model time at t[0] >= -rest_max
     k_set = int(np.ceil((SETTLE_TAU - t[0] - ts0) / period))  # model time at t[0] >= SETTLE_TAU
     ks = np.arange(min(k_min, k_set), k_set + 1)
-    early = t < t[0] + SETTLE_TAU + max(2.0 * period, rest_max) + 15.0
-    idx = np.flatnonzero(early)
-    first = idx[t[idx] < t[0] + ONSET_DENSE_S]  # the amplitude ramp lives here: every sample
-    rest = idx[len(first):]
+    n_early = int(np.searchsorted(t, t[0] + SETTLE_TAU + max(2.0 * period, rest_max) + 15.0))  # t increases
+    n_first = min(int(np.searchsorted(t, t[0] + ONSET_DENSE_S)), n_early)
+    first = np.arange(n_first)  # the amplitude ramp lives here: every sample
+    rest = np.arange(n_first, n_early)
     idx = np.concatenate([first[:: max(1, len(first) // 1000)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
     te, qe = t[idx], q[idx]
     settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
@@ -286,19 +280,20 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     if lo is not None:
         free0 &= settled_model > lo
     early_model = ClippedModel(np.ascontiguousarray(te), np.ascontiguousarray(qe), form, a, b)
-    fits = []
-    for k in ks:
-        ts_k = ts0 + k * period
-        ramp_seen = k != k_set and a * max(te[0] + ts_k, 0.0) ** 2 < 30.0  # e1 > 1e-13 somewhere
-        Xk, _ = _columns(te, omega, ts_k, form, a, b, ramp_seen)
-        fits.append((_solve(Xk, qe, hi, lo, 3, free0), ts_k, ramp_seen))
-    linear = np.array([f.sse if f.beta[-1] > 0 else np.inf for f, _, _ in fits])
+    shifts_k = ts0 + ks * period
+    seen_k = (ks != k_set) & (a * np.maximum(te[0] + shifts_k, 0.0) ** 2 < 30.0)  # e1 > 1e-13 somewhere
+    betas, sse_k = candidate_fits(  # the clipped linear fit of every candidate, one numba call
+        te, qe, float(omega), shifts_k, seen_k, form == "intended", float(a), float(b), hi is not None,
+        0.0 if hi is None else float(hi), lo is not None, 0.0 if lo is None else float(lo), 3, free0,
+        HOLD_MIN_SAMPLES)
+    fits = [(betas[i, : 3 if seen_k[i] else 2], float(shifts_k[i]), bool(seen_k[i])) for i in range(len(ks))]
+    linear = np.where(np.array([f[-1] > 0 for f, _, _ in fits]), sse_k, np.inf)
     costs = np.full(len(ks), np.inf)
     seen = [i for i in range(len(ks) - 1) if fits[i][2]]  # the others equal the settled candidate
     refine = {seen[j] for j in np.argsort(linear[seen])[:LOCAL_GN_CANDIDATES]} | {len(ks) - 1}
     for i in refine:  # the best few by the linear fit, and the settled one
-        fit, ts_k, ramp_seen = fits[i]
-        costs[i] = _local_cost(early_model, fit.beta, omega, ts_k, form, ramp_seen, hi, lo)
+        beta_i, ts_k, ramp_seen = fits[i]
+        costs[i] = _local_cost(early_model, beta_i, omega, ts_k, form, ramp_seen, hi, lo)
     settled = float(costs[-1])
     s2 = float(np.min(costs)) / max(len(qe) - 4, 1)
     ramp = costs[:-1]
@@ -306,26 +301,25 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     if len(ramp) == 0 or not np.isfinite(np.min(ramp)):
         return ts_settled, False
     gain = (settled - float(np.min(ramp))) / s2
-    tied = ks[:-1][ramp <= np.min(ramp) + 2.0 * s2]
-    shifts = ts0 + tied * period
-    ts = float(shifts[np.argmin(np.abs(shifts))])
+    tied = np.flatnonzero(ramp <= np.min(ramp) + 2.0 * s2)
+    i_ts = int(tied[np.argmin(np.abs(shifts_k[tied]))])
+    ts = float(shifts_k[i_ts])
     if gain < ONSET_MIN_GAIN:
         if gain < ONSET_AMBIGUOUS_GAIN:
             return ts_settled, False
         # ambiguous on the early window: there the settled candidate can bend its phase
         # towards the onset; decide on a copy spanning the recording, which pins the phase
         i_best = int(np.argmin(ramp))
-        fit, _, _ = fits[i_best]
-        if not _onset_wins(t, q, fit.beta, omega, ts, ts_settled, form, a, b, hi, lo):
+        if not _onset_wins(t, q, fits[i_best][0], omega, ts, ts_settled, form, a, b, hi, lo):
             return ts_settled, False
-    return ts, _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0)
+    return ts, _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, fits[i_ts][0])
 
 
 def _onset_wins(t, q, beta, omega, ts, ts_settled, form, a, b, hi, lo) -> bool:
     """Onset candidate against the settled one on every sample of the first seconds
     plus a decimated copy of the whole recording (Gauss-Newton for both); the onset
     must lower the cost by :data:`ONSET_FULL_GAIN` noise variances."""
-    dense = np.flatnonzero(t < t[0] + ONSET_DENSE_S)
+    dense = np.arange(np.searchsorted(t, t[0] + ONSET_DENSE_S))  # t increases
     rest = np.arange(len(dense), len(t))
     idx = np.concatenate([dense, rest[:: max(1, len(rest) // ONSET_CHECK_LEN)]])
     model = ClippedModel(np.ascontiguousarray(t[idx]), np.ascontiguousarray(q[idx]), form, a, b)
@@ -354,15 +348,15 @@ def _local_cost(model, beta, omega, ts, form, ramp_seen, hi, lo) -> float:
     return float(r @ r)
 
 
-def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0) -> bool:
-    """Ci's standard error from the early window's linear fit (delta method for the paper form).
+def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, beta) -> bool:
+    """Ci's standard error from the early window's linear fit ``beta`` at ``ts`` (delta method
+    for the paper form).
 
     Only the first minute carries information on Ci, so the early window's
     (decimated) samples understate it by at most the decimation: conservative.
     """
-    X, _ = _columns(te, omega, ts, form, a, b, True)
-    fit = _solve(X, qe, hi, lo, 3, free0)
-    raw = X @ fit.beta
+    X = _columns(te, omega, ts, form, a, b, True)
+    raw = X @ beta
     free = np.ones(len(qe), dtype=bool)
     if hi is not None:
         free &= raw < hi
@@ -376,7 +370,7 @@ def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0) -> bool:
     if form == "intended":
         var = cov[1, 1]
     else:
-        A, D = fit.beta[0], fit.beta[1]
+        A, D = beta[0], beta[1]
         if abs(A) < 10.0 * np.sqrt(max(cov[0, 0], 0.0)):
             return False  # A = B - Ci near 0: the paper form is degenerate in (B, Ci)
         g = np.array([-D / A**2, 1.0 / A])
