@@ -106,10 +106,52 @@ def vp_cost(td, qd, ramp, omegas, uniform):
     return out
 
 
+@njit(cache=True, inline="always")
+def _row_dot(X, i, beta, p):
+    """``sum_j X[i, j] beta[j]`` from 0.0 in column order (unrolled for 2 and 3 columns)."""
+    if p == 3:
+        return ((0.0 + X[i, 0] * beta[0]) + X[i, 1] * beta[1]) + X[i, 2] * beta[2]
+    if p == 2:
+        return (0.0 + X[i, 0] * beta[0]) + X[i, 1] * beta[1]
+    v = 0.0
+    for j in range(p):
+        v += X[i, j] * beta[j]
+    return v
+
+
+@njit(cache=True)
+def _normal3(X, q, free):
+    """The normal equations of three columns on the rows ``free`` (scalar accumulators)."""
+    m00 = m01 = m02 = m11 = m12 = m22 = y0 = y1 = y2 = 0.0
+    nf = 0
+    for i in range(X.shape[0]):
+        if free[i]:
+            nf += 1
+            x0, x1, x2, qi = X[i, 0], X[i, 1], X[i, 2], q[i]
+            y0 += x0 * qi
+            m00 += x0 * x0
+            m01 += x0 * x1
+            m02 += x0 * x2
+            y1 += x1 * qi
+            m11 += x1 * x1
+            m12 += x1 * x2
+            y2 += x2 * qi
+            m22 += x2 * x2
+    M = np.array([[m00, m01, m02], [m01, m11, m12], [m02, m12, m22]])
+    return M, np.array([y0, y1, y2]), nf
+
+
 @njit(cache=True)
 def _lsq_rows(X, q, free):
     """Least squares of ``X beta = q`` on the rows ``free`` (normal equations; lstsq if singular)."""
     p = X.shape[1]
+    if p == 3:
+        M, y, nf = _normal3(X, q, free)
+        beta, ok = _solve_small(M, y)
+        if ok and nf >= p:
+            return beta
+        rows = np.flatnonzero(free)
+        return np.linalg.lstsq(X[rows], q[rows])[0]
     M = np.zeros((p, p))
     y = np.zeros(p)
     nf = 0
@@ -135,10 +177,9 @@ def _lsq_rows(X, q, free):
 def _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m):
     """``m = clip(X beta)`` (low wins) and its sum of squared residuals."""
     sse = 0.0
+    p = X.shape[1]
     for i in range(X.shape[0]):
-        v = 0.0
-        for j in range(X.shape[1]):
-            v += X[i, j] * beta[j]
+        v = _row_dot(X, i, beta, p)
         if has_hi and v > hi:
             v = hi
         if has_lo and v < lo:
@@ -172,17 +213,13 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
     m = np.empty(n)
     cost = _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m)
     mt = np.empty(n)
-    raw = np.empty(n)
     prev = np.zeros(n, dtype=np.bool_)
     have_prev = False
     for _ in range(iters):
         nh = nl = 0
         sh = sl = 0.0
         for i in range(n):
-            v = 0.0
-            for j in range(X.shape[1]):
-                v += X[i, j] * beta[j]
-            raw[i] = v
+            v = _row_dot(X, i, beta, X.shape[1])
             h = has_hi and v > hi
             lw = has_lo and v < lo
             free[i] = not (h or lw)
@@ -203,7 +240,7 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
             c = _clip_cost(X, q, trial, has_hi, new_hi, has_lo, new_lo, mt)
             if c <= cost:
                 beta, cost, hi, lo, accepted = trial, c, new_hi, new_lo, True
-                m[:] = mt
+                m, mt = mt, m
                 break
             lam *= 0.5
         same = have_prev and np.array_equal(free, prev)
@@ -213,9 +250,7 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
         have_prev = True
     n_held = 0
     for i in range(n):
-        v = 0.0
-        for j in range(X.shape[1]):
-            v += X[i, j] * beta[j]
+        v = _row_dot(X, i, beta, X.shape[1])
         if has_hi and v > hi:
             n_held += 1
         if has_lo and v < lo:

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from elltio.fitting.clipmodel import ClippedModel
-from elltio.fitting.front_kernels import candidate_fits, ramp_columns
+from elltio.fitting.clipmodel import COST_TOL, NAMES, STEP_TOL, ClippedModel
+from elltio.fitting.front_kernels import candidate_fits, free_normal, gauss_newton, hold_screen, ramp_columns
 from elltio.fitting.lsq_kernels import clipped_lsq
 from elltio.fitting.model import Form
 
@@ -124,14 +124,12 @@ def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float 
     extra parameter buys.
     """
     m = base.model
-    span = float(m.max() - m.min())
     high = side == "high"
-    sel = m >= m.max() - 0.15 * span if high else m <= m.min() + 0.15 * span
+    span, thr, n_sel, mean_r = hold_screen(m, q, high)  # one pass
     s2 = base.sse / max(len(q) - X.shape[1], 1)
-    mean_r = float(np.mean(q[sel] - m[sel])) * (1.0 if high else -1.0)
-    if not mean_r < -3.0 * np.sqrt(s2 / max(sel.sum(), 1)):
+    if not mean_r < -3.0 * np.sqrt(s2 / max(n_sel, 1)):
         return None
-    level0 = float(np.median(q[sel]))
+    level0 = float(np.median(q[m >= thr] if high else q[m <= thr]))
     extreme = q.max() if high else q.min()
     if prior is not None and abs(prior - extreme) < 0.05 * span:
         level0 = prior
@@ -166,10 +164,10 @@ def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
     period = 2.0 * np.pi / omega
     shift = float(np.arctan2(ca, sa)) / omega
     fallback = (omega, shift, hi, lo, np.asarray(beta, dtype=float))
-    sel = np.arange(np.searchsorted(t, t[0] + np.sqrt(12.0 / a), side="right"), len(t))  # t increases
-    if len(sel) < 16 or t[sel[-1]] - t[sel[0]] < 2.0 * period:
-        sel = np.arange(len(t))
-    sel = sel[:: max(1, len(sel) // SETTLED_TARGET_LEN)]
+    i0 = int(np.searchsorted(t, t[0] + np.sqrt(12.0 / a), side="right"))  # t increases
+    if len(t) - i0 < 16 or t[-1] - t[i0] < 2.0 * period:
+        i0 = 0
+    sel = slice(i0, None, max(1, (len(t) - i0) // SETTLED_TARGET_LEN))
     shift += period * np.ceil((SETTLE_TAU - t[0] - shift) / period)  # ramps invisible
     v = {"B": offset, "C": amp, "Ci": offset if form == "intended" else 0.0, "omega": omega,
          "t_shift": shift, "sat_high": hi, "sat_low": lo}
@@ -177,7 +175,7 @@ def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
         v["B"] = offset  # Ci = 0: the paper form settles at A (1 + Ci) = B
     names = ["B", "C", "omega", "t_shift"] + [k for k in ("sat_high", "sat_low") if v[k] is not None]
     model = ClippedModel(np.ascontiguousarray(t[sel]), np.ascontiguousarray(q[sel]), form, a, b)
-    v, ok = model.gauss_newton(v, names, max_iter=30)
+    v, ok, _ = _gauss_newton(model, v, names, 30)
     if not ok or not (0.9 * omega < v["omega"] < 1.1 * omega) or v["C"] <= 0:
         return fallback
     w, c = float(v["omega"]), float(v["C"])
@@ -269,10 +267,9 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     ks = np.arange(min(k_min, k_set), k_set + 1)
     n_early = int(np.searchsorted(t, t[0] + SETTLE_TAU + max(2.0 * period, rest_max) + 15.0))  # t increases
     n_first = min(int(np.searchsorted(t, t[0] + ONSET_DENSE_S)), n_early)
-    first = np.arange(n_first)  # the amplitude ramp lives here: every sample
-    rest = np.arange(n_first, n_early)
-    idx = np.concatenate([first[:: max(1, len(first) // 1000)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
-    te, qe = t[idx], q[idx]
+    first = slice(0, n_first, max(1, n_first // 1000))  # the amplitude ramp lives here: every sample
+    rest = slice(n_first, n_early, max(1, (n_early - n_first) // EARLY_REST_LEN))
+    te, qe = np.concatenate([t[first], t[rest]]), np.concatenate([q[first], q[rest]])
     settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
     free0 = np.ones(len(te), dtype=bool)  # held as the settled fit predicts
     if hi is not None:
@@ -287,7 +284,7 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
         0.0 if hi is None else float(hi), lo is not None, 0.0 if lo is None else float(lo), 3, free0,
         HOLD_MIN_SAMPLES)
     fits = [(betas[i, : 3 if seen_k[i] else 2], float(shifts_k[i]), bool(seen_k[i])) for i in range(len(ks))]
-    linear = np.where(np.array([f[-1] > 0 for f, _, _ in fits]), sse_k, np.inf)
+    linear = np.where(np.array([f[-1] > 0 for f, _, _ in fits]), sse_k, np.inf)  # unfitted: inf
     costs = np.full(len(ks), np.inf)
     seen = [i for i in range(len(ks) - 1) if fits[i][2]]  # the others equal the settled candidate
     refine = {seen[j] for j in np.argsort(linear[seen])[:LOCAL_GN_CANDIDATES]} | {len(ks) - 1}
@@ -319,15 +316,14 @@ def _onset_wins(t, q, beta, omega, ts, ts_settled, form, a, b, hi, lo) -> bool:
     """Onset candidate against the settled one on every sample of the first seconds
     plus a decimated copy of the whole recording (Gauss-Newton for both); the onset
     must lower the cost by :data:`ONSET_FULL_GAIN` noise variances."""
-    dense = np.arange(np.searchsorted(t, t[0] + ONSET_DENSE_S))  # t increases
-    rest = np.arange(len(dense), len(t))
-    idx = np.concatenate([dense, rest[:: max(1, len(rest) // ONSET_CHECK_LEN)]])
-    model = ClippedModel(np.ascontiguousarray(t[idx]), np.ascontiguousarray(q[idx]), form, a, b)
+    n_dense = int(np.searchsorted(t, t[0] + ONSET_DENSE_S))  # t increases
+    rest = slice(n_dense, None, max(1, (len(t) - n_dense) // ONSET_CHECK_LEN))
+    model = ClippedModel(np.concatenate([t[:n_dense], t[rest]]), np.concatenate([q[:n_dense], q[rest]]), form, a, b)
     c_onset = _local_cost(model, beta, omega, ts, form, True, hi, lo)
     B, _, C = _unpack(beta, form, True)
     flat = np.array([B, C])
     c_settled = _local_cost(model, flat, omega, ts_settled, form, False, hi, lo)
-    s2 = min(c_onset, c_settled) / max(len(idx) - 5, 1)
+    s2 = min(c_onset, c_settled) / max(len(model.t) - 5, 1)
     return bool(c_onset + ONSET_FULL_GAIN * s2 < c_settled)
 
 
@@ -343,9 +339,22 @@ def _local_cost(model, beta, omega, ts, form, ramp_seen, hi, lo) -> float:
         return np.inf
     v = {"B": B, "C": C, "Ci": Ci, "omega": omega, "t_shift": ts, "sat_high": hi, "sat_low": lo}
     names = ["B", "C", "omega", "t_shift"] + (["Ci"] if ramp_seen else [])
-    v, _ = model.gauss_newton(v, names, max_iter=LOCAL_GN_ITER)
-    r = model.residual(v)
-    return float(r @ r)
+    return _gauss_newton(model, v, names, LOCAL_GN_ITER)[2]
+
+
+def _gauss_newton(model: ClippedModel, v: dict, names: list[str], max_iter: int) -> tuple[dict, bool, float]:
+    """``model.gauss_newton(v, names, max_iter)`` in one compiled call
+    (:func:`elltio.fitting.front_kernels.gauss_newton`); also returns the cost at the result."""
+    hi, lo = v.get("sat_high"), v.get("sat_low")
+    p0 = np.array([float(v[k]) for k in NAMES[:5]] + [0.0 if hi is None else float(hi), 0.0 if lo is None else float(lo)])
+    idx = np.array([NAMES.index(k) for k in names], dtype=np.int64)
+    p, ok, sse = gauss_newton(model.t, model.q, p0, idx, hi is not None, lo is not None, model.form == "paper",
+                              model.uniform, model.dt, model.a, model.b, model.cut1, model.cut2, max_iter,
+                              STEP_TOL, COST_TOL)
+    out = dict(v)
+    for k in names:
+        out[k] = float(p[NAMES.index(k)])
+    return out, bool(ok), float(sse)
 
 
 def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, beta) -> bool:
@@ -355,16 +364,10 @@ def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, beta) -> bool:
     Only the first minute carries information on Ci, so the early window's
     (decimated) samples understate it by at most the decimation: conservative.
     """
-    X = _columns(te, omega, ts, form, a, b, True)
-    raw = X @ beta
-    free = np.ones(len(qe), dtype=bool)
-    if hi is not None:
-        free &= raw < hi
-    if lo is not None:
-        free &= raw > lo
-    Xf = X[free]
+    M = free_normal(te, float(omega), float(ts), form == "intended", float(a), float(b), beta, hi is not None,
+                    0.0 if hi is None else float(hi), lo is not None, 0.0 if lo is None else float(lo))
     try:
-        cov = np.linalg.inv(Xf.T @ Xf) * s2
+        cov = np.linalg.inv(M) * s2
     except np.linalg.LinAlgError:
         return False
     if form == "intended":
