@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy import fft as sfft
 
 from elltio.fitting.errors import NotFittable
 from elltio.fitting.front_kernels import interp_detrend
@@ -93,8 +94,9 @@ def _acf(x: np.ndarray) -> np.ndarray:
     """Autocorrelation at every lag up to half the length (one FFT), each lag normalised by
     the energies of its two overlapping stretches (a correlation coefficient of detrended data)."""
     n = len(x)
-    spec = np.fft.rfft(x, 2 * n)
-    raw = np.fft.irfft(spec * np.conj(spec), 2 * n)[: n // 2 + 1]
+    size = sfft.next_fast_len(n + n // 2 + 1, real=True)  # zero padding enough for no wrap-around up to n / 2
+    spec = sfft.rfft(x, size)
+    raw = sfft.irfft(spec.real**2 + spec.imag**2, size)[: n // 2 + 1]
     e = np.concatenate([[0.0], np.cumsum(x * x)])
     lags = np.arange(n // 2 + 1)
     head = e[n - lags]  # sum of x[:n - k]^2

@@ -14,9 +14,49 @@ from numba import njit
 from elltio.fitting.kernels import _FM, TRIG_BLOCK, _block_trig, _solve_small, _tables
 
 
+@njit(cache=True, inline="always")
+def _clean_step(t, q, i, lo, hi, d2):
+    ti, qi = t[i], q[i]
+    e = qi - 2.0 * q[i - 1] + q[i - 2]
+    return (ti - ti) + (qi - qi), ti > t[i - 1], min(lo, qi), max(hi, qi), d2 + e * e
+
+
+@njit(cache=True)
+def _clean_stats(t, q):
+    """``(clean, q_min, q_max, sum_d2)``: ``clean`` when every value is finite and t increases.
+    Four independent chains (samples by index mod 4), so that the pass is not latency bound."""
+    n = t.shape[0]
+    bad = (t[0] - t[0]) + (q[0] - q[0]) + (t[1] - t[1]) + (q[1] - q[1])  # x - x: 0 if finite, else NaN
+    inc = t[1] > t[0]
+    lo0 = lo1 = lo2 = lo3 = min(q[0], q[1])
+    hi0 = hi1 = hi2 = hi3 = max(q[0], q[1])
+    d0 = d1 = d2 = d3 = 0.0
+    b0 = b1 = b2 = b3 = 0.0
+    i = 2
+    while i + 3 < n:
+        f, ok0, lo0, hi0, d0 = _clean_step(t, q, i, lo0, hi0, d0)
+        b0 += f
+        f, ok1, lo1, hi1, d1 = _clean_step(t, q, i + 1, lo1, hi1, d1)
+        b1 += f
+        f, ok2, lo2, hi2, d2 = _clean_step(t, q, i + 2, lo2, hi2, d2)
+        b2 += f
+        f, ok3, lo3, hi3, d3 = _clean_step(t, q, i + 3, lo3, hi3, d3)
+        b3 += f
+        inc &= ok0 & ok1 & ok2 & ok3
+        i += 4
+    while i < n:
+        f, ok0, lo0, hi0, d0 = _clean_step(t, q, i, lo0, hi0, d0)
+        b0 += f
+        inc &= ok0
+        i += 1
+    bad += (b0 + b1) + (b2 + b3)
+    return bad == 0.0 and inc, min(min(lo0, lo1), min(lo2, lo3)), max(max(hi0, hi1), max(hi2, hi3)), \
+        (d0 + d1) + (d2 + d3)
+
+
 @njit(cache=True)
 def check_stats(t, q):
-    """One pass of the input checks.
+    """One pass of the input checks (a fast pass when the samples are clean).
 
     Returns
     -------
@@ -26,6 +66,10 @@ def check_stats(t, q):
         sum of squared second differences of q.
     """
     n = t.shape[0]
+    if n >= 2:
+        clean, qmin, qmax, d2 = _clean_stats(t, q)
+        if clean:
+            return 0, -1, 0, -1, -1, qmin, qmax, d2
     nbt = nbq = 0
     fbt = fbq = fni = -1
     qmin, qmax = np.inf, -np.inf

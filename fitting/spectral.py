@@ -22,10 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import fft as sfft
-from scipy.optimize import minimize_scalar
 from scipy.signal import lombscargle
 
-from elltio.fitting.front_kernels import block_mean, max_step_deviation
+from elltio.fitting.front_kernels import block_mean, max_step_deviation, vp_minimize
 from elltio.fitting.lsq_kernels import vp_cost
 
 FFT_TARGET_LEN = 4096  # evenly sampled data are block-averaged to about this many samples
@@ -191,10 +190,5 @@ def refine_omega(t: np.ndarray, q: np.ndarray, omega0: float, ramp_a: float) -> 
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
     if b <= a:
         return float(grid[k])
-    res = minimize_scalar(
-        lambda w: float(_vp_cost(td, qd, ramp, np.array([w]), uniform)[0]),
-        bounds=(a, b),
-        method="bounded",
-        options={"xatol": 1e-4 * bin_w},
-    )
-    return float(res.x)
+    # scipy's bounded Brent (minimize_scalar, xatol 1e-4 bin), compiled with the cost
+    return float(vp_minimize(td, qd, ramp, uniform, float(a), float(b), 1e-4 * bin_w))
