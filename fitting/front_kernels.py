@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from elltio.fitting.kernels import damped_step, evaluate, normal_equations
+from elltio.fitting.kernels import damped_step, normal_equations
 from elltio.fitting.lsq_kernels import clipped_lsq, vp_cost
 
 
@@ -174,9 +174,31 @@ def ramp_columns(t, omega, ts, intended, a, b, ci_free):
 
 
 @njit(cache=True)
-def candidate_fits(t, q, omega, shifts, seen, intended, a, b, has_hi, hi, has_lo, lo, iters, free0, hold_min):
-    """Clipped linear fits (:func:`elltio.fitting.lsq_kernels.clipped_lsq`, levels as given,
-    ``free0`` the first guess of the free samples) at the candidate t_shifts ``shifts``.
+def on_grid(t, dt):
+    """True when every ``t[i]`` is within ``1e-9 dt`` of ``t[0] + i dt`` (as
+    :class:`elltio.fitting.clipmodel.ClippedModel` decides it)."""
+    worst = 0.0
+    for i in range(t.shape[0]):
+        d = abs(t[i] - (t[0] + dt * i))
+        if d > worst or d != d:
+            worst = d
+    return worst <= 1e-9 * dt
+
+
+@njit(cache=True)
+def sine_columns(t, omega):
+    """``[1, sin(omega t), cos(omega t)]`` as an ``(n, 3)`` array."""
+    X = np.empty((t.shape[0], 3))
+    for i in range(t.shape[0]):
+        X[i, 0], X[i, 1], X[i, 2] = 1.0, math.sin(omega * t[i]), math.cos(omega * t[i])
+    return X
+
+
+@njit(cache=True)
+def candidate_fits(t, q, omega, shifts, seen, intended, a, b, has_hi, hi, has_lo, lo, iters, settled, hold_min):
+    """Clipped linear fits (:func:`elltio.fitting.lsq_kernels.clipped_lsq`, levels as given)
+    at the candidate t_shifts ``shifts``, each from the samples that the settled sine
+    ``settled = (offset, a, b)`` of ``offset + a sin(omega t) + b cos(omega t)`` leaves free.
 
     The candidates differ by whole periods, so they share one sine, that of the last
     (``sin(omega (t + ts_k)) = sin(omega (t + ts_last))`` to rounding; zero where the
@@ -195,8 +217,11 @@ def candidate_fits(t, q, omega, shifts, seen, intended, a, b, has_hi, hi, has_lo
     sse = np.full(nc, np.inf)
     ts_last = shifts[nc - 1]
     sn = np.empty(n)
+    free0 = np.empty(n, dtype=np.bool_)
     for i in range(n):
         sn[i] = math.sin(omega * max(t[i] + ts_last, 0.0))
+        m = settled[0] + settled[1] * math.sin(omega * t[i]) + settled[2] * math.cos(omega * t[i])
+        free0[i] = not ((has_hi and not m < hi) or (has_lo and not m > lo))
     for k in range(nc):
         if not (seen[k] or k == nc - 1):
             continue
@@ -219,7 +244,7 @@ def gauss_newton(t, q, p0, idx, has_hi, has_lo, paper, uniform, dt, a, b, cut1, 
     steps, same tests, same arithmetic), for the start's many short fits on small windows.
 
     ``p0`` is the parameter vector of :mod:`elltio.fitting.kernels`, ``idx`` the varying
-    entries. Returns ``(p, converged, sse)``, the SSE being ``r @ r`` at ``p``.
+    entries. Returns ``(p, converged, sse)``, the SSE at ``p`` (from the pass that gave ``p``).
     """
     H7, g7 = np.empty((7, 7)), np.empty(7)
     Ht, gt = np.empty((7, 7)), np.empty(7)
@@ -255,10 +280,7 @@ def gauss_newton(t, q, p0, idx, has_hi, has_lo, paper, uniform, dt, a, b, cut1, 
         if gain < cost_tol * cost / dof and small10:
             converged = True
             break
-    n = t.shape[0]
-    raw, mc, r = np.empty(n), np.empty(n), np.empty(n)
-    evaluate(t, q, p, has_hi, has_lo, paper, uniform, dt, a, b, cut1, cut2, raw, mc, r)
-    return p, converged, np.dot(r, r)
+    return p, converged, cost
 
 
 @njit(cache=True)

@@ -17,11 +17,14 @@ not identifiable and is fixed by convention (see :data:`CI_UNIDENTIFIED_STD`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from elltio.fitting.clipmodel import COST_TOL, NAMES, STEP_TOL, ClippedModel
-from elltio.fitting.front_kernels import candidate_fits, free_normal, gauss_newton, hold_screen, ramp_columns
+from elltio.fitting.clipmodel import _EXP_CUT as EXP_CUT
+from elltio.fitting.clipmodel import COST_TOL, NAMES, STEP_TOL
+from elltio.fitting.front_kernels import (candidate_fits, free_normal, gauss_newton, hold_screen, on_grid, ramp_columns,
+                                          sine_columns)
 from elltio.fitting.lsq_kernels import clipped_lsq
 from elltio.fitting.model import Form
 
@@ -174,7 +177,7 @@ def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
     if form == "paper":
         v["B"] = offset  # Ci = 0: the paper form settles at A (1 + Ci) = B
     names = ["B", "C", "omega", "t_shift"] + [k for k in ("sat_high", "sat_low") if v[k] is not None]
-    model = ClippedModel(np.ascontiguousarray(t[sel]), np.ascontiguousarray(q[sel]), form, a, b)
+    model = _window(t[sel], q[sel], form, a, b)
     v, ok, _ = _gauss_newton(model, v, names, 30)
     if not ok or not (0.9 * omega < v["omega"] < 1.1 * omega) or v["C"] <= 0:
         return fallback
@@ -212,14 +215,14 @@ def start_values(
     stride = max(1, len(t) // START_TARGET_LEN)
     td, qd = t[::stride], q[::stride]
     period = 2.0 * np.pi / omega
-    X1 = np.column_stack([np.ones_like(td), np.sin(omega * td), np.cos(omega * td)])
+    X1 = sine_columns(np.ascontiguousarray(td), float(omega))
     # holds are found on the settled part (the ramps over), where the model is linear
-    settled = td > td[0] + np.sqrt(12.0 / ramp_a)  # as if the onset were at the recording's start
-    if settled.sum() < 3 or np.ptp(td[settled]) < 2.0 * period:
-        settled = np.ones(len(td), dtype=bool)
-    Xs = X1[settled]
-    qs = qd[settled]
-    short = bool(settled.all())
+    i0 = int(np.searchsorted(td, td[0] + np.sqrt(12.0 / ramp_a), side="right"))  # as if the onset were at t[0]
+    if len(td) - i0 < 3 or td[-1] - td[min(i0, len(td) - 1)] < 2.0 * period:
+        i0 = 0
+    Xs = X1[i0:]
+    qs = qd[i0:]
+    short = i0 == 0
     if short:  # no settled part: a column for the settling offset (onset at the first sample)
         Xs = np.column_stack([X1, np.exp(-ramp_a * (td - td[0]) ** 2)])
     base = _solve(Xs, qs, None, None, 0)
@@ -270,19 +273,13 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     first = slice(0, n_first, max(1, n_first // 1000))  # the amplitude ramp lives here: every sample
     rest = slice(n_first, n_early, max(1, (n_early - n_first) // EARLY_REST_LEN))
     te, qe = np.concatenate([t[first], t[rest]]), np.concatenate([q[first], q[rest]])
-    settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
-    free0 = np.ones(len(te), dtype=bool)  # held as the settled fit predicts
-    if hi is not None:
-        free0 &= settled_model < hi
-    if lo is not None:
-        free0 &= settled_model > lo
-    early_model = ClippedModel(np.ascontiguousarray(te), np.ascontiguousarray(qe), form, a, b)
+    early_model = _window(te, qe, form, a, b)
     shifts_k = ts0 + ks * period
     seen_k = (ks != k_set) & (a * np.maximum(te[0] + shifts_k, 0.0) ** 2 < 30.0)  # e1 > 1e-13 somewhere
     betas, sse_k = candidate_fits(  # the clipped linear fit of every candidate, one numba call
         te, qe, float(omega), shifts_k, seen_k, form == "intended", float(a), float(b), hi is not None,
-        0.0 if hi is None else float(hi), lo is not None, 0.0 if lo is None else float(lo), 3, free0,
-        HOLD_MIN_SAMPLES)
+        0.0 if hi is None else float(hi), lo is not None, 0.0 if lo is None else float(lo), 3,
+        np.asarray(beta, dtype=float), HOLD_MIN_SAMPLES)  # each from the samples the settled fit leaves free
     fits = [(betas[i, : 3 if seen_k[i] else 2], float(shifts_k[i]), bool(seen_k[i])) for i in range(len(ks))]
     linear = np.where(np.array([f[-1] > 0 for f, _, _ in fits]), sse_k, np.inf)  # unfitted: inf
     costs = np.full(len(ks), np.inf)
@@ -309,7 +306,7 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
         i_best = int(np.argmin(ramp))
         if not _onset_wins(t, q, fits[i_best][0], omega, ts, ts_settled, form, a, b, hi, lo):
             return ts_settled, False
-    return ts, _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, fits[i_ts][0])
+    return ts, _ci_identifiable(te, omega, ts, form, a, b, s2, hi, lo, fits[i_ts][0])
 
 
 def _onset_wins(t, q, beta, omega, ts, ts_settled, form, a, b, hi, lo) -> bool:
@@ -318,7 +315,7 @@ def _onset_wins(t, q, beta, omega, ts, ts_settled, form, a, b, hi, lo) -> bool:
     must lower the cost by :data:`ONSET_FULL_GAIN` noise variances."""
     n_dense = int(np.searchsorted(t, t[0] + ONSET_DENSE_S))  # t increases
     rest = slice(n_dense, None, max(1, (len(t) - n_dense) // ONSET_CHECK_LEN))
-    model = ClippedModel(np.concatenate([t[:n_dense], t[rest]]), np.concatenate([q[:n_dense], q[rest]]), form, a, b)
+    model = _window(np.concatenate([t[:n_dense], t[rest]]), np.concatenate([q[:n_dense], q[rest]]), form, a, b)
     c_onset = _local_cost(model, beta, omega, ts, form, True, hi, lo)
     B, _, C = _unpack(beta, form, True)
     flat = np.array([B, C])
@@ -342,9 +339,31 @@ def _local_cost(model, beta, omega, ts, form, ramp_seen, hi, lo) -> float:
     return _gauss_newton(model, v, names, LOCAL_GN_ITER)[2]
 
 
-def _gauss_newton(model: ClippedModel, v: dict, names: list[str], max_iter: int) -> tuple[dict, bool, float]:
-    """``model.gauss_newton(v, names, max_iter)`` in one compiled call
-    (:func:`elltio.fitting.front_kernels.gauss_newton`); also returns the cost at the result."""
+class _Window(NamedTuple):
+    """A window of samples as the clipped model's kernels take it (the fields of
+    :class:`~elltio.fitting.clipmodel.ClippedModel` they read, without its buffers)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    form: Form
+    uniform: bool
+    dt: float
+    a: float
+    b: float
+    cut1: float
+    cut2: float
+
+
+def _window(t: np.ndarray, q: np.ndarray, form: Form, a: float, b: float) -> _Window:
+    t = np.ascontiguousarray(t, dtype=float)
+    dt = float(t[-1] - t[0]) / (len(t) - 1)
+    return _Window(t, np.ascontiguousarray(q, dtype=float), form, bool(on_grid(t, dt)), dt, float(a), float(b),
+                   float(np.sqrt(EXP_CUT / a)), float((EXP_CUT / b) ** (1.0 / 3.0)))
+
+
+def _gauss_newton(model: _Window, v: dict, names: list[str], max_iter: int) -> tuple[dict, bool, float]:
+    """:meth:`~elltio.fitting.clipmodel.ClippedModel.gauss_newton` on a window in one compiled
+    call (:func:`elltio.fitting.front_kernels.gauss_newton`); also returns the cost at the result."""
     hi, lo = v.get("sat_high"), v.get("sat_low")
     p0 = np.array([float(v[k]) for k in NAMES[:5]] + [0.0 if hi is None else float(hi), 0.0 if lo is None else float(lo)])
     idx = np.array([NAMES.index(k) for k in names], dtype=np.int64)
@@ -357,7 +376,7 @@ def _gauss_newton(model: ClippedModel, v: dict, names: list[str], max_iter: int)
     return out, bool(ok), float(sse)
 
 
-def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, beta) -> bool:
+def _ci_identifiable(te, omega, ts, form, a, b, s2, hi, lo, beta) -> bool:
     """Ci's standard error from the early window's linear fit ``beta`` at ``ts`` (delta method
     for the paper form).
 
