@@ -23,11 +23,12 @@ def max_step_deviation(t):
     n = t.shape[0]
     mean = (t[n - 1] - t[0]) / (n - 1)
     worst = 0.0
+    total = 0.0  # NaN when a step is
     for i in range(1, n):
         d = abs((t[i] - t[i - 1]) - mean)
-        if d > worst or d != d:
-            worst = d
-    return worst
+        worst = max(worst, d)
+        total += d
+    return worst if total == total else np.nan
 
 
 @njit(cache=True)
@@ -48,9 +49,13 @@ def interp_detrend(grid, t, q):
     least-squares straight line over ``grid - grid[0]``."""
     n, m = t.shape[0], grid.shape[0]
     x = np.empty(m)
-    j = 0
+    step = (t[n - 1] - t[0]) / (n - 1)
     for i in range(m):
         g = grid[i]
+        # the interval t[j] <= g < t[j + 1] (j in 0 .. n - 2), guessed for an even grid, then walked to
+        j = min(max(int((g - t[0]) / step), 0), n - 2) if step > 0.0 else 0
+        while j > 0 and t[j] > g:
+            j -= 1
         while j < n - 2 and t[j + 1] <= g:
             j += 1
         if g >= t[n - 1]:
@@ -92,6 +97,24 @@ def _window_mean(q, i, before, after, size):
 @njit(cache=True, inline="always")
 def _slide(q, i, before, after, size, tmp):
     return tmp + (_clamped(q, i + after) - _clamped(q, i - before - 1)) / size
+
+
+@njit(cache=True)
+def overlap_normalise(raw, x):
+    """``raw[k] / sqrt(max(head_k tail_k, 1e-300))`` for lags ``k = 0 .. n // 2``, with
+    ``head_k = sum x[:n - k]^2`` and ``tail_k = sum x[k:]^2`` from one running sum
+    (the sums of ``np.cumsum(x * x)``)."""
+    n = x.shape[0]
+    e = np.empty(n + 1)
+    e[0] = 0.0
+    acc = 0.0
+    for i in range(n):
+        acc += x[i] * x[i]
+        e[i + 1] = acc
+    out = np.empty(n // 2 + 1)
+    for k in range(n // 2 + 1):
+        out[k] = raw[k] / math.sqrt(max(e[n - k] * (e[n] - e[k]), 1e-300))
+    return out
 
 
 @njit(cache=True)

@@ -27,7 +27,7 @@ import numpy as np
 from scipy import fft as sfft
 
 from elltio.fitting.errors import NotFittable
-from elltio.fitting.front_kernels import interp_detrend
+from elltio.fitting.front_kernels import interp_detrend, overlap_normalise
 from elltio.fitting.spectral import refine_omega, spectral_omega
 
 MULTIPLES = (0.5, 1.0, 2.0, 3.0)
@@ -96,12 +96,8 @@ def _acf(x: np.ndarray) -> np.ndarray:
     n = len(x)
     size = sfft.next_fast_len(n + n // 2 + 1, real=True)  # zero padding enough for no wrap-around up to n / 2
     spec = sfft.rfft(x, size)
-    raw = sfft.irfft(spec.real**2 + spec.imag**2, size)[: n // 2 + 1]
-    e = np.concatenate([[0.0], np.cumsum(x * x)])
-    lags = np.arange(n // 2 + 1)
-    head = e[n - lags]  # sum of x[:n - k]^2
-    tail = e[n] - e[lags]  # sum of x[k:]^2
-    return raw / np.sqrt(np.maximum(head * tail, 1e-300))
+    raw = sfft.irfft(spec.real**2 + spec.imag**2, size)
+    return overlap_normalise(raw, x)  # lag k over sqrt(sum x[:n-k]^2 * sum x[k:]^2)
 
 
 def _acf_near(acf: np.ndarray, step: float, lag_s: float) -> tuple[float, float]:
@@ -145,8 +141,8 @@ def find_fundamental(t: np.ndarray, q: np.ndarray, omega: float) -> Fundamental:
     if not cands:
         raise NotFittable(f"the recording ({duration:.3g} s) is shorter than two periods of {period:.3g} s")
     best = max(a for _, a in cands.values())
-    listing = ", ".join(f"{lag:.3g} s: {a:.2f}" for _, (lag, a) in sorted(cands.items()))
     if best < NO_REPEAT_ACF:
+        listing = ", ".join(f"{lag:.3g} s: {a:.2f}" for _, (lag, a) in sorted(cands.items()))
         raise NotFittable(
             f"the motion does not repeat within the recording ({duration:.3g} s): autocorrelation at most "
             f"{best:.2f} at the candidate periods ({listing}); a fit needs at least two alike cycles"
