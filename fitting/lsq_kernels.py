@@ -163,26 +163,33 @@ def _row_dot(X, i, beta, p):
     return v
 
 
+@njit(cache=True, inline="always")
+def _add_row3(X, q, i, s):
+    """Row ``i`` added to the sums ``s = (m00, m01, m02, m11, m12, m22, y0, y1, y2)`` of three columns."""
+    x0, x1, x2, qi = X[i, 0], X[i, 1], X[i, 2], q[i]
+    return (s[0] + x0 * x0, s[1] + x0 * x1, s[2] + x0 * x2, s[3] + x1 * x1, s[4] + x1 * x2, s[5] + x2 * x2,
+            s[6] + x0 * qi, s[7] + x1 * qi, s[8] + x2 * qi)
+
+
+@njit(cache=True, inline="always")
+def _unpack3(s, M, y):
+    M[0, 0], M[0, 1], M[0, 2], M[1, 1], M[1, 2], M[2, 2] = s[0], s[1], s[2], s[3], s[4], s[5]
+    M[1, 0], M[2, 0], M[2, 1] = s[1], s[2], s[4]
+    y[0], y[1], y[2] = s[6], s[7], s[8]
+
+
 @njit(cache=True)
 def _normal3(X, q, free):
     """The normal equations of three columns on the rows ``free`` (scalar accumulators)."""
-    m00 = m01 = m02 = m11 = m12 = m22 = y0 = y1 = y2 = 0.0
+    s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     nf = 0
     for i in range(X.shape[0]):
         if free[i]:
             nf += 1
-            x0, x1, x2, qi = X[i, 0], X[i, 1], X[i, 2], q[i]
-            y0 += x0 * qi
-            m00 += x0 * x0
-            m01 += x0 * x1
-            m02 += x0 * x2
-            y1 += x1 * qi
-            m11 += x1 * x1
-            m12 += x1 * x2
-            y2 += x2 * qi
-            m22 += x2 * x2
-    M = np.array([[m00, m01, m02], [m01, m11, m12], [m02, m12, m22]])
-    return M, np.array([y0, y1, y2]), nf
+            s = _add_row3(X, q, i, s)
+    M, y = np.empty((3, 3)), np.empty(3)
+    _unpack3(s, M, y)
+    return M, y, nf
 
 
 @njit(cache=True)
@@ -191,11 +198,7 @@ def _lsq_rows(X, q, free):
     p = X.shape[1]
     if p == 3:
         M, y, nf = _normal3(X, q, free)
-        beta, ok = _solve_small(M, y)
-        if ok and nf >= p:
-            return beta
-        rows = np.flatnonzero(free)
-        return np.linalg.lstsq(X[rows], q[rows])[0]
+        return _free_solution(X, q, free, M, y, nf)
     M = np.zeros((p, p))
     y = np.zeros(p)
     nf = 0
@@ -210,28 +213,18 @@ def _lsq_rows(X, q, free):
     for j in range(p):
         for k in range(j):
             M[j, k] = M[k, j]
-    beta, ok = _solve_small(M, y)
-    if ok and nf >= p:
-        return beta
-    rows = np.flatnonzero(free)
-    return np.linalg.lstsq(X[rows], q[rows])[0]
+    return _free_solution(X, q, free, M, y, nf)
 
 
 @njit(cache=True)
-def _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m):
-    """``m = clip(X beta)`` (low wins) and its sum of squared residuals."""
-    sse = 0.0
-    p = X.shape[1]
-    for i in range(X.shape[0]):
-        v = _row_dot(X, i, beta, p)
-        if has_hi and v > hi:
-            v = hi
-        if has_lo and v < lo:
-            v = lo
-        m[i] = v
-        d = v - q[i]
-        sse += d * d
-    return sse
+def _free_solution(X, q, free, M, y, nf):
+    """The least squares on the rows ``free`` from their normal equations ``M``, ``y``
+    (``nf`` rows); ``lstsq`` on those rows when the equations are singular or too few."""
+    beta, ok = _solve_small(M, y)
+    if ok and nf >= X.shape[1]:
+        return beta
+    rows = np.flatnonzero(free)
+    return np.linalg.lstsq(X[rows], q[rows])[0]
 
 
 @njit(cache=True)
@@ -242,64 +235,126 @@ def _count(mask):
     return k
 
 
+@njit(cache=True, inline="always")
+def _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free):
+    """``m[i] = clip(X[i] beta)``, ``free[i]``; returns (d, held high, held low)."""
+    raw = _row_dot(X, i, beta, p)
+    h = has_hi and raw > hi
+    lw = has_lo and raw < lo
+    v = hi if h else raw
+    if lw:
+        v = lo
+    m[i] = v
+    free[i] = not (h or lw)
+    return v - q[i], h, lw
+
+
+@njit(cache=True)
+def _clip_pass3(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
+    """:func:`_clip_pass` for three columns (scalar accumulators)."""
+    sse = sh = sl = 0.0
+    nh = nl = nf = 0
+    s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for i in range(X.shape[0]):
+        d, h, lw = _clip_sample(X, q, i, beta, 3, has_hi, hi, has_lo, lo, m, free)
+        sse += d * d
+        if h:
+            nh += 1
+            sh += q[i]
+        if lw:
+            nl += 1
+            sl += q[i]
+        if not (h or lw):
+            nf += 1
+            s = _add_row3(X, q, i, s)
+    _unpack3(s, M, y)
+    return sse, nh, sh, nl, sl, nf
+
+
+@njit(cache=True)
+def _clip_pass(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
+    """One pass at ``beta``: ``m = clip(X beta)`` and its SSE, the free samples (``free``), the
+    held counts and data sums, and the normal equations of the free rows (``M``, ``y``).
+
+    Returns ``(sse, n_hi, sum_hi, n_lo, sum_lo, n_free)``. Every sum runs over the samples in
+    order, as a pass of the model's cost and one of :func:`_lsq_rows` would.
+    """
+    p = X.shape[1]
+    if p == 3:
+        return _clip_pass3(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y)
+    sse = sh = sl = 0.0
+    nh = nl = nf = 0
+    M[:, :] = 0.0
+    y[:] = 0.0
+    for i in range(X.shape[0]):
+        d, h, lw = _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free)
+        sse += d * d
+        if h:
+            nh += 1
+            sh += q[i]
+        if lw:
+            nl += 1
+            sl += q[i]
+        if not (h or lw):
+            nf += 1
+            for a in range(p):
+                xa = X[i, a]
+                y[a] += xa * q[i]
+                for b in range(a, p):
+                    M[a, b] += xa * X[i, b]
+    for a in range(p):
+        for b in range(a):
+            M[a, b] = M[b, a]
+    return sse, nh, sh, nl, sl, nf
+
+
 @njit(cache=True)
 def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
     """Least squares of the clipped linear model ``clip(X beta)`` (see :func:`elltio.fitting.start._solve`).
+
+    Each accepted step's pass (:func:`_clip_pass`) also gives the next step's free samples,
+    levels and normal equations, so that a step costs one pass over the samples.
 
     Returns
     -------
     (beta, model, sse, hi, lo, n_held)
     """
-    n = X.shape[0]
-    if _count(free) < X.shape[1]:  # levels that hold (nearly) every sample determine nothing:
+    n, p = X.shape
+    if _count(free) < p:  # levels that hold (nearly) every sample determine nothing:
         free[:] = True  # start from the unclipped fit instead
     beta = _lsq_rows(X, q, free)
-    m = np.empty(n)
-    cost = _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m)
-    mt = np.empty(n)
+    m, mt = np.empty(n), np.empty(n)
+    cur, trial_free = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    M, y, Mt, yt = np.empty((p, p)), np.empty(p), np.empty((p, p)), np.empty(p)
+    cost, nh, sh, nl, sl, nf = _clip_pass(X, q, beta, has_hi, hi, has_lo, lo, m, cur, M, y)
     prev = np.zeros(n, dtype=np.bool_)
     have_prev = False
     for _ in range(iters):
-        nh = nl = 0
-        sh = sl = 0.0
-        for i in range(n):
-            v = _row_dot(X, i, beta, X.shape[1])
-            h = has_hi and v > hi
-            lw = has_lo and v < lo
-            free[i] = not (h or lw)
-            if h:
-                nh += 1
-                sh += q[i]
-            if lw:
-                nl += 1
-                sl += q[i]
-        if n - nh - nl < X.shape[1]:
+        if n - nh - nl < p:
             break  # the model would hold every sample: no step is defined, keep beta
+        same = have_prev and np.array_equal(cur, prev)
+        prev[:] = cur
+        have_prev = True
         new_hi = sh / nh if nh >= hold_min else hi
         new_lo = sl / nl if nl >= hold_min else lo
-        target = _lsq_rows(X, q, free)
+        target = _free_solution(X, q, cur, M, y, nf)
         lam, accepted = 1.0, False
         while lam > 0.05:
             trial = beta + lam * (target - beta)
-            c = _clip_cost(X, q, trial, has_hi, new_hi, has_lo, new_lo, mt)
+            c, th, tsh, tl, tsl, tf = _clip_pass(X, q, trial, has_hi, new_hi, has_lo, new_lo, mt, trial_free, Mt, yt)
             if c <= cost:
                 beta, cost, hi, lo, accepted = trial, c, new_hi, new_lo, True
+                nh, sh, nl, sl, nf = th, tsh, tl, tsl, tf
                 m, mt = mt, m
+                cur, trial_free = trial_free, cur
+                M, Mt = Mt, M
+                y, yt = yt, y
                 break
             lam *= 0.5
-        same = have_prev and np.array_equal(free, prev)
         if not accepted or (lam == 1.0 and same):
             break
-        prev[:] = free
-        have_prev = True
-    n_held = 0
-    for i in range(n):
-        v = _row_dot(X, i, beta, X.shape[1])
-        if has_hi and v > hi:
-            n_held += 1
-        if has_lo and v < lo:
-            n_held += 1
-    return beta, m, cost, hi, lo, n_held
+    free[:] = cur
+    return beta, m, cost, hi, lo, nh + nl
 
 
 @njit(cache=True)

@@ -23,10 +23,10 @@ import numpy as np
 
 from elltio.fitting.clipmodel import _EXP_CUT as EXP_CUT
 from elltio.fitting.clipmodel import COST_TOL, NAMES, STEP_TOL
-from elltio.fitting.front_kernels import (candidate_fits, free_normal, gauss_newton, hold_screen, on_grid, ramp_columns,
-                                          sine_columns)
 from elltio.fitting.lsq_kernels import clipped_lsq
 from elltio.fitting.model import Form
+from elltio.fitting.start_kernels import (candidate_fits, free_normal, gauss_newton, hold_screen, on_grid, ramp_columns,
+                                          sine_columns)
 
 START_TARGET_LEN = 1500
 SETTLED_TARGET_LEN = 4000
@@ -59,7 +59,7 @@ class Start:
 
 
 def _columns(t: np.ndarray, omega: float, ts: float, form: Form, a: float, b: float, ci_free: bool) -> np.ndarray:
-    """The linear columns at fixed omega and t_shift (one numba pass, :func:`~elltio.fitting.front_kernels.ramp_columns`)."""
+    """The linear columns at fixed omega and t_shift (one numba pass, :func:`~elltio.fitting.start_kernels.ramp_columns`)."""
     return ramp_columns(np.ascontiguousarray(t, dtype=float), float(omega), float(ts), form == "intended",
                         float(a), float(b), bool(ci_free))
 
@@ -128,11 +128,10 @@ def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float 
     """
     m = base.model
     high = side == "high"
-    span, thr, n_sel, mean_r = hold_screen(m, q, high)  # one pass
+    span, n_sel, mean_r, level0 = hold_screen(m, q, high)  # one pass
     s2 = base.sse / max(len(q) - X.shape[1], 1)
     if not mean_r < -3.0 * np.sqrt(s2 / max(n_sel, 1)):
         return None
-    level0 = float(np.median(q[m >= thr] if high else q[m <= thr]))
     extreme = q.max() if high else q.min()
     if prior is not None and abs(prior - extreme) < 0.05 * span:
         level0 = prior
@@ -363,7 +362,7 @@ def _window(t: np.ndarray, q: np.ndarray, form: Form, a: float, b: float) -> _Wi
 
 def _gauss_newton(model: _Window, v: dict, names: list[str], max_iter: int) -> tuple[dict, bool, float]:
     """:meth:`~elltio.fitting.clipmodel.ClippedModel.gauss_newton` on a window in one compiled
-    call (:func:`elltio.fitting.front_kernels.gauss_newton`); also returns the cost at the result."""
+    call (:func:`elltio.fitting.start_kernels.gauss_newton`); also returns the cost at the result."""
     hi, lo = v.get("sat_high"), v.get("sat_low")
     p0 = np.array([float(v[k]) for k in NAMES[:5]] + [0.0 if hi is None else float(hi), 0.0 if lo is None else float(lo)])
     idx = np.array([NAMES.index(k) for k in names], dtype=np.int64)

@@ -1,4 +1,4 @@
-"""The fit front end's numba kernels against the numpy / scipy code they stand for."""
+"""The fit front end's numba kernels (input passes, omega search) against the numpy / scipy code they stand for."""
 
 from __future__ import annotations
 
@@ -7,19 +7,9 @@ import pytest
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import minimize_scalar
 
-from elltio.fitting.clipmodel import NAMES, ClippedModel
-from elltio.fitting.front_kernels import (
-    candidate_fits,
-    interp_detrend,
-    max_step_deviation,
-    overlap_normalise,
-    ramp_columns,
-    smoothed_ptp,
-    vp_minimize,
-)
-from elltio.fitting.lsq_kernels import check_stats, clipped_lsq, vp_cost
+from elltio.fitting.front_kernels import interp_detrend, max_step_deviation, overlap_normalise, smoothed_ptp, vp_minimize
+from elltio.fitting.lsq_kernels import check_stats, vp_cost
 from elltio.fitting.model import PAPER_EXERCISES, clipped
-from elltio.fitting.start import _gauss_newton, _window
 
 RNG = np.random.default_rng(11)
 
@@ -93,41 +83,3 @@ def test_check_stats_fast_pass_agrees_with_the_counting_pass() -> None:
     assert check_stats(t, bad_q)[2:4] == (2, 100)
     assert check_stats(bad_t, q)[:2] == (1, 7)
     assert check_stats(flat_t, q)[4] == 50
-
-
-def test_candidate_fits_are_the_clipped_fits_of_each_shift() -> None:
-    t, q = _knee(90.0)
-    te, qe = np.ascontiguousarray(t[::5]), np.ascontiguousarray(q[::5])
-    p = PAPER_EXERCISES["exercise1"]["knee"]
-    period = 2 * np.pi / p.omega
-    shifts = p.t_shift + period * np.arange(-1.0, 3.0)
-    seen = np.array([True, True, False, False])
-    hi = float(p.sat_high)
-    settled = np.array([p.B, p.C, 0.0])  # offset + C sin(omega t): the settled sine at t_shift 0
-    betas, sse = candidate_fits(te, qe, p.omega, shifts, seen, True, p.ramp_a, p.ramp_b, True, hi, False, 0.0, 3,
-                                settled, 3)
-    free0 = settled[0] + settled[1] * np.sin(p.omega * te) < hi
-    for k in (0, 1, 3):  # the seen ones and the last; candidate 2 is the last again, not fitted
-        X = ramp_columns(te, p.omega, shifts[k], True, p.ramp_a, p.ramp_b, bool(seen[k]))
-        beta, _, cost, _, _, _ = clipped_lsq(X, qe, True, hi, False, 0.0, 3, free0.copy(), 3)
-        np.testing.assert_allclose(betas[k, : len(beta)], beta, rtol=1e-9, atol=1e-12)
-        assert sse[k] == pytest.approx(cost, rel=1e-9)
-    assert np.isinf(sse[2]) and np.isnan(betas[2]).all()
-
-
-@pytest.mark.parametrize("form", ["intended", "paper"])
-def test_window_gauss_newton_is_the_models(form: str) -> None:
-    t, q = _knee(80.0)
-    t, q = t[::3], q[::3]
-    p = PAPER_EXERCISES["exercise1"]["knee"]
-    v = {"B": p.B + 0.02, "C": p.C * 0.97, "Ci": p.Ci if form == "intended" else 0.0, "omega": p.omega * 1.002,
-         "t_shift": p.t_shift + 0.05, "sat_high": p.sat_high, "sat_low": p.sat_low}
-    names = ["B", "C", "omega", "t_shift", "sat_high"]
-    for max_iter in (1, 3, 30):
-        model = ClippedModel(t, q, form, p.ramp_a, p.ramp_b)
-        want, ok_want = model.gauss_newton(v, names, max_iter=max_iter)
-        got, ok, cost = _gauss_newton(_window(t, q, form, p.ramp_a, p.ramp_b), v, names, max_iter)
-        assert ok == ok_want
-        assert [got[k] for k in NAMES] == [want[k] for k in NAMES]
-        r = model.residual(got)
-        assert cost == pytest.approx(float(r @ r), rel=1e-12)
