@@ -236,8 +236,9 @@ def _count(mask):
 
 
 @njit(cache=True, inline="always")
-def _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free):
-    """``m[i] = clip(X[i] beta)``, ``free[i]``; returns (d, held high, held low)."""
+def _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free, acc):
+    """``m[i] = clip(X[i] beta)`` and ``free[i]``; ``acc = (sse, n_hi, sum_hi, n_lo, sum_lo)``
+    updated with sample ``i``. Returns ``(acc, free[i])``."""
     raw = _row_dot(X, i, beta, p)
     h = has_hi and raw > hi
     lw = has_lo and raw < lo
@@ -246,29 +247,24 @@ def _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free):
         v = lo
     m[i] = v
     free[i] = not (h or lw)
-    return v - q[i], h, lw
+    d, qi = v - q[i], q[i]
+    sse, nh, sh, nl, sl = acc
+    return (sse + d * d, nh + int(h), sh + (qi if h else 0.0), nl + int(lw), sl + (qi if lw else 0.0)), free[i]
 
 
 @njit(cache=True)
 def _clip_pass3(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
     """:func:`_clip_pass` for three columns (scalar accumulators)."""
-    sse = sh = sl = 0.0
-    nh = nl = nf = 0
+    acc = (0.0, 0, 0.0, 0, 0.0)
+    nf = 0
     s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for i in range(X.shape[0]):
-        d, h, lw = _clip_sample(X, q, i, beta, 3, has_hi, hi, has_lo, lo, m, free)
-        sse += d * d
-        if h:
-            nh += 1
-            sh += q[i]
-        if lw:
-            nl += 1
-            sl += q[i]
-        if not (h or lw):
+        acc, ok = _clip_sample(X, q, i, beta, 3, has_hi, hi, has_lo, lo, m, free, acc)
+        if ok:
             nf += 1
             s = _add_row3(X, q, i, s)
     _unpack3(s, M, y)
-    return sse, nh, sh, nl, sl, nf
+    return acc + (nf,)
 
 
 @njit(cache=True)
@@ -282,20 +278,13 @@ def _clip_pass(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
     p = X.shape[1]
     if p == 3:
         return _clip_pass3(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y)
-    sse = sh = sl = 0.0
-    nh = nl = nf = 0
+    acc = (0.0, 0, 0.0, 0, 0.0)
+    nf = 0
     M[:, :] = 0.0
     y[:] = 0.0
     for i in range(X.shape[0]):
-        d, h, lw = _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free)
-        sse += d * d
-        if h:
-            nh += 1
-            sh += q[i]
-        if lw:
-            nl += 1
-            sl += q[i]
-        if not (h or lw):
+        acc, ok = _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free, acc)
+        if ok:
             nf += 1
             for a in range(p):
                 xa = X[i, a]
@@ -305,7 +294,7 @@ def _clip_pass(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
     for a in range(p):
         for b in range(a):
             M[a, b] = M[b, a]
-    return sse, nh, sh, nl, sl, nf
+    return acc + (nf,)
 
 
 @njit(cache=True)
