@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from elltio.fitting.kernels import damped_step, normal_equations
+from elltio.fitting.kernels import TRIG_BLOCK, _block_trig, _tables, damped_step, normal_equations
 from elltio.fitting.lsq_kernels import clipped_lsq
 
 _EXP_ZERO = 746.0  # exp(-x) is exactly 0.0 in double precision beyond this
@@ -36,6 +36,23 @@ def _fill_row(X, i, tau, sn, intended, a, b, ci_free):
 
 
 @njit(cache=True)
+def block_sincos(t, ts, omega):
+    """``sin`` and ``cos`` of ``omega (t + ts)``, by blocks as the model's kernels do
+    (:func:`elltio.fitting.kernels._block_trig`: an evenly spaced block is rotated from its
+    first sample, one direct call per block; others sample by sample)."""
+    n = t.shape[0]
+    s, c = np.empty(n), np.empty(n)
+    ss, cc = np.empty(TRIG_BLOCK), np.empty(TRIG_BLOCK)
+    cb, sb = _tables(omega, 0.0)  # not read: blocks are tested for even spacing one by one
+    for b0 in range(0, n, TRIG_BLOCK):
+        kmax = min(TRIG_BLOCK, n - b0)
+        _block_trig(t, b0, kmax, ts, omega, False, cb, sb, ss, cc)
+        s[b0:b0 + kmax] = ss[:kmax]
+        c[b0:b0 + kmax] = cc[:kmax]
+    return s, c
+
+
+@njit(cache=True)
 def ramp_columns(t, omega, ts, intended, a, b, ci_free):
     """The linear columns of the model at fixed omega and t_shift (see :func:`elltio.fitting.start._columns`).
 
@@ -45,9 +62,13 @@ def ramp_columns(t, omega, ts, intended, a, b, ci_free):
     """
     n = t.shape[0]
     X = np.empty((n, 3 if ci_free else 2))
+    sn = block_sincos(t, ts, omega)[0]
     for i in range(n):
-        tau = max(t[i] + ts, 0.0)
-        _fill_row(X, i, tau, math.sin(omega * tau), intended, a, b, ci_free)
+        tau = t[i] + ts
+        if tau > 0.0:
+            _fill_row(X, i, tau, sn[i], intended, a, b, ci_free)
+        else:
+            _fill_row(X, i, 0.0, 0.0, intended, a, b, ci_free)
     return X
 
 
@@ -67,8 +88,9 @@ def on_grid(t, dt):
 def sine_columns(t, omega):
     """``[1, sin(omega t), cos(omega t)]`` as an ``(n, 3)`` array."""
     X = np.empty((t.shape[0], 3))
+    sn, cs = block_sincos(t, 0.0, omega)
     for i in range(t.shape[0]):
-        X[i, 0], X[i, 1], X[i, 2] = 1.0, math.sin(omega * t[i]), math.cos(omega * t[i])
+        X[i, 0], X[i, 1], X[i, 2] = 1.0, sn[i], cs[i]
     return X
 
 
@@ -94,11 +116,11 @@ def candidate_fits(t, q, omega, shifts, seen, intended, a, b, has_hi, hi, has_lo
     betas = np.full((nc, 3), np.nan)
     sse = np.full(nc, np.inf)
     ts_last = shifts[nc - 1]
-    sn = np.empty(n)
+    sn = block_sincos(t, ts_last, omega)[0]  # used only where t + ts > 0
+    s0, c0 = block_sincos(t, 0.0, omega)
     free0 = np.empty(n, dtype=np.bool_)
     for i in range(n):
-        sn[i] = math.sin(omega * max(t[i] + ts_last, 0.0))
-        m = settled[0] + settled[1] * math.sin(omega * t[i]) + settled[2] * math.cos(omega * t[i])
+        m = settled[0] + settled[1] * s0[i] + settled[2] * c0[i]
         free0[i] = not ((has_hi and not m < hi) or (has_lo and not m > lo))
     for k in range(nc):
         if not (seen[k] or k == nc - 1):
@@ -167,9 +189,13 @@ def free_normal(t, omega, ts, intended, a, b, beta, has_hi, hi, has_lo, lo):
     samples that ``clip(X beta)`` leaves free (unclipped model strictly inside the levels)."""
     M = np.zeros((3, 3))
     row = np.empty((1, 3))
+    sn = block_sincos(t, ts, omega)[0]
     for i in range(t.shape[0]):
-        tau = max(t[i] + ts, 0.0)
-        _fill_row(row, 0, tau, math.sin(omega * tau), intended, a, b, True)
+        tau = t[i] + ts
+        if tau > 0.0:
+            _fill_row(row, 0, tau, sn[i], intended, a, b, True)
+        else:
+            _fill_row(row, 0, 0.0, 0.0, intended, a, b, True)
         x0, x1, x2 = row[0, 0], row[0, 1], row[0, 2]
         v = ((0.0 + x0 * beta[0]) + x1 * beta[1]) + x2 * beta[2]
         if (has_hi and not v < hi) or (has_lo and not v > lo):
