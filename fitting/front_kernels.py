@@ -100,8 +100,8 @@ def _slide(q, i, before, after, size, tmp):
 
 
 @njit(cache=True)
-def overlap_normalise(raw, x):
-    """``raw[k] / sqrt(max(head_k tail_k, 1e-300))`` for lags ``k = 0 .. n // 2``, with
+def overlap_normalise(raw, x, max_lag):
+    """``raw[k] / sqrt(max(head_k tail_k, 1e-300))`` for lags ``k = 0 .. max_lag``, with
     ``head_k = sum x[:n - k]^2`` and ``tail_k = sum x[k:]^2`` from one running sum
     (the sums of ``np.cumsum(x * x)``)."""
     n = x.shape[0]
@@ -111,8 +111,8 @@ def overlap_normalise(raw, x):
     for i in range(n):
         acc += x[i] * x[i]
         e[i + 1] = acc
-    out = np.empty(n // 2 + 1)
-    for k in range(n // 2 + 1):
+    out = np.empty(max_lag + 1)
+    for k in range(max_lag + 1):
         out[k] = raw[k] / math.sqrt(max(e[n - k] * (e[n] - e[k]), 1e-300))
     return out
 

@@ -90,14 +90,16 @@ def _uniform_copy(t: np.ndarray, q: np.ndarray, shortest_s: float) -> tuple[np.n
     return interp_detrend(grid, np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(q, dtype=float)), step
 
 
-def _acf(x: np.ndarray) -> np.ndarray:
-    """Autocorrelation at every lag up to half the length (one FFT), each lag normalised by
-    the energies of its two overlapping stretches (a correlation coefficient of detrended data)."""
+def _acf(x: np.ndarray, max_lag: int | None = None) -> np.ndarray:
+    """Autocorrelation at every lag up to ``max_lag`` (at most, and by default, half the length;
+    one FFT), each lag normalised by the energies of its two overlapping stretches (a
+    correlation coefficient of detrended data)."""
     n = len(x)
-    size = sfft.next_fast_len(n + n // 2 + 1, real=True)  # zero padding enough for no wrap-around up to n / 2
+    max_lag = n // 2 if max_lag is None else min(max_lag, n // 2)
+    size = sfft.next_fast_len(n + max_lag + 1, real=True)  # zero padding: no wrap-around up to max_lag
     spec = sfft.rfft(x, size)
     raw = sfft.irfft(spec.real**2 + spec.imag**2, size)
-    return overlap_normalise(raw, x)  # lag k over sqrt(sum x[:n-k]^2 * sum x[k:]^2)
+    return overlap_normalise(raw, x, max_lag)  # lag k over sqrt(sum x[:n-k]^2 * sum x[k:]^2)
 
 
 def _acf_near(acf: np.ndarray, step: float, lag_s: float) -> tuple[float, float]:
@@ -132,7 +134,7 @@ def find_fundamental(t: np.ndarray, q: np.ndarray, omega: float) -> Fundamental:
     period = 2.0 * np.pi / omega
     duration = float(t[-1] - t[0])
     x, step = _uniform_copy(t, q, MULTIPLES[0] * period)
-    acf = _acf(x)
+    acf = _acf(x, int(np.ceil(max(MULTIPLES) * period * (1 + SEARCH_WIDTH) / step)))  # the lags searched
     cands: dict[float, tuple[float, float]] = {}
     for m in MULTIPLES:
         lag = m * period

@@ -56,7 +56,8 @@ def test_overlap_normalise_matches_the_cumulative_sums() -> None:
     e = np.concatenate([[0.0], np.cumsum(x * x)])
     lags = np.arange(501)
     want = raw[:501] / np.sqrt(np.maximum(e[1001 - lags] * (e[1001] - e[lags]), 1e-300))
-    np.testing.assert_array_equal(overlap_normalise(raw, x), want)
+    np.testing.assert_array_equal(overlap_normalise(raw, x, 500), want)
+    np.testing.assert_array_equal(overlap_normalise(raw, x, 20), want[:21])
 
 
 def test_vp_minimize_is_scipys_bounded_brent() -> None:
