@@ -164,31 +164,37 @@ def _row_dot(X, i, beta, p):
 
 
 @njit(cache=True, inline="always")
-def _add_row3(X, q, i, s):
-    """Row ``i`` added to the sums ``s = (m00, m01, m02, m11, m12, m22, y0, y1, y2)`` of three columns."""
-    x0, x1, x2, qi = X[i, 0], X[i, 1], X[i, 2], q[i]
+def _add_row3(X, q, i, s, p):
+    """Row ``i`` of two or three columns (``p``) added to the sums
+    ``s = (m00, m01, m02, m11, m12, m22, y0, y1, y2)`` (a third column of zeros when ``p == 2``)."""
+    x0, x1, qi = X[i, 0], X[i, 1], q[i]
+    x2 = X[i, 2] if p == 3 else 0.0
     return (s[0] + x0 * x0, s[1] + x0 * x1, s[2] + x0 * x2, s[3] + x1 * x1, s[4] + x1 * x2, s[5] + x2 * x2,
             s[6] + x0 * qi, s[7] + x1 * qi, s[8] + x2 * qi)
 
 
 @njit(cache=True, inline="always")
-def _unpack3(s, M, y):
-    M[0, 0], M[0, 1], M[0, 2], M[1, 1], M[1, 2], M[2, 2] = s[0], s[1], s[2], s[3], s[4], s[5]
-    M[1, 0], M[2, 0], M[2, 1] = s[1], s[2], s[4]
-    y[0], y[1], y[2] = s[6], s[7], s[8]
+def _unpack3(s, M, y, p):
+    """The ``p x p`` normal equations (``p`` = 2 or 3) from the sums of :func:`_add_row3`."""
+    M[0, 0], M[0, 1], M[1, 0], M[1, 1] = s[0], s[1], s[1], s[3]
+    y[0], y[1] = s[6], s[7]
+    if p == 3:
+        M[0, 2], M[1, 2], M[2, 2], M[2, 0], M[2, 1] = s[2], s[4], s[5], s[2], s[4]
+        y[2] = s[8]
 
 
 @njit(cache=True)
 def _normal3(X, q, free):
-    """The normal equations of three columns on the rows ``free`` (scalar accumulators)."""
+    """The normal equations of two or three columns on the rows ``free`` (scalar accumulators)."""
+    p = X.shape[1]
     s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     nf = 0
     for i in range(X.shape[0]):
         if free[i]:
             nf += 1
-            s = _add_row3(X, q, i, s)
-    M, y = np.empty((3, 3)), np.empty(3)
-    _unpack3(s, M, y)
+            s = _add_row3(X, q, i, s, p)
+    M, y = np.empty((p, p)), np.empty(p)
+    _unpack3(s, M, y, p)
     return M, y, nf
 
 
@@ -196,7 +202,7 @@ def _normal3(X, q, free):
 def _lsq_rows(X, q, free):
     """Least squares of ``X beta = q`` on the rows ``free`` (normal equations; lstsq if singular)."""
     p = X.shape[1]
-    if p == 3:
+    if p == 2 or p == 3:
         M, y, nf = _normal3(X, q, free)
         return _free_solution(X, q, free, M, y, nf)
     M = np.zeros((p, p))
@@ -228,6 +234,23 @@ def _free_solution(X, q, free, M, y, nf):
 
 
 @njit(cache=True)
+def _clip_cost(X, q, beta, has_hi, hi, has_lo, lo, m):
+    """``m = clip(X beta)`` (low wins) and its sum of squared residuals (as :func:`_clip_pass`)."""
+    sse = 0.0
+    p = X.shape[1]
+    for i in range(X.shape[0]):
+        v = _row_dot(X, i, beta, p)
+        if has_hi and v > hi:
+            v = hi
+        if has_lo and v < lo:
+            v = lo
+        m[i] = v
+        d = v - q[i]
+        sse += d * d
+    return sse
+
+
+@njit(cache=True)
 def _count(mask):
     k = 0
     for v in mask:
@@ -252,18 +275,19 @@ def _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free, acc):
     return (sse + d * d, nh + int(h), sh + (qi if h else 0.0), nl + int(lw), sl + (qi if lw else 0.0)), free[i]
 
 
-@njit(cache=True)
-def _clip_pass3(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
-    """:func:`_clip_pass` for three columns (scalar accumulators)."""
+@njit(cache=True, inline="always")
+def _clip_pass_small(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y, p):
+    """:func:`_clip_pass` for ``p`` = 2 or 3 columns (scalar accumulators; ``p`` a constant
+    where it is inlined, so that the loop is compiled for it)."""
     acc = (0.0, 0, 0.0, 0, 0.0)
     nf = 0
     s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for i in range(X.shape[0]):
-        acc, ok = _clip_sample(X, q, i, beta, 3, has_hi, hi, has_lo, lo, m, free, acc)
+        acc, ok = _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free, acc)
         if ok:
             nf += 1
-            s = _add_row3(X, q, i, s)
-    _unpack3(s, M, y)
+            s = _add_row3(X, q, i, s, p)
+    _unpack3(s, M, y, p)
     return acc + (nf,)
 
 
@@ -277,7 +301,9 @@ def _clip_pass(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
     """
     p = X.shape[1]
     if p == 3:
-        return _clip_pass3(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y)
+        return _clip_pass_small(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y, 3)
+    if p == 2:
+        return _clip_pass_small(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y, 2)
     acc = (0.0, 0, 0.0, 0, 0.0)
     nf = 0
     M[:, :] = 0.0
@@ -302,7 +328,8 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
     """Least squares of the clipped linear model ``clip(X beta)`` (see :func:`elltio.fitting.start._solve`).
 
     Each accepted step's pass (:func:`_clip_pass`) also gives the next step's free samples,
-    levels and normal equations, so that a step costs one pass over the samples.
+    levels and normal equations, so that a full step costs one pass over the samples (a
+    shortened one is first priced by :func:`_clip_cost`).
 
     Returns
     -------
@@ -330,6 +357,11 @@ def clipped_lsq(X, q, has_hi, hi, has_lo, lo, iters, free, hold_min):
         lam, accepted = 1.0, False
         while lam > 0.05:
             trial = beta + lam * (target - beta)
+            if lam < 1.0:  # a shortened step is often refused: its cost alone first
+                c = _clip_cost(X, q, trial, has_hi, new_hi, has_lo, new_lo, mt)
+                if not c <= cost:
+                    lam *= 0.5
+                    continue
             c, th, tsh, tl, tsl, tf = _clip_pass(X, q, trial, has_hi, new_hi, has_lo, new_lo, mt, trial_free, Mt, yt)
             if c <= cost:
                 beta, cost, hi, lo, accepted = trial, c, new_hi, new_lo, True
