@@ -24,8 +24,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy import fft as sfft
 
 from elltio.fitting.errors import NotFittable
+from elltio.fitting.front_kernels import interp_detrend, overlap_normalise
 from elltio.fitting.spectral import refine_omega, spectral_omega
 
 MULTIPLES = (0.5, 1.0, 2.0, 3.0)
@@ -85,21 +87,19 @@ def _uniform_copy(t: np.ndarray, q: np.ndarray, shortest_s: float) -> tuple[np.n
     step = max(dt, float(t[-1] - t[0]) / TARGET_LEN)
     step = min(step, max(dt, shortest_s / SAMPLES_PER_SHORTEST))
     grid = np.arange(t[0], t[-1], step)
-    x = np.interp(grid, t, q)
-    return x - np.polyval(np.polyfit(grid - grid[0], x, 1), grid - grid[0]), step
+    return interp_detrend(grid, np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(q, dtype=float)), step
 
 
-def _acf(x: np.ndarray) -> np.ndarray:
-    """Autocorrelation at every lag up to half the length (one FFT), each lag normalised by
-    the energies of its two overlapping stretches (a correlation coefficient of detrended data)."""
+def _acf(x: np.ndarray, max_lag: int | None = None) -> np.ndarray:
+    """Autocorrelation at every lag up to ``max_lag`` (at most, and by default, half the length;
+    one FFT), each lag normalised by the energies of its two overlapping stretches (a
+    correlation coefficient of detrended data)."""
     n = len(x)
-    spec = np.fft.rfft(x, 2 * n)
-    raw = np.fft.irfft(spec * np.conj(spec), 2 * n)[: n // 2 + 1]
-    e = np.concatenate([[0.0], np.cumsum(x * x)])
-    lags = np.arange(n // 2 + 1)
-    head = e[n - lags]  # sum of x[:n - k]^2
-    tail = e[n] - e[lags]  # sum of x[k:]^2
-    return raw / np.sqrt(np.maximum(head * tail, 1e-300))
+    max_lag = n // 2 if max_lag is None else min(max_lag, n // 2)
+    size = sfft.next_fast_len(n + max_lag + 1, real=True)  # zero padding: no wrap-around up to max_lag
+    spec = sfft.rfft(x, size)
+    raw = sfft.irfft(spec.real**2 + spec.imag**2, size)
+    return overlap_normalise(raw, x, max_lag)  # lag k over sqrt(sum x[:n-k]^2 * sum x[k:]^2)
 
 
 def _acf_near(acf: np.ndarray, step: float, lag_s: float) -> tuple[float, float]:
@@ -134,7 +134,7 @@ def find_fundamental(t: np.ndarray, q: np.ndarray, omega: float) -> Fundamental:
     period = 2.0 * np.pi / omega
     duration = float(t[-1] - t[0])
     x, step = _uniform_copy(t, q, MULTIPLES[0] * period)
-    acf = _acf(x)
+    acf = _acf(x, int(np.ceil(max(MULTIPLES) * period * (1 + SEARCH_WIDTH) / step)))  # the lags searched
     cands: dict[float, tuple[float, float]] = {}
     for m in MULTIPLES:
         lag = m * period
@@ -143,8 +143,8 @@ def find_fundamental(t: np.ndarray, q: np.ndarray, omega: float) -> Fundamental:
     if not cands:
         raise NotFittable(f"the recording ({duration:.3g} s) is shorter than two periods of {period:.3g} s")
     best = max(a for _, a in cands.values())
-    listing = ", ".join(f"{lag:.3g} s: {a:.2f}" for _, (lag, a) in sorted(cands.items()))
     if best < NO_REPEAT_ACF:
+        listing = ", ".join(f"{lag:.3g} s: {a:.2f}" for _, (lag, a) in sorted(cands.items()))
         raise NotFittable(
             f"the motion does not repeat within the recording ({duration:.3g} s): autocorrelation at most "
             f"{best:.2f} at the candidate periods ({listing}); a fit needs at least two alike cycles"

@@ -17,12 +17,16 @@ not identifiable and is fixed by convention (see :data:`CI_UNIDENTIFIED_STD`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from elltio.fitting.clipmodel import ClippedModel
+from elltio.fitting.clipmodel import _EXP_CUT as EXP_CUT
+from elltio.fitting.clipmodel import COST_TOL, NAMES, STEP_TOL
 from elltio.fitting.lsq_kernels import clipped_lsq
 from elltio.fitting.model import Form
+from elltio.fitting.start_kernels import (candidate_fits, free_normal, gauss_newton, hold_screen, on_grid, ramp_columns,
+                                          sine_columns)
 
 START_TARGET_LEN = 1500
 SETTLED_TARGET_LEN = 4000
@@ -54,15 +58,10 @@ class Start:
     sigma: float
 
 
-def _columns(t: np.ndarray, omega: float, ts: float, form: Form, a: float, b: float, ci_free: bool):
-    tau = np.maximum(t + ts, 0.0)
-    e1 = np.exp(-a * tau**2)
-    sine = (1.0 - np.exp(-b * tau**3)) * np.sin(omega * tau)
-    if form == "intended":
-        cols = [1.0 - e1, e1, sine] if ci_free else [np.ones_like(t), sine]
-    else:
-        cols = [1.0 - e1, np.ones_like(t), sine] if ci_free else [1.0 - e1, sine]
-    return np.column_stack(cols), e1
+def _columns(t: np.ndarray, omega: float, ts: float, form: Form, a: float, b: float, ci_free: bool) -> np.ndarray:
+    """The linear columns at fixed omega and t_shift (one numba pass, :func:`~elltio.fitting.start_kernels.ramp_columns`)."""
+    return ramp_columns(np.ascontiguousarray(t, dtype=float), float(omega), float(ts), form == "intended",
+                        float(a), float(b), bool(ci_free))
 
 
 def _unpack(beta: np.ndarray, form: Form, ci_free: bool) -> tuple[float, float, float]:
@@ -128,14 +127,11 @@ def _detect_hold(X, q, base: _Lin, side: str, other: float | None, prior: float 
     extra parameter buys.
     """
     m = base.model
-    span = float(m.max() - m.min())
     high = side == "high"
-    sel = m >= m.max() - 0.15 * span if high else m <= m.min() + 0.15 * span
+    span, n_sel, mean_r, level0 = hold_screen(m, q, high)  # one pass
     s2 = base.sse / max(len(q) - X.shape[1], 1)
-    mean_r = float(np.mean(q[sel] - m[sel])) * (1.0 if high else -1.0)
-    if not mean_r < -3.0 * np.sqrt(s2 / max(sel.sum(), 1)):
+    if not mean_r < -3.0 * np.sqrt(s2 / max(n_sel, 1)):
         return None
-    level0 = float(np.median(q[sel]))
     extreme = q.max() if high else q.min()
     if prior is not None and abs(prior - extreme) < 0.05 * span:
         level0 = prior
@@ -170,18 +166,18 @@ def _settled_fit(t, q, omega, beta, hi, lo, form, a, b):
     period = 2.0 * np.pi / omega
     shift = float(np.arctan2(ca, sa)) / omega
     fallback = (omega, shift, hi, lo, np.asarray(beta, dtype=float))
-    sel = np.flatnonzero(t > t[0] + np.sqrt(12.0 / a))
-    if len(sel) < 16 or t[sel[-1]] - t[sel[0]] < 2.0 * period:
-        sel = np.arange(len(t))
-    sel = sel[:: max(1, len(sel) // SETTLED_TARGET_LEN)]
+    i0 = int(np.searchsorted(t, t[0] + np.sqrt(12.0 / a), side="right"))  # t increases
+    if len(t) - i0 < 16 or t[-1] - t[i0] < 2.0 * period:
+        i0 = 0
+    sel = slice(i0, None, max(1, (len(t) - i0) // SETTLED_TARGET_LEN))
     shift += period * np.ceil((SETTLE_TAU - t[0] - shift) / period)  # ramps invisible
     v = {"B": offset, "C": amp, "Ci": offset if form == "intended" else 0.0, "omega": omega,
          "t_shift": shift, "sat_high": hi, "sat_low": lo}
     if form == "paper":
         v["B"] = offset  # Ci = 0: the paper form settles at A (1 + Ci) = B
     names = ["B", "C", "omega", "t_shift"] + [k for k in ("sat_high", "sat_low") if v[k] is not None]
-    model = ClippedModel(np.ascontiguousarray(t[sel]), np.ascontiguousarray(q[sel]), form, a, b)
-    v, ok = model.gauss_newton(v, names, max_iter=30)
+    model = _window(t[sel], q[sel], form, a, b)
+    v, ok, _ = _gauss_newton(model, v, names, 30)
     if not ok or not (0.9 * omega < v["omega"] < 1.1 * omega) or v["C"] <= 0:
         return fallback
     w, c = float(v["omega"]), float(v["C"])
@@ -218,16 +214,14 @@ def start_values(
     stride = max(1, len(t) // START_TARGET_LEN)
     td, qd = t[::stride], q[::stride]
     period = 2.0 * np.pi / omega
-    X1 = np.column_stack([np.ones_like(td), np.sin(omega * td), np.cos(omega * td)])
-    _, a1, b1 = np.linalg.lstsq(X1, qd, rcond=None)[0]
-    ts0 = float(np.arctan2(b1, a1)) / omega
+    X1 = sine_columns(np.ascontiguousarray(td), float(omega))
     # holds are found on the settled part (the ramps over), where the model is linear
-    settled = td > td[0] + np.sqrt(12.0 / ramp_a)  # as if the onset were at the recording's start
-    if settled.sum() < 3 or np.ptp(td[settled]) < 2.0 * period:
-        settled = np.ones(len(td), dtype=bool)
-    Xs = X1[settled]
-    qs = qd[settled]
-    short = bool(settled.all())
+    i0 = int(np.searchsorted(td, td[0] + np.sqrt(12.0 / ramp_a), side="right"))  # as if the onset were at t[0]
+    if len(td) - i0 < 3 or td[-1] - td[min(i0, len(td) - 1)] < 2.0 * period:
+        i0 = 0
+    Xs = X1[i0:]
+    qs = qd[i0:]
+    short = i0 == 0
     if short:  # no settled part: a column for the settling offset (onset at the first sample)
         Xs = np.column_stack([X1, np.exp(-ramp_a * (td - td[0]) ** 2)])
     base = _solve(Xs, qs, None, None, 0)
@@ -246,7 +240,7 @@ def start_values(
     omega, ts0, hi, lo, settled_beta = _settled_fit(t, q, omega, sine_beta, hi, lo, form, ramp_a, ramp_b)
     period = 2.0 * np.pi / omega
     ts, ci_free = _pick_shift(t, q, omega, ts0, period, form, ramp_a, ramp_b, hi, lo, settled_beta)
-    X, _ = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
+    X = _columns(td, omega, ts, form, ramp_a, ramp_b, ci_free)
     fit = _solve(X, qd, hi, lo, 8 if (hi is not None or lo is not None) else 0)
     B, Ci, C = _unpack(fit.beta, form, ci_free)
     sigma = float(np.sqrt(fit.sse / max(len(qd) - X.shape[1], 1)))
@@ -273,32 +267,26 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     k_min = int(np.ceil((-t[0] - rest_max - ts0) / period))  # model time at t[0] >= -rest_max
     k_set = int(np.ceil((SETTLE_TAU - t[0] - ts0) / period))  # model time at t[0] >= SETTLE_TAU
     ks = np.arange(min(k_min, k_set), k_set + 1)
-    early = t < t[0] + SETTLE_TAU + max(2.0 * period, rest_max) + 15.0
-    idx = np.flatnonzero(early)
-    first = idx[t[idx] < t[0] + ONSET_DENSE_S]  # the amplitude ramp lives here: every sample
-    rest = idx[len(first):]
-    idx = np.concatenate([first[:: max(1, len(first) // 1000)], rest[:: max(1, len(rest) // EARLY_REST_LEN)]])
-    te, qe = t[idx], q[idx]
-    settled_model = beta[0] + beta[1] * np.sin(omega * te) + beta[2] * np.cos(omega * te)
-    free0 = np.ones(len(te), dtype=bool)  # held as the settled fit predicts
-    if hi is not None:
-        free0 &= settled_model < hi
-    if lo is not None:
-        free0 &= settled_model > lo
-    early_model = ClippedModel(np.ascontiguousarray(te), np.ascontiguousarray(qe), form, a, b)
-    fits = []
-    for k in ks:
-        ts_k = ts0 + k * period
-        ramp_seen = k != k_set and a * max(te[0] + ts_k, 0.0) ** 2 < 30.0  # e1 > 1e-13 somewhere
-        Xk, _ = _columns(te, omega, ts_k, form, a, b, ramp_seen)
-        fits.append((_solve(Xk, qe, hi, lo, 3, free0), ts_k, ramp_seen))
-    linear = np.array([f.sse if f.beta[-1] > 0 else np.inf for f, _, _ in fits])
+    n_early = int(np.searchsorted(t, t[0] + SETTLE_TAU + max(2.0 * period, rest_max) + 15.0))  # t increases
+    n_first = min(int(np.searchsorted(t, t[0] + ONSET_DENSE_S)), n_early)
+    first = slice(0, n_first, max(1, n_first // 1000))  # the amplitude ramp lives here: every sample
+    rest = slice(n_first, n_early, max(1, (n_early - n_first) // EARLY_REST_LEN))
+    te, qe = np.concatenate([t[first], t[rest]]), np.concatenate([q[first], q[rest]])
+    early_model = _window(te, qe, form, a, b)
+    shifts_k = ts0 + ks * period
+    seen_k = (ks != k_set) & (a * np.maximum(te[0] + shifts_k, 0.0) ** 2 < 30.0)  # e1 > 1e-13 somewhere
+    betas, sse_k = candidate_fits(  # the clipped linear fit of every candidate, one numba call
+        te, qe, float(omega), shifts_k, seen_k, form == "intended", float(a), float(b), hi is not None,
+        0.0 if hi is None else float(hi), lo is not None, 0.0 if lo is None else float(lo), 3,
+        np.asarray(beta, dtype=float), HOLD_MIN_SAMPLES)  # each from the samples the settled fit leaves free
+    fits = [(betas[i, : 3 if seen_k[i] else 2], float(shifts_k[i]), bool(seen_k[i])) for i in range(len(ks))]
+    linear = np.where(np.array([f[-1] > 0 for f, _, _ in fits]), sse_k, np.inf)  # unfitted: inf
     costs = np.full(len(ks), np.inf)
     seen = [i for i in range(len(ks) - 1) if fits[i][2]]  # the others equal the settled candidate
     refine = {seen[j] for j in np.argsort(linear[seen])[:LOCAL_GN_CANDIDATES]} | {len(ks) - 1}
     for i in refine:  # the best few by the linear fit, and the settled one
-        fit, ts_k, ramp_seen = fits[i]
-        costs[i] = _local_cost(early_model, fit.beta, omega, ts_k, form, ramp_seen, hi, lo)
+        beta_i, ts_k, ramp_seen = fits[i]
+        costs[i] = _local_cost(early_model, beta_i, omega, ts_k, form, ramp_seen, hi, lo)
     settled = float(costs[-1])
     s2 = float(np.min(costs)) / max(len(qe) - 4, 1)
     ramp = costs[:-1]
@@ -306,34 +294,32 @@ def _pick_shift(t, q, omega, ts0, period, form, a, b, hi, lo, beta) -> tuple[flo
     if len(ramp) == 0 or not np.isfinite(np.min(ramp)):
         return ts_settled, False
     gain = (settled - float(np.min(ramp))) / s2
-    tied = ks[:-1][ramp <= np.min(ramp) + 2.0 * s2]
-    shifts = ts0 + tied * period
-    ts = float(shifts[np.argmin(np.abs(shifts))])
+    tied = np.flatnonzero(ramp <= np.min(ramp) + 2.0 * s2)
+    i_ts = int(tied[np.argmin(np.abs(shifts_k[tied]))])
+    ts = float(shifts_k[i_ts])
     if gain < ONSET_MIN_GAIN:
         if gain < ONSET_AMBIGUOUS_GAIN:
             return ts_settled, False
         # ambiguous on the early window: there the settled candidate can bend its phase
         # towards the onset; decide on a copy spanning the recording, which pins the phase
         i_best = int(np.argmin(ramp))
-        fit, _, _ = fits[i_best]
-        if not _onset_wins(t, q, fit.beta, omega, ts, ts_settled, form, a, b, hi, lo):
+        if not _onset_wins(t, q, fits[i_best][0], omega, ts, ts_settled, form, a, b, hi, lo):
             return ts_settled, False
-    return ts, _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0)
+    return ts, _ci_identifiable(te, omega, ts, form, a, b, s2, hi, lo, fits[i_ts][0])
 
 
 def _onset_wins(t, q, beta, omega, ts, ts_settled, form, a, b, hi, lo) -> bool:
     """Onset candidate against the settled one on every sample of the first seconds
     plus a decimated copy of the whole recording (Gauss-Newton for both); the onset
     must lower the cost by :data:`ONSET_FULL_GAIN` noise variances."""
-    dense = np.flatnonzero(t < t[0] + ONSET_DENSE_S)
-    rest = np.arange(len(dense), len(t))
-    idx = np.concatenate([dense, rest[:: max(1, len(rest) // ONSET_CHECK_LEN)]])
-    model = ClippedModel(np.ascontiguousarray(t[idx]), np.ascontiguousarray(q[idx]), form, a, b)
+    n_dense = int(np.searchsorted(t, t[0] + ONSET_DENSE_S))  # t increases
+    rest = slice(n_dense, None, max(1, (len(t) - n_dense) // ONSET_CHECK_LEN))
+    model = _window(np.concatenate([t[:n_dense], t[rest]]), np.concatenate([q[:n_dense], q[rest]]), form, a, b)
     c_onset = _local_cost(model, beta, omega, ts, form, True, hi, lo)
     B, _, C = _unpack(beta, form, True)
     flat = np.array([B, C])
     c_settled = _local_cost(model, flat, omega, ts_settled, form, False, hi, lo)
-    s2 = min(c_onset, c_settled) / max(len(idx) - 5, 1)
+    s2 = min(c_onset, c_settled) / max(len(model.t) - 5, 1)
     return bool(c_onset + ONSET_FULL_GAIN * s2 < c_settled)
 
 
@@ -349,34 +335,63 @@ def _local_cost(model, beta, omega, ts, form, ramp_seen, hi, lo) -> float:
         return np.inf
     v = {"B": B, "C": C, "Ci": Ci, "omega": omega, "t_shift": ts, "sat_high": hi, "sat_low": lo}
     names = ["B", "C", "omega", "t_shift"] + (["Ci"] if ramp_seen else [])
-    v, _ = model.gauss_newton(v, names, max_iter=LOCAL_GN_ITER)
-    r = model.residual(v)
-    return float(r @ r)
+    return _gauss_newton(model, v, names, LOCAL_GN_ITER)[2]
 
 
-def _ci_identifiable(te, qe, omega, ts, form, a, b, s2, hi, lo, free0) -> bool:
-    """Ci's standard error from the early window's linear fit (delta method for the paper form).
+class _Window(NamedTuple):
+    """A window of samples as the clipped model's kernels take it (the fields of
+    :class:`~elltio.fitting.clipmodel.ClippedModel` they read, without its buffers)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    form: Form
+    uniform: bool
+    dt: float
+    a: float
+    b: float
+    cut1: float
+    cut2: float
+
+
+def _window(t: np.ndarray, q: np.ndarray, form: Form, a: float, b: float) -> _Window:
+    t = np.ascontiguousarray(t, dtype=float)
+    dt = float(t[-1] - t[0]) / (len(t) - 1)
+    return _Window(t, np.ascontiguousarray(q, dtype=float), form, bool(on_grid(t, dt)), dt, float(a), float(b),
+                   float(np.sqrt(EXP_CUT / a)), float((EXP_CUT / b) ** (1.0 / 3.0)))
+
+
+def _gauss_newton(model: _Window, v: dict, names: list[str], max_iter: int) -> tuple[dict, bool, float]:
+    """:meth:`~elltio.fitting.clipmodel.ClippedModel.gauss_newton` on a window in one compiled
+    call (:func:`elltio.fitting.start_kernels.gauss_newton`); also returns the cost at the result."""
+    hi, lo = v.get("sat_high"), v.get("sat_low")
+    p0 = np.array([float(v[k]) for k in NAMES[:5]] + [0.0 if hi is None else float(hi), 0.0 if lo is None else float(lo)])
+    idx = np.array([NAMES.index(k) for k in names], dtype=np.int64)
+    p, ok, sse = gauss_newton(model.t, model.q, p0, idx, hi is not None, lo is not None, model.form == "paper",
+                              model.uniform, model.dt, model.a, model.b, model.cut1, model.cut2, max_iter,
+                              STEP_TOL, COST_TOL)
+    out = dict(v)
+    for k in names:
+        out[k] = float(p[NAMES.index(k)])
+    return out, bool(ok), float(sse)
+
+
+def _ci_identifiable(te, omega, ts, form, a, b, s2, hi, lo, beta) -> bool:
+    """Ci's standard error from the early window's linear fit ``beta`` at ``ts`` (delta method
+    for the paper form).
 
     Only the first minute carries information on Ci, so the early window's
     (decimated) samples understate it by at most the decimation: conservative.
     """
-    X, _ = _columns(te, omega, ts, form, a, b, True)
-    fit = _solve(X, qe, hi, lo, 3, free0)
-    raw = X @ fit.beta
-    free = np.ones(len(qe), dtype=bool)
-    if hi is not None:
-        free &= raw < hi
-    if lo is not None:
-        free &= raw > lo
-    Xf = X[free]
+    M = free_normal(te, float(omega), float(ts), form == "intended", float(a), float(b), beta, hi is not None,
+                    0.0 if hi is None else float(hi), lo is not None, 0.0 if lo is None else float(lo))
     try:
-        cov = np.linalg.inv(Xf.T @ Xf) * s2
+        cov = np.linalg.inv(M) * s2
     except np.linalg.LinAlgError:
         return False
     if form == "intended":
         var = cov[1, 1]
     else:
-        A, D = fit.beta[0], fit.beta[1]
+        A, D = beta[0], beta[1]
         if abs(A) < 10.0 * np.sqrt(max(cov[0, 0], 0.0)):
             return False  # A = B - Ci near 0: the paper form is degenerate in (B, Ci)
         g = np.array([-D / A**2, 1.0 / A])
