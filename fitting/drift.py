@@ -62,6 +62,9 @@ class Drift:
         return float(2.0 * np.pi * np.max(np.abs(self.deviation_s)) / self.period_s)
 
     decision_wander_rad: float | None = None
+    #: Each start's cycle number: consecutive, except across a cycle whose crossing was
+    #: not seen (a gap of about two periods counts two).
+    index: np.ndarray | None = None
 
     @property
     def material(self) -> bool:
@@ -81,6 +84,8 @@ class Drift:
     def to_dict(self, applied: bool) -> dict[str, Any]:
         """JSON-ready: the tempo's and the amplitude's spread, and whether the fit took it out."""
         periods = np.diff(self.crossings_s)
+        if self.index is not None:
+            periods = periods / np.diff(self.index)
         amp = self.amplitude_rad
         return {
             "applied": applied,
@@ -104,6 +109,18 @@ def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return slope, ym - slope * xm
 
 
+def cycle_numbers(crossings: np.ndarray, period: float) -> np.ndarray:
+    """Each crossing's cycle number (float): one more per period between crossings.
+
+    Consecutive crossings are one cycle apart, except where a cycle's crossing was not
+    seen (a stride whose swing stayed inside the hysteresis): a gap of about two periods
+    is two cycles. Numbered 0, 1, 2, ... regardless, such a gap made the regressed mean
+    period 5 % long on a 20-cycle treadmill walk (and the fit on that clock with it).
+    """
+    steps = np.maximum(1.0, np.round(np.diff(crossings) / period))
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
 def measure_drift(
     t: np.ndarray, q: np.ndarray, omega: float, sat_low: float | None, sat_high: float | None,
     lsb_rad: float = DEFAULT_LSB_RAD, settled_from_s: float | None = None,
@@ -123,12 +140,12 @@ def measure_drift(
     c = np.asarray(cycles.crossings_s, dtype=float)
     if c.size < MIN_CROSSINGS:
         return None, cycles
-    k = np.arange(c.size, dtype=float)
+    k = cycle_numbers(c, period)
     slope, icpt = _line(k, c)
     if not slope > 0:
         return None, cycles
     amp = np.array([cy.amplitude_rad for cy in cycles.cycles], dtype=float)
-    drift = Drift(c, c - (icpt + slope * k), float(slope), amp)
+    drift = Drift(c, c - (icpt + slope * k), float(slope), amp, index=k)
     settled = c >= settled_from_s if settled_from_s is not None else np.ones(c.size, dtype=bool)
     if MIN_CROSSINGS <= int(settled.sum()) < c.size:  # decide on the settled cycles' own line
         s_slope, s_icpt = _line(k[settled], c[settled])
