@@ -32,12 +32,13 @@ elltio.fitting.batch.limit_blas_threads when that module exists), in sessions/s.
 First and foremost, the whole command: ``elltio fit --json --workers 1`` on 8 and on 24
 session files (bare CSVs of the sessions above, written once), each run in a fresh process;
 the cost per session is the slope ``(T(24) - T(8)) / 16`` (start-up and imports cancel),
-wall clock and CPU time (the children's rusage), best of ``--repeats`` runs. It includes
+wall clock and CPU time (the children's rusage), the median over ``--repeats`` paired runs
+(8 then 24 sessions, back to back; the slope of the best runs beside it). It includes
 reading the CSVs, the fundamental check, the fit, the cycles, the model comparison, the
 verdict and the JSON. Beside it, in the same run, the plain lmfit fit of the same model from
 the FFT start on the moving joints of the same sessions (per session, median).
 
-Run: ``python benchmarks/bench_fit_speed.py [--repeats 3] [--sessions 10] [--batch 500] [--workers 2] [--command-only]``
+Run: ``python benchmarks/bench_fit_speed.py [--repeats 7] [--sessions 10] [--batch 500] [--workers 2] [--command-only]``
 """
 
 from __future__ import annotations
@@ -257,8 +258,13 @@ def command(repeats: int) -> None:
         for _ in range(repeats):
             for n in (8, 24):
                 runs[n].append(_run_command(paths[:n]))
+    # Each repeat runs 8 then 24 sessions back to back: the median of these paired slopes is
+    # the estimate (start-up varies by a few hundred ms between processes on a shared machine,
+    # as much as 16 sessions now cost; the slope of the best runs is shown beside it).
+    pairs = (np.array(runs[24]) - np.array(runs[8])) / 16.0
+    slope_wall, slope_cpu = np.median(pairs, axis=0)
     best = {n: np.min(np.array(r), axis=0) for n, r in runs.items()}
-    slope_wall, slope_cpu = (best[24] - best[8]) / 16.0
+    best_wall, best_cpu = (best[24] - best[8]) / 16.0
     plain_wall, plain_cpu = [], []
     for s in range(8):
         angles = session(200_000 + s)
@@ -272,11 +278,12 @@ def command(repeats: int) -> None:
         plain_cpu.append(c)
     pw, pc = float(np.median(plain_wall)), float(np.median(plain_cpu))
     print("whole command: elltio fit --json --workers 1, exercise 1 sessions (500 s at 100 Hz, 3 joints), "
-          f"slope between 8 and 24 sessions, best of {repeats}")
+          f"slope between 8 and 24 sessions, median of {repeats} paired runs")
     hdr = f"{'':34s} {'wall / session':>15s} {'CPU / session':>14s}"
     print(hdr)
     print("-" * len(hdr))
     print(f"{'ours: the whole command':34s} {1e3 * slope_wall:13.1f}ms {1e3 * slope_cpu:12.1f}ms")
+    print(f"{'  (slope of the best runs)':34s} {1e3 * best_wall:13.1f}ms {1e3 * best_cpu:12.1f}ms")
     print(f"{'plain lmfit: the fit alone':34s} {1e3 * pw:13.1f}ms {1e3 * pc:12.1f}ms")
     print(f"{'ratio plain / ours':34s} {pw / slope_wall:13.1f}x  {pc / slope_cpu:12.1f}x")
     print(f"  runs (wall s, CPU s): 8 sessions {[tuple(round(x, 2) for x in r) for r in runs[8]]}, "
@@ -286,7 +293,7 @@ def command(repeats: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--sessions", type=int, default=10)
     ap.add_argument("--batch", type=int, default=500)
     ap.add_argument("--workers", type=int, default=2)
