@@ -12,3 +12,7 @@ try:
     __version__ = metadata.version("elltio")
 except metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "unknown"
+
+from elltio import jitcache as _jitcache
+
+_jitcache.configure()  # before any stage imports numba: compiled kernels never outlive their sources
