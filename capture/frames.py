@@ -281,7 +281,11 @@ class FrameDecoder:
         if size >= 2:
             length = (unesc[0] << 8) | unesc[1]
             if length > self.max_length or length == 0:
-                return [BadFrame("too_long" if length else "short", raw)], "absorb"
+                if length == 0 and size < 3 and not closed:
+                    return [], "wait"  # a zero-length frame spans its checksum byte too, as in mode 1
+                span = 3 if length == 0 else 2  # unescaped bytes after 0x7E: the length (and a checksum)
+                spans = 1 + span + sum(1 for e in escs if e < span)
+                return [BadFrame("too_long" if length else "short", min(raw, spans))], "absorb"
             need = length + 3
             if size >= need:
                 end = 1 + need + sum(1 for e in escs if e < need)  # raw end of the frame
@@ -291,8 +295,8 @@ class FrameDecoder:
                 else:
                     first = BadFrame("checksum", end)
                 return ([first, BadFrame("junk", raw - end)] if raw > end else [first]), None
-        if status == 1:
-            return [BadFrame("escape", raw)], "absorb"
+        if status == 1:  # up to the bad pair (what follows it is absorbed, in whatever chunks it comes)
+            return [BadFrame("escape", min(raw, 1 + size + len(escs) + 2))], "absorb"
         if closed:
             return [BadFrame("unfinished" if at_end else "truncated", raw)], None
         return [], "wait"

@@ -521,3 +521,18 @@ def test_the_frame_cut_by_the_end_of_the_stream_is_unfinished_not_bad():
         events, stats = _decode_all(good + good[:17], api_mode)
         assert len(_frames(events)) == 1 and stats.unfinished == 1 and stats.bad_frames == 0
         assert stats.as_dict()["unfinished"] == 1
+
+
+@pytest.mark.parametrize(("stream", "chunks"), [
+    (b"\x00" + samples_frame(3, 0, [(1, 2, 3)], api_mode=2) + b"\x00" * 8 + b"~\x00\x00\x00", [0, 55]),
+    (b"~\x7d\x00\x7d\x7d\xff\x13" + samples_frame(3, 0, [(1, 2, 3)], api_mode=2), [3, 5]),
+])
+def test_a_bad_frame_has_the_same_size_in_any_chunking(stream, chunks):
+    """Found by the property above (mode 2): a zero-length frame's and a bad escape's size was
+    the bytes that had arrived when it was judged. Now: a zero-length frame spans 4 bytes as in
+    mode 1 (its checksum waited for), a bad escape ends with its pair."""
+    whole, stats_whole = _decode_all(stream, 2)
+    parts, stats_parts = _decode_all(stream, 2, chunks)
+    bad = [e for e in whole if isinstance(e, BadFrame) and e.reason != "junk"]
+    assert bad and bad == [e for e in parts if isinstance(e, BadFrame) and e.reason != "junk"]
+    assert stats_parts == stats_whole and _frames(parts) == _frames(whole)
