@@ -239,19 +239,20 @@ def fit_at(t: np.ndarray, q: np.ndarray, omega: float, *, joint: str = "knee", f
     if start.ci_free and _moves_during_rest(t, q, res):
         res = _without_onset(model, res, [first, start], form, t, q)
     elif start.ci_free and _ci_unidentified(res):
-        res = least_squares(model, _ci_fixed(start, res.params, form, q), form)
+        res = least_squares(model, _ci_fixed(start, values_of(res.params), form, q), form)
     return _package(joint, form, t, q, res, model)
 
 
-def _ci_fixed(start: Start, params: Any, form: Form, q: np.ndarray, settle_at: float | None = None) -> Start:
-    """The start at ``params`` with Ci fixed by convention (see the module docstring); with
+def _ci_fixed(start: Start, values: dict[str, float | None], form: Form, q: np.ndarray,
+              settle_at: float | None = None) -> Start:
+    """The start at ``values`` with Ci fixed by convention (see the module docstring); with
     ``settle_at`` (the first sample's time), t_shift moved on by whole periods until the ramps
-    are over there."""
+    are over there. A level absent from ``values`` stays the start's."""
     s = Start(**start.__dict__)
     s.ci_free = False
     for k in ("B", "C", "omega", "t_shift", "sat_high", "sat_low"):
-        if k in params:
-            setattr(s, k, float(params[k].value))
+        if values.get(k) is not None:
+            setattr(s, k, float(values[k]))  # type: ignore[arg-type]
     if settle_at is not None:
         period = 2.0 * np.pi / s.omega
         s.t_shift += period * np.ceil((SETTLE_TAU - settle_at - s.t_shift) / period)
@@ -266,19 +267,13 @@ def _without_onset(model: ClippedModel, res: Result, starts: list[Start], form: 
     """The fit again with no onset in the recording, from the fit and from the start values (the
     lower cost wins): a rest the data contradict is no evidence of where the ramps were."""
     best, best_sse = res, np.inf
-    for s in (_ci_fixed(starts[1], res.params, form, q, float(t[0])),
-              _ci_fixed(starts[0], {k: _Value(getattr(starts[0], k)) for k in ("B", "C", "omega", "t_shift")},
-                        form, q, float(t[0]))):
+    for s in (_ci_fixed(starts[1], values_of(res.params), form, q, float(t[0])),
+              _ci_fixed(starts[0], dict(starts[0].__dict__), form, q, float(t[0]))):
         trial = least_squares(model, s, form)
         r = model.residual(values_of(trial.params))
         if float(r @ r) < best_sse:
             best, best_sse = trial, float(r @ r)
     return best
-
-
-@dataclass
-class _Value:
-    value: float
 
 
 #: A rest before the onset longer than this many periods is checked against the data.

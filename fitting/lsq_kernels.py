@@ -211,15 +211,27 @@ def _lsq_rows(X, q, free):
     for i in range(X.shape[0]):
         if free[i]:
             nf += 1
-            for j in range(p):
-                xj = X[i, j]
-                y[j] += xj * q[i]
-                for k in range(j, p):
-                    M[j, k] += xj * X[i, k]
-    for j in range(p):
-        for k in range(j):
-            M[j, k] = M[k, j]
+            _add_row(X, q, i, p, M, y)
+    _mirror(M, p)
     return _free_solution(X, q, free, M, y, nf)
+
+
+@njit(cache=True, inline="always")
+def _add_row(X, q, i, p, M, y):
+    """Row ``i``'s terms of the normal equations: ``M += x x^T`` (upper triangle), ``y += x q``."""
+    for a in range(p):
+        xa = X[i, a]
+        y[a] += xa * q[i]
+        for b in range(a, p):
+            M[a, b] += xa * X[i, b]
+
+
+@njit(cache=True, inline="always")
+def _mirror(M, p):
+    """The lower triangle from the upper one."""
+    for a in range(p):
+        for b in range(a):
+            M[a, b] = M[b, a]
 
 
 @njit(cache=True)
@@ -312,14 +324,8 @@ def _clip_pass(X, q, beta, has_hi, hi, has_lo, lo, m, free, M, y):
         acc, ok = _clip_sample(X, q, i, beta, p, has_hi, hi, has_lo, lo, m, free, acc)
         if ok:
             nf += 1
-            for a in range(p):
-                xa = X[i, a]
-                y[a] += xa * q[i]
-                for b in range(a, p):
-                    M[a, b] += xa * X[i, b]
-    for a in range(p):
-        for b in range(a):
-            M[a, b] = M[b, a]
+            _add_row(X, q, i, p, M, y)
+    _mirror(M, p)
     return acc + (nf,)
 
 
