@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 
-
 from elltio.capture.body import Body, session_body, volunteer
 from elltio.capture.config import comfort_limits
 from elltio.capture.session import JOINTS, Recording
